@@ -1,0 +1,87 @@
+"""Shared pieces of the command line: the error policy and shared options.
+
+Every subcommand is a thin click function.  Errors vinemap raises on purpose
+(:class:`~vinemap.errors.VinemapError`) become one line on stderr::
+
+    Error: <what is wrong, naming the file or option>
+
+with exit status 1 (runtime failure) or 2 (:class:`~vinemap.errors.UsageError`,
+bad option values, click usage errors).  Results (written paths, reports) go
+to stdout; logging goes to stderr.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+from .errors import UsageError, VinemapError
+
+log = logging.getLogger("vinemap")
+
+
+class VinemapGroup(click.Group):
+    """click group that turns vinemap errors into one-line messages."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except UsageError as exc:
+            raise click.UsageError(str(exc), ctx=ctx) from None
+        except VinemapError as exc:
+            raise click.ClickException(str(exc)) from None
+        except KeyboardInterrupt:
+            click.echo("Error: interrupted", err=True)
+            sys.exit(130)
+        except MemoryError:
+            raise click.ClickException("out of memory; try a smaller tile or --strip-rows") from None
+        except OSError as exc:
+            # Unexpected I/O failures (disk full, permission denied) still get one line.
+            name = f" {exc.filename!s}:" if getattr(exc, "filename", None) else ""
+            raise click.ClickException(f"{name} {exc.strerror or exc}".strip()) from None
+
+
+def configure_logging(verbose: int, quiet: int) -> None:
+    """Map -v/-q counts onto the ``vinemap`` logger on stderr."""
+    level = logging.WARNING - 10 * verbose + 10 * quiet
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(levelname)s: %(message)s"))
+    log.handlers[:] = [handler]
+    log.setLevel(max(logging.DEBUG, min(level, logging.CRITICAL + 10)))
+    log.propagate = False
+
+
+def show_progress(ctx: click.Context | None = None) -> bool:
+    """Progress bars only when stderr is a terminal and not under -q."""
+    ctx = ctx or click.get_current_context(silent=True)
+    quiet = ctx.find_root().meta.get("vinemap.quiet", 0) if ctx else 0
+    return sys.stderr.isatty() and not quiet
+
+
+def finite_float(name: str, *, min_value: float | None = None, min_inclusive: bool = True,
+                 max_value: float | None = None):
+    """click callback: a finite float within bounds, else a usage error naming the option."""
+
+    def callback(ctx, param, value):
+        if value is None:
+            return value
+        values = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if v != v or v in (float("inf"), float("-inf")):
+                raise click.BadParameter(f"{name} == {v}, must be a finite number.")
+            if min_value is not None and (v < min_value or (not min_inclusive and v == min_value)):
+                op = ">=" if min_inclusive else ">"
+                raise click.BadParameter(f"{name} == {v}, must be {op} {min_value}.")
+            if max_value is not None and v > max_value:
+                raise click.BadParameter(f"{name} == {v}, must be <= {max_value}.")
+        return value
+
+    return callback
+
+
+def echo_path(path) -> None:
+    """Print one written path on stdout (the result of a command)."""
+    click.echo(str(path))
+

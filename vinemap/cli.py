@@ -1,0 +1,41 @@
+"""The ``vinemap`` command line: thin click functions over the library."""
+
+from __future__ import annotations
+
+import click
+
+from . import __version__
+from ._cli_common import VinemapGroup, configure_logging
+
+
+@click.group(cls=VinemapGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="vinemap")
+@click.option("-v", "--verbose", count=True, help="More log output on stderr (repeatable).")
+@click.option("-q", "--quiet", count=True, help="Less log output; no progress bars.")
+@click.pass_context
+def main(ctx: click.Context, verbose: int, quiet: int) -> None:
+    """vinemap: vineyard maps for ground robots from aerial imagery.
+
+    \b
+    $ vinemap build tile.png -o maps/         # segment + ROS map (YAML + PGM)
+    $ vinemap check maps/tile.yaml            # can a robot plan on it?
+    """
+    ctx.meta["vinemap.quiet"] = quiet
+    configure_logging(verbose, quiet)
+
+
+def _register() -> None:
+    import importlib
+
+    for module in ("_cli_segment", "_cli_maps", "_cli_plan"):
+        try:
+            mod = importlib.import_module(f"vinemap.{module}")
+        except ModuleNotFoundError as exc:  # pragma: no cover - during development only
+            if exc.name != f"vinemap.{module}":
+                raise
+            continue
+        for cmd in getattr(mod, "COMMANDS", []):
+            main.add_command(cmd)
+
+
+_register()

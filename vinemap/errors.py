@@ -1,0 +1,62 @@
+"""Exception hierarchy of vinemap.
+
+Every error vinemap raises on purpose derives from :class:`VinemapError`; most
+also derive from the matching builtin (as rasterio's errors do), so callers may
+catch either.  The command line turns a :class:`VinemapError` into a one-line
+message and a non-zero exit status; :class:`UsageError` maps to exit status 2.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "VinemapError",
+    "UsageError",
+    "ImageReadError",
+    "MaskError",
+    "ModelError",
+    "ModelNotFoundError",
+    "MapFormatError",
+    "NoPathError",
+    "OutputExistsError",
+    "NavigabilityError",
+]
+
+
+class VinemapError(Exception):
+    """Root of every error vinemap raises on purpose."""
+
+
+class UsageError(VinemapError, ValueError):
+    """Bad combination or value of user options (exit status 2 on the CLI)."""
+
+
+class ImageReadError(VinemapError, OSError):
+    """A tile could not be read or is not a supported image."""
+
+
+class MaskError(VinemapError, ValueError):
+    """A label mask does not match its tile or holds unknown labels."""
+
+
+class ModelError(VinemapError, ValueError):
+    """A model file is corrupt, edited, from another version or inconsistent."""
+
+
+class ModelNotFoundError(ModelError, FileNotFoundError):
+    """A model file does not exist."""
+
+
+class MapFormatError(VinemapError, ValueError):
+    """A map YAML or image is malformed (names the bad key)."""
+
+
+class NoPathError(VinemapError):
+    """No collision-free path exists (or none was found) between start and goal."""
+
+
+class OutputExistsError(VinemapError, FileExistsError):
+    """An output file exists and ``overwrite`` was not requested."""
+
+
+class NavigabilityError(VinemapError, AssertionError):
+    """A map failed a navigability check (``vinemap check`` / ``assert_navigable``)."""

@@ -1,0 +1,1 @@
+"""File I/O: tiles, masks, models and map files.  Nothing else touches paths."""
