@@ -1,0 +1,91 @@
+"""Map subcommands of the ``vinemap`` command line (``vinemap info``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+import numpy as np
+
+from .io.mapfile import read_map
+
+__all__ = ["info", "COMMANDS"]
+
+
+def _num(value: float) -> str:
+    """A float for people: up to 10 significant digits, no exponent for map sizes."""
+    return f"{value:.10g}"
+
+
+def _summary(path: Path, allow_outside: bool) -> dict:
+    m = read_map(path, allow_outside=allow_outside)
+    meta = m.metadata
+    cells = m.grid.size
+    counts = {
+        "free": int(np.count_nonzero(m.grid == 0)),
+        "occupied": int(np.count_nonzero(m.grid == 100)),
+        "unknown": int(np.count_nonzero(m.grid == -1)),
+    }
+    other = cells - sum(counts.values())
+    xmin, ymin, xmax, ymax = m.bounds
+    summary = {
+        "map": str(path),
+        "image": meta.image,
+        "mode": meta.mode,
+        "negate": meta.negate,
+        "occupied_thresh": meta.occupied_thresh,
+        "free_thresh": meta.free_thresh,
+        "width": m.width,
+        "height": m.height,
+        "resolution": meta.resolution,
+        "origin": list(meta.origin),
+        "extent_m": [m.width * meta.resolution, m.height * meta.resolution],
+        "bounds": {"xmin": xmin, "ymin": ymin, "xmax": xmax, "ymax": ymax},
+        "shares": {k: (v / cells if cells else 0.0) for k, v in counts.items()},
+        "crs": meta.extras.get("crs"),
+    }
+    if other:
+        summary["shares"]["intermediate"] = other / cells  # scale / raw maps
+    return summary
+
+
+@click.command("info")
+@click.argument("map_yaml", metavar="MAP.yaml", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+@click.option("--allow-outside", is_flag=True,
+              help="Read an image that lies outside the YAML file's folder.")
+def info(map_yaml: Path, as_json: bool, allow_outside: bool) -> None:
+    """Describe a ROS map_server map: size, resolution, origin, extent, cell shares, CRS.
+
+    Reads any map_server map (YAML + PGM/PNG) the way ROS 1 map_server and nav2
+    humble load it.  Exit status 1 and a one-line error for a bad map.
+
+    \b
+    $ vinemap info maps/sample.yaml
+    $ vinemap info maps/sample.yaml --json
+    """
+    s = _summary(map_yaml, allow_outside)
+    if as_json:
+        click.echo(json.dumps(s, indent=2, default=str))
+        return
+    ox, oy, yaw = s["origin"]
+    b = s["bounds"]
+    ew, eh = s["extent_m"]
+    lines = [
+        f"map:         {s['map']}",
+        f"image:       {s['image']} (mode {s['mode']}, negate {s['negate']}, "
+        f"thresholds occupied {s['occupied_thresh']!r} / free {s['free_thresh']!r})",
+        f"size:        {s['width']} x {s['height']} cells (width x height)",
+        f"resolution:  {s['resolution']!r} m/cell",
+        f"origin:      [{ox!r}, {oy!r}, {yaw!r}] (x, y, yaw of the lower-left corner)",
+        f"extent:      {_num(ew)} x {_num(eh)} m "
+        f"(x {_num(b['xmin'])} .. {_num(b['xmax'])}, y {_num(b['ymin'])} .. {_num(b['ymax'])})",
+    ]
+    for key, share in s["shares"].items():
+        lines.append(f"{key + ':':<13}{100 * share:.1f} %")
+    lines.append(f"crs:         {s['crs'] if s['crs'] is not None else '(none)'}")
+    click.echo("\n".join(lines))
+
+
+COMMANDS = [info]

@@ -1,0 +1,153 @@
+"""Numba kernels of the fast dense RBF path (see :mod:`vinemap.segment`).
+
+A window histogram is a sum of one-hot vectors, so for a support vector ``s``
+the dot product ``h . s`` is a box sum over the window of the image
+``s[bin(pixel)]`` divided by the window's pixel count.  The kernels below keep
+running box sums (vertical, carried from row to row, then horizontal) for a
+block of ``k`` support vectors at once, and the exact squared norm
+``||h||^2 = sum_b c_b^2 / n^2`` of every window while the window slides.
+No histogram is ever formed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["init_vertical", "accumulate_dots", "window_sqnorms"]
+
+
+@njit(nogil=True, cache=True)
+def init_vertical(bins, table, row, win, V):
+    """``V[x, :] = sum of table[bins[m, r, x], :]`` over the window rows of ``row``."""
+    n_maps, H, W = bins.shape
+    k = table.shape[1]
+    lo = win // 2
+    r_start = max(0, row - lo)
+    r_stop = min(H, row - lo + win)
+    V[:, :] = 0.0
+    for r in range(r_start, r_stop):
+        for m in range(n_maps):
+            for x in range(W):
+                b = bins[m, r, x]
+                for j in range(k):
+                    V[x, j] += table[b, j]
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def accumulate_dots(bins, table, r0, r1, win, scale, V, out, base, offset, first, last):
+    """Kernel arguments ``-gamma ||h - s_j||^2`` for rows ``r0 <= r < r1``, in ``out``.
+
+    Adds ``scale * (h . s_j)`` to ``out[r - r0, x, j]``, where ``h`` is the
+    normalised (clipped) window histogram of pixel ``(r, x)``.  With ``first``
+    the output starts from ``base[r - r0, x] + offset[j]`` instead of its old
+    value; with ``last`` it is clipped to <= 0 (a squared distance is >= 0).
+
+    ``V`` must hold the vertical window sums of row ``r0`` (:func:`init_vertical`)
+    and holds those of row ``r1`` on return, so consecutive bands continue.
+    """
+    n_maps, H, W = bins.shape
+    k = table.shape[1]
+    lo = win // 2
+    run = np.empty(k, V.dtype)
+    for r in range(r0, r1):
+        nr = min(H, r - lo + win) - max(0, r - lo)
+        # horizontal running sum over the window columns of x = 0
+        run[:] = 0.0
+        for x in range(0, min(W, win - lo)):
+            for j in range(k):
+                run[j] += V[x, j]
+        for x in range(W):
+            nc = min(W, x - lo + win) - max(0, x - lo)
+            f = scale / (nr * nc)
+            o = out[r - r0, x]
+            if first:
+                bv = base[r - r0, x]
+                for j in range(k):
+                    o[j] = bv + offset[j] + f * run[j]
+            else:
+                for j in range(k):
+                    o[j] += f * run[j]
+            if last:
+                for j in range(k):
+                    o[j] = min(o[j], 0.0)
+            # slide right: add column x - lo + win, drop column x - lo
+            xa = x - lo + win
+            xd = x - lo
+            if xa < W and xd >= 0:
+                va = V[xa]
+                vd = V[xd]
+                for j in range(k):
+                    run[j] += va[j] - vd[j]
+            elif xa < W:
+                for j in range(k):
+                    run[j] += V[xa, j]
+            elif xd >= 0:
+                for j in range(k):
+                    run[j] -= V[xd, j]
+        # slide down: add row r - lo + win, drop row r - lo
+        ra = r - lo + win
+        rd = r - lo
+        for m in range(n_maps):
+            for x in range(W):
+                vx = V[x]
+                if ra < H and rd >= 0:
+                    ta = table[bins[m, ra, x]]
+                    td = table[bins[m, rd, x]]
+                    for j in range(k):
+                        vx[j] += ta[j] - td[j]
+                elif ra < H:
+                    ta = table[bins[m, ra, x]]
+                    for j in range(k):
+                        vx[j] += ta[j]
+                elif rd >= 0:
+                    td = table[bins[m, rd, x]]
+                    for j in range(k):
+                        vx[j] -= td[j]
+
+
+@njit(nogil=True, cache=True)
+def window_sqnorms(bins_t, n_bins, r0, r1, win, out):
+    """``out[r - r0, x] = ||h||^2`` of the normalised window histogram, exactly.
+
+    ``bins_t`` is the bin image transposed to ``(n_maps, W, H)`` so that a
+    window column is contiguous.  Counts are kept per bin while the window
+    slides right; the sum of squared counts changes by ``2 c + 1`` when a count
+    ``c`` grows by one.
+    """
+    n_maps, W, H = bins_t.shape
+    lo = win // 2
+    counts = np.zeros(n_bins, np.int64)
+    for r in range(r0, r1):
+        ra = max(0, r - lo)
+        rb = min(H, r - lo + win)
+        nr = rb - ra
+        counts[:] = 0
+        ss = 0
+        for x in range(0, min(W, win - lo)):
+            for m in range(n_maps):
+                col = bins_t[m, x]
+                for rr in range(ra, rb):
+                    b = col[rr]
+                    ss += 2 * counts[b] + 1
+                    counts[b] += 1
+        for x in range(W):
+            nc = min(W, x - lo + win) - max(0, x - lo)
+            n = nr * nc
+            out[r - r0, x] = ss / (n * n)
+            xa = x - lo + win
+            xd = x - lo
+            if xa < W:
+                for m in range(n_maps):
+                    col = bins_t[m, xa]
+                    for rr in range(ra, rb):
+                        b = col[rr]
+                        ss += 2 * counts[b] + 1
+                        counts[b] += 1
+            if xd >= 0:
+                for m in range(n_maps):
+                    col = bins_t[m, xd]
+                    for rr in range(ra, rb):
+                        b = col[rr]
+                        counts[b] -= 1
+                        ss -= 2 * counts[b] + 1

@@ -1,0 +1,181 @@
+"""RBF support vector classifier (one-vs-rest) with sigmoid-calibrated probabilities.
+
+:class:`VineyardClassifier` is a scikit-learn estimator.  Each class (or, for
+two classes, the positive class only) gets a binary RBF :class:`~sklearn.svm.SVC`
+(libsvm); its decision value ``f`` is turned into a probability by Platt's
+sigmoid ``p = 1 / (1 + exp(A f + B))`` fitted on *out-of-fold* decision values
+(``groups``: folds never split a tile), then the one-vs-rest probabilities are
+normalised to sum to one, as :class:`sklearn.calibration.CalibratedClassifierCV`
+does.  ``SVC(probability=True)`` is not used (deprecated in scikit-learn 1.9).
+
+A fitted classifier reduces to plain arrays (:class:`SVMArrays`): the union of
+support vectors, one row of dual coefficients per binary problem, intercepts
+and sigmoid parameters.  Those arrays are what a model file stores and what the
+dense fast path evaluates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.linear_model import LogisticRegression
+from sklearn.model_selection import GroupKFold, StratifiedKFold
+from sklearn.svm import SVC
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+__all__ = ["SVMArrays", "VineyardClassifier", "sigmoid_probabilities"]
+
+
+@dataclass(frozen=True)
+class SVMArrays:
+    """A fitted one-vs-rest RBF SVM as plain arrays.
+
+    Attributes
+    ----------
+    support_vectors : (S, D) float64
+    dual_coef : (B, S) float64
+        One row per binary problem (B = 1 for two classes, else n_classes).
+    intercept : (B,) float64
+    sigmoid : (B, 2) float64
+        Platt ``(A, B)`` per binary problem.
+    gamma : float
+        RBF ``exp(-gamma ||x - s||^2)``.
+    n_classes : int
+    """
+
+    support_vectors: np.ndarray
+    dual_coef: np.ndarray
+    intercept: np.ndarray
+    sigmoid: np.ndarray
+    gamma: float
+    n_classes: int
+
+    def decision_function(self, X: np.ndarray) -> np.ndarray:
+        """Plain evaluation: ``(n, B)`` decision values (reference implementation)."""
+        X = np.asarray(X, np.float64)
+        sv = self.support_vectors
+        d2 = (X * X).sum(1)[:, None] - 2.0 * X @ sv.T + (sv * sv).sum(1)[None, :]
+        np.maximum(d2, 0.0, out=d2)
+        return np.exp(-self.gamma * d2) @ self.dual_coef.T + self.intercept
+
+    def predict_proba(self, X: np.ndarray) -> np.ndarray:
+        return sigmoid_probabilities(self.decision_function(X), self.sigmoid, self.n_classes)
+
+
+def sigmoid_probabilities(decision: np.ndarray, sigmoid: np.ndarray, n_classes: int) -> np.ndarray:
+    """Class probabilities from one-vs-rest decision values, last axis = problems.
+
+    Two classes: ``[1 - p, p]`` with ``p`` the positive class's sigmoid.  More:
+    each class's sigmoid divided by their sum (uniform where all are 0).
+    """
+    decision = np.asarray(decision)
+    A = sigmoid[:, 0].astype(decision.dtype)
+    B = sigmoid[:, 1].astype(decision.dtype)
+    p = 1.0 / (1.0 + np.exp(A * decision + B))
+    if n_classes == 2:
+        return np.concatenate([1.0 - p, p], axis=-1)
+    total = p.sum(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(total > 0, p / np.where(total > 0, total, 1), 1.0 / n_classes)
+    return out
+
+
+class VineyardClassifier(ClassifierMixin, BaseEstimator):
+    """One-vs-rest RBF SVM with out-of-fold Platt calibration.
+
+    Parameters
+    ----------
+    C : float, default=10.0
+        SVM regularisation.
+    gamma : float, default=1.0
+        RBF kernel width.
+    cv : int, default=4
+        Folds for the out-of-fold calibration decisions (group folds when
+        ``groups`` is given to :meth:`fit`, stratified folds otherwise).
+    class_weight : {'balanced', None}, default='balanced'
+    random_state : int, default=0
+
+    Attributes
+    ----------
+    classes_ : (n_classes,) array
+    svms_ : list of SVC
+        One per binary problem.
+    sigmoid_ : (B, 2) array
+    """
+
+    def __init__(self, C=10.0, gamma=1.0, cv=4, class_weight="balanced", random_state=0):
+        self.C = C
+        self.gamma = gamma
+        self.cv = cv
+        self.class_weight = class_weight
+        self.random_state = random_state
+
+    def _svc(self):
+        return SVC(C=self.C, kernel="rbf", gamma=self.gamma, class_weight=self.class_weight,
+                   cache_size=500)
+
+    def _problems(self, y):
+        if len(self.classes_) == 2:
+            return [(y == self.classes_[1]).astype(int)]
+        return [(y == c).astype(int) for c in self.classes_]
+
+    def fit(self, X, y, groups=None):
+        X, y = validate_data(self, X, y, dtype=np.float64)
+        if not (self.C > 0):
+            raise ValueError(f"C == {self.C}, must be > 0.")
+        if not (self.gamma > 0):
+            raise ValueError(f"gamma == {self.gamma}, must be > 0.")
+        self.classes_ = np.unique(y)
+        if len(self.classes_) < 2:
+            raise ValueError("need samples of at least 2 classes to fit")
+        if groups is not None and len(np.unique(groups)) >= 2:
+            n = min(self.cv, len(np.unique(groups)))
+            splits = list(GroupKFold(n_splits=n).split(X, y, groups))
+        else:
+            n_min = np.bincount(np.searchsorted(self.classes_, y)).min()
+            n = max(2, min(self.cv, n_min))
+            splits = list(StratifiedKFold(n, shuffle=True, random_state=self.random_state).split(X, y))
+        self.svms_, sig = [], []
+        for target in self._problems(y):
+            oof = np.full(len(y), np.nan)
+            for tr, te in splits:
+                if len(np.unique(target[tr])) < 2:
+                    continue
+                oof[te] = self._svc().fit(X[tr], target[tr]).decision_function(X[te])
+            ok = ~np.isnan(oof)
+            self.svms_.append(self._svc().fit(X, target))
+            if ok.sum() < 2 or len(np.unique(target[ok])) < 2:
+                oof, ok = self.svms_[-1].decision_function(X), np.ones(len(y), bool)
+            lr = LogisticRegression(C=1e4).fit(oof[ok, None], target[ok])
+            # sklearn's sigmoid is 1/(1+exp(-(w f + b))): Platt A = -w, B = -b
+            sig.append((-lr.coef_[0, 0], -lr.intercept_[0]))
+        self.sigmoid_ = np.asarray(sig, np.float64)
+        return self
+
+    def decision_function(self, X):
+        check_is_fitted(self)
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        d = np.stack([s.decision_function(X) for s in self.svms_], axis=1)
+        return d
+
+    def predict_proba(self, X):
+        return sigmoid_probabilities(self.decision_function(X), self.sigmoid_, len(self.classes_))
+
+    def predict(self, X):
+        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+
+    def to_arrays(self) -> SVMArrays:
+        """The fitted model as plain arrays, support vectors shared between problems."""
+        check_is_fitted(self)
+        idx = np.unique(np.concatenate([s.support_ for s in self.svms_]))
+        X = np.concatenate([s.support_vectors_ for s in self.svms_])
+        order = np.concatenate([s.support_ for s in self.svms_])
+        _, first = np.unique(order, return_index=True)
+        sv = X[first]
+        dual = np.zeros((len(self.svms_), len(idx)))
+        for b, s in enumerate(self.svms_):
+            dual[b, np.searchsorted(idx, s.support_)] = s.dual_coef_[0]
+        intercept = np.array([s.intercept_[0] for s in self.svms_])
+        return SVMArrays(sv, dual, intercept, self.sigmoid_.copy(), float(self.gamma), len(self.classes_))

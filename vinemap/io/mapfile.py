@@ -1,0 +1,827 @@
+"""ROS ``map_server`` map files: a YAML description plus an image (PGM).
+
+:func:`write_map` writes what ROS 1 ``map_saver`` writes (a binary P5 PGM with
+free 254, occupied 0, unknown 205 and a trinary YAML), so the map loads the
+same in ROS 1 ``map_server``, nav2 humble and nav2 jazzy and later.
+:func:`read_map` reads any ``map_server`` map with the loaders' semantics.
+
+Grids are in *image order* (row 0 = top row of the image = largest y).  The
+only vertical flip is :meth:`OccupancyMap.occupancy_grid_data`, which returns
+the ``nav_msgs/OccupancyGrid`` order (``data[0]`` = bottom-left cell).
+
+References
+----------
+ROS 1 ``map_server`` (navigation, noetic-devel) ``src/main.cpp``,
+``src/image_loader.cpp`` and ``src/map_saver.cpp``; nav2 ``nav2_map_server``
+``src/map_io.cpp`` (humble and main).  Summary: ``shared/reference/ros-map-format.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+
+from ..errors import MapFormatError
+from .atomic import write_files_atomically
+
+__all__ = [
+    "MAP_MODES",
+    "MAX_CELLS",
+    "MapMetadata",
+    "OccupancyMap",
+    "encode_pgm",
+    "map_yaml_text",
+    "write_map",
+    "read_map",
+]
+
+#: The ``mode`` values the loaders accept (case-sensitive, as in ROS 1).
+MAP_MODES = ("trinary", "scale", "raw")
+
+#: Largest width or height nav2 (jazzy and later) accepts for an OccupancyGrid.
+MAX_CELLS = 32767
+
+#: PGM pixel values ``map_saver`` writes.
+PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN = 254, 0, 205
+
+_REQUIRED_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
+_STANDARD_KEYS = _REQUIRED_KEYS + ("mode",)
+
+
+# --------------------------------------------------------------------------- metadata
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _plain(value):
+    """*value* as plain YAML types: numpy scalars/arrays and tuples become Python ones."""
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+@dataclass(frozen=True)
+class MapMetadata:
+    """The keys of a ``map_server`` map YAML file; validates itself when built.
+
+    Parameters
+    ----------
+    image : str
+        Path of the image, relative to the YAML file's folder (write a bare
+        file name).
+    resolution : float
+        Cell size in metres per cell, > 0.
+    origin : (3,) tuple of float
+        ``[x, y, yaw]`` of the lower-left corner of the lower-left cell in the
+        map frame, metres and radians.  Costmaps and AMCL ignore yaw.
+    negate : {0, 1}, optional
+        1 swaps the meaning of black and white.  Only the integers 0 and 1
+        are accepted (ROS 1 refuses ``true``/``false``).
+    occupied_thresh : float, optional
+        Occupancy probability above which a pixel is occupied, in [0, 1].
+    free_thresh : float, optional
+        Occupancy probability below which a pixel is free, in [0, 1] and
+        < `occupied_thresh`.
+    mode : {'trinary', 'scale', 'raw'}, optional
+        How pixels become occupancy values (case-sensitive).
+    extras : dict, optional
+        Further YAML keys (for example ``crs`` and ``transform`` for
+        georeferencing).  The loaders ignore them; they are written after the
+        standard keys and read back unchanged.  Tuples and numpy values are
+        stored as plain lists and numbers.
+
+    Raises
+    ------
+    MapFormatError
+        A value is invalid; the message starts with the key, e.g.
+        ``"origin: should have 3 elements, not 2"``.
+
+    Examples
+    --------
+    >>> MapMetadata("tile.pgm", 0.05, (419595.5, 4623566.5, 0.0)).free_thresh
+    0.196
+    >>> MapMetadata("tile.pgm", -1, (0, 0, 0))
+    Traceback (most recent call last):
+    ...
+    vinemap.errors.MapFormatError: resolution: must be > 0, got -1
+    """
+
+    image: str
+    resolution: float
+    origin: tuple[float, float, float]
+    negate: int = 0
+    occupied_thresh: float = 0.65
+    free_thresh: float = 0.196
+    mode: str = "trinary"
+    extras: dict = field(default_factory=dict, hash=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if not isinstance(self.image, str) or not self.image:
+            raise MapFormatError(f"image: should be a non-empty file name, got {self.image!r}")
+
+        if not _is_real(self.resolution):
+            raise MapFormatError(f"resolution: should be a number (m/cell), got {self.resolution!r}")
+        if not math.isfinite(self.resolution):
+            raise MapFormatError(f"resolution: must be a finite number, got {self.resolution}")
+        if not self.resolution > 0:
+            raise MapFormatError(f"resolution: must be > 0, got {self.resolution}")
+        set_(self, "resolution", float(self.resolution))
+
+        origin = self.origin
+        if isinstance(origin, np.ndarray):
+            origin = origin.tolist()
+        if isinstance(origin, (str, bytes)) or not isinstance(origin, (list, tuple)):
+            raise MapFormatError(f"origin: should be a list [x, y, yaw], got {origin!r}")
+        if len(origin) != 3:
+            raise MapFormatError(f"origin: should have 3 elements, not {len(origin)}")
+        for name, v in zip(("x", "y", "yaw"), origin):
+            if not _is_real(v) or not math.isfinite(v):
+                raise MapFormatError(f"origin: {name} should be a finite number, got {v!r}")
+        set_(self, "origin", tuple(float(v) + 0.0 for v in origin))  # + 0.0: no -0.0
+
+        negate = self.negate
+        if isinstance(negate, np.integer):
+            negate = int(negate)
+        if type(negate) is not int or negate not in (0, 1):
+            raise MapFormatError(
+                f"negate: must be the integer 0 or 1 (ROS 1 accepts only an int), got {negate!r}"
+            )
+        set_(self, "negate", negate)
+
+        for key in ("occupied_thresh", "free_thresh"):
+            v = getattr(self, key)
+            if not _is_real(v):
+                raise MapFormatError(f"{key}: should be a number in [0, 1], got {v!r}")
+            if not 0.0 <= v <= 1.0:
+                raise MapFormatError(f"{key}: must be in [0, 1], got {v}")
+            set_(self, key, float(v))
+        if not self.free_thresh < self.occupied_thresh:
+            raise MapFormatError(
+                f"free_thresh: must be < occupied_thresh ({self.occupied_thresh}), got {self.free_thresh}"
+            )
+
+        if self.mode not in MAP_MODES:
+            raise MapFormatError(
+                f"mode: must be one of {', '.join(MAP_MODES)} (case-sensitive), got {self.mode!r}"
+            )
+
+        if not isinstance(self.extras, dict):
+            raise MapFormatError(f"extras: should be a dict of further YAML keys, got {self.extras!r}")
+        for key in self.extras:
+            if not isinstance(key, str):
+                raise MapFormatError(f"extras: keys must be strings, got {key!r}")
+            if key in _STANDARD_KEYS:
+                raise MapFormatError(f"extras: {key!r} is a standard map key; set the field instead")
+        set_(self, "extras", _plain(dict(self.extras)))
+
+    @classmethod
+    def from_dict(cls, doc: dict[str, Any]) -> "MapMetadata":
+        """Build from a parsed map YAML mapping, as the loaders read it.
+
+        Numbers may also be strings a C++ stream parses as numbers (yaml-cpp
+        reads ``resolution: 1e-2`` as 0.01 while PyYAML leaves it a string).
+        Keys other than the standard ones go to `extras`.
+
+        Raises
+        ------
+        MapFormatError
+            A required key is missing (``"missing required key 'resolution'"``)
+            or a value is invalid (the message starts with the key).
+        """
+        if not isinstance(doc, dict):
+            raise MapFormatError(
+                f"should be a YAML mapping of map keys (image, resolution, ...), got {type(doc).__name__}"
+            )
+        for key in _REQUIRED_KEYS:
+            if key not in doc:
+                raise MapFormatError(f"missing required key {key!r}")
+        origin = doc["origin"]
+        if isinstance(origin, list):
+            origin = [_yaml_number(f"origin", v) for v in origin]
+        return cls(
+            image=doc["image"],
+            resolution=_yaml_number("resolution", doc["resolution"]),
+            origin=origin,
+            negate=_yaml_int("negate", doc["negate"]),
+            occupied_thresh=_yaml_number("occupied_thresh", doc["occupied_thresh"]),
+            free_thresh=_yaml_number("free_thresh", doc["free_thresh"]),
+            mode=doc.get("mode", "trinary"),
+            extras={k: v for k, v in doc.items() if k not in _STANDARD_KEYS},
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The YAML mapping: the standard keys in ``map_saver`` order, then `extras`."""
+        return {
+            "image": self.image,
+            "mode": self.mode,
+            "resolution": self.resolution,
+            "origin": list(self.origin),
+            "negate": self.negate,
+            "occupied_thresh": self.occupied_thresh,
+            "free_thresh": self.free_thresh,
+            **self.extras,
+        }
+
+
+def _yaml_number(key: str, value):
+    """A YAML scalar as yaml-cpp's ``as<double>()`` would read it; else unchanged."""
+    if isinstance(value, str):
+        try:
+            return float(value.strip())
+        except ValueError:
+            raise MapFormatError(f"{key}: should be a number, got {value!r}") from None
+    return value
+
+
+def _yaml_int(key: str, value):
+    """A YAML scalar as yaml-cpp's ``as<int>()`` would read it; else unchanged."""
+    if isinstance(value, str):
+        try:
+            return int(value.strip(), 10)
+        except ValueError:
+            raise MapFormatError(f"{key}: should be an integer, got {value!r}") from None
+    return value
+
+
+# --------------------------------------------------------------------------- the map
+
+
+@dataclass(frozen=True, eq=False)
+class OccupancyMap:
+    """An occupancy grid with its map metadata.
+
+    Parameters
+    ----------
+    grid : (H, W) array of int8
+        Cell values in image order (row 0 = top row of the image = largest y):
+        -1 unknown, 0 free, 100 occupied (``scale`` and ``raw`` maps may hold
+        other values in 0..100).
+    metadata : MapMetadata
+    yaml_path : Path, optional
+        The YAML file the map was read from.
+
+    Notes
+    -----
+    Cell ``(row, col)`` spans ``x in [ox + col*res, ox + (col+1)*res)`` and
+    ``y in [oy + (H-row-1)*res, oy + (H-row)*res)``, where ``(ox, oy)`` is the
+    origin.  The origin's yaw is ignored, as costmaps and AMCL ignore it.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> m = OccupancyMap(np.array([[100, 0], [0, 0]], np.int8),
+    ...                  MapMetadata("m.pgm", 0.5, (10.0, 20.0, 0.0)))
+    >>> m.xy(0, 0)
+    (10.25, 20.75)
+    >>> m.rowcol(10.25, 20.75)
+    (0, 0)
+    >>> m.occupancy_grid_data()
+    array([  0,   0, 100,   0], dtype=int8)
+    """
+
+    grid: np.ndarray
+    metadata: MapMetadata
+    yaml_path: Path | None = None
+
+    def __post_init__(self) -> None:
+        grid = np.asarray(self.grid)
+        if grid.ndim != 2:
+            raise MapFormatError(f"grid: should be a 2-D (H, W) array, got shape {grid.shape}")
+        if grid.dtype != np.int8:
+            raise MapFormatError(f"grid: should have dtype int8, got {grid.dtype}")
+        if not isinstance(self.metadata, MapMetadata):
+            raise MapFormatError(f"metadata: should be a MapMetadata, got {type(self.metadata).__name__}")
+        object.__setattr__(self, "grid", grid)
+        if self.yaml_path is not None:
+            object.__setattr__(self, "yaml_path", Path(self.yaml_path))
+
+    @property
+    def height(self) -> int:
+        """Number of rows (cells along y)."""
+        return int(self.grid.shape[0])
+
+    @property
+    def width(self) -> int:
+        """Number of columns (cells along x)."""
+        return int(self.grid.shape[1])
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(height, width)`` in cells."""
+        return (self.height, self.width)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` of the map in metres (map frame)."""
+        ox, oy, _ = self.metadata.origin
+        res = self.metadata.resolution
+        return (ox, oy, ox + self.width * res, oy + self.height * res)
+
+    def xy(self, row, col):
+        """Map-frame coordinates of cell centres.
+
+        Parameters
+        ----------
+        row, col : int or array of int
+            Cell indices in image order (row 0 = top).
+
+        Returns
+        -------
+        x, y : float or array of float
+            ``x = ox + (col + 0.5) * res``, ``y = oy + (H - row - 0.5) * res``.
+        """
+        ox, oy, _ = self.metadata.origin
+        res = self.metadata.resolution
+        x = ox + (np.asarray(col, dtype=np.float64) + 0.5) * res
+        y = oy + (self.height - np.asarray(row, dtype=np.float64) - 0.5) * res
+        if x.ndim == 0 and y.ndim == 0:
+            return float(x), float(y)
+        return x, y
+
+    def rowcol(self, x, y):
+        """Cell indices of map-frame points: the inverse of :meth:`xy`.
+
+        Parameters
+        ----------
+        x, y : float or array of float
+            Finite map-frame coordinates in metres.
+
+        Returns
+        -------
+        row, col : int or array of int
+            ``col = floor((x - ox) / res)``, ``row = H - 1 - floor((y - oy) / res)``.
+            Points off the map give indices outside the grid; check them with
+            :meth:`contains`.
+
+        Raises
+        ------
+        MapFormatError
+            A coordinate is not finite.
+        """
+        ox, oy, _ = self.metadata.origin
+        res = self.metadata.resolution
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        if not (np.isfinite(x).all() and np.isfinite(y).all()):
+            raise MapFormatError("x, y: coordinates must be finite numbers")
+        col = np.floor((x - ox) / res).astype(np.int64)
+        row = (self.height - 1 - np.floor((y - oy) / res)).astype(np.int64)
+        if row.ndim == 0 and col.ndim == 0:
+            return int(row), int(col)
+        return row, col
+
+    def contains(self, row, col):
+        """Whether cell indices lie inside the grid (bool or array of bool)."""
+        row = np.asarray(row)
+        col = np.asarray(col)
+        inside = (row >= 0) & (row < self.height) & (col >= 0) & (col < self.width)
+        return bool(inside) if inside.ndim == 0 else inside
+
+    def occupancy_grid_data(self) -> np.ndarray:
+        """The cells as a flat int8 array in ``nav_msgs/OccupancyGrid`` order.
+
+        ``data[0]`` is the bottom-left cell, rows run along x and then upwards
+        (``data[i + W * j]`` is column ``i`` of the ``j``-th row from the bottom).
+        """
+        return np.ascontiguousarray(self.grid[::-1]).ravel()
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _format_float(value: float) -> str:
+    """Shortest digits that read back exactly, never in exponent notation."""
+    text = np.format_float_positional(float(value) + 0.0, unique=True, trim="0")
+    return text
+
+
+def _check_trinary_grid(grid) -> np.ndarray:
+    grid = np.asarray(grid)
+    if grid.ndim != 2:
+        raise MapFormatError(f"grid: should be a 2-D (H, W) array, got shape {grid.shape}")
+    if grid.dtype == np.bool_ or not np.issubdtype(grid.dtype, np.integer):
+        raise MapFormatError(f"grid: should be an integer occupancy grid, got dtype {grid.dtype}")
+    if grid.shape[0] == 0 or grid.shape[1] == 0:
+        raise MapFormatError(f"grid: should have at least one row and column, got shape {grid.shape}")
+    bad = ~np.isin(grid, (-1, 0, 100))
+    if bad.any():
+        raise MapFormatError(f"grid: cell values must be -1, 0 or 100, found {grid[bad].flat[0]}")
+    return grid.astype(np.int8, copy=False)
+
+
+def encode_pgm(grid, *, creator: str = "vinemap") -> bytes:
+    """Encode a trinary grid as a binary PGM exactly as ``map_saver`` does.
+
+    Parameters
+    ----------
+    grid : (H, W) array of int
+        Values in {-1, 0, 100}, image order (row 0 is the first image row).
+    creator : str, optional
+        Text of the ``# CREATOR:`` comment line (one line of printable ASCII).
+
+    Returns
+    -------
+    data : bytes
+        ``P5``, the comment, ``W H``, maxval 255, then one byte per cell:
+        free 254, occupied 0, unknown 205.
+
+    Raises
+    ------
+    MapFormatError
+        `grid` is not 2-D, is empty or holds other values; `creator` is not
+        one line of printable ASCII.
+
+    Examples
+    --------
+    >>> encode_pgm([[0, 100, -1]])
+    b'P5\\n# CREATOR: vinemap\\n3 1\\n255\\n\\xfe\\x00\\xcd'
+    """
+    grid = _check_trinary_grid(grid)
+    if not isinstance(creator, str) or not (creator.isascii() and creator.isprintable()):
+        raise MapFormatError(f"creator: should be one line of printable ASCII, got {creator!r}")
+    lut = np.zeros(256, dtype=np.uint8)  # indexed by the cell value's byte
+    lut[np.uint8(0)] = PGM_FREE
+    lut[np.uint8(100)] = PGM_OCCUPIED
+    lut[np.int8(-1).view(np.uint8)] = PGM_UNKNOWN
+    pixels = lut[grid.view(np.uint8)]
+    height, width = grid.shape
+    header = f"P5\n# CREATOR: {creator}\n{width} {height}\n255\n".encode("ascii")
+    return header + pixels.tobytes()
+
+
+def _yaml_scalar(key: str, value: str) -> str:
+    """``key: value`` with the string quoted only where YAML needs it."""
+    return yaml.safe_dump({key: value}, default_flow_style=False, width=1 << 30, allow_unicode=True)
+
+
+def map_yaml_text(metadata: MapMetadata) -> str:
+    """The map YAML text for *metadata*, in ``map_saver``'s key order.
+
+    Numbers are written with the shortest digits that read back exactly and
+    never in exponent notation (UTM origins keep every digit); `negate` is an
+    integer; `extras` follow the standard keys.
+
+    Examples
+    --------
+    >>> print(map_yaml_text(MapMetadata("tile.pgm", 0.05, (419595.5, 4623566.5, 0))), end="")
+    image: tile.pgm
+    mode: trinary
+    resolution: 0.05
+    origin: [419595.5, 4623566.5, 0.0]
+    negate: 0
+    occupied_thresh: 0.65
+    free_thresh: 0.196
+    """
+    m = metadata
+    lines = [
+        _yaml_scalar("image", m.image),
+        _yaml_scalar("mode", m.mode),
+        f"resolution: {_format_float(m.resolution)}\n",
+        "origin: [" + ", ".join(_format_float(v) for v in m.origin) + "]\n",
+        f"negate: {m.negate:d}\n",
+        f"occupied_thresh: {_format_float(m.occupied_thresh)}\n",
+        f"free_thresh: {_format_float(m.free_thresh)}\n",
+    ]
+    if m.extras:
+        try:
+            lines.append(
+                yaml.safe_dump(m.extras, default_flow_style=None, sort_keys=False,
+                               width=1 << 30, allow_unicode=True)
+            )
+        except yaml.YAMLError as exc:
+            raise MapFormatError(f"extras: cannot be written as YAML ({exc})") from None
+    return "".join(lines)
+
+
+def _decodes_canonically(metadata: MapMetadata) -> bool:
+    """Whether 0/254/205 decode to occupied/free/unknown under strict and inclusive rules."""
+    occ, free = metadata.occupied_thresh, metadata.free_thresh
+    p_occ, p_free, p_unknown = (255 - PGM_OCCUPIED) / 255, (255 - PGM_FREE) / 255, (255 - PGM_UNKNOWN) / 255
+    return p_occ > occ and p_free < free and free < p_unknown < occ
+
+
+def _stem_paths(stem) -> tuple[Path, Path]:
+    stem = Path(stem)
+    if stem.suffix.lower() in (".yaml", ".yml", ".pgm"):
+        stem = stem.with_suffix("")
+    if not stem.name or stem.name in (".", ".."):
+        raise MapFormatError(f"stem: should name the map files (e.g. maps/tile), got {str(stem)!r}")
+    return stem.parent / f"{stem.name}.yaml", stem.parent / f"{stem.name}.pgm"
+
+
+def write_map(
+    grid,
+    metadata: MapMetadata,
+    stem: str | os.PathLike,
+    *,
+    overwrite: bool = False,
+    creator: str = "vinemap",
+) -> tuple[Path, Path]:
+    """Write ``stem.pgm`` and ``stem.yaml`` as ``map_saver`` does.
+
+    Parameters
+    ----------
+    grid : (H, W) array of int
+        Values in {-1, 0, 100}, image order (row 0 = top = largest y).
+    metadata : MapMetadata
+        Resolution, origin and extras.  Its `image` is replaced by the bare
+        file name of ``stem.pgm``.  It must describe a trinary, ``negate: 0``,
+        north-up (yaw 0) map whose thresholds decode 0/254/205 the same in
+        every loader (the defaults 0.65 / 0.196 do).
+    stem : path-like
+        Output path without extension (``maps/tile`` writes ``maps/tile.pgm``
+        and ``maps/tile.yaml``); a ``.yaml`` or ``.pgm`` suffix is dropped.
+    overwrite : bool, optional
+        Replace existing files.
+    creator : str, optional
+        Text of the PGM ``# CREATOR:`` comment.
+
+    Returns
+    -------
+    yaml_path, pgm_path : Path
+
+    Raises
+    ------
+    MapFormatError
+        The grid is wider or taller than 32767 cells (nav2 refuses it: write
+        it at a coarser resolution), the resolution is under 1e-6 m, or the
+        grid or metadata cannot be written as a portable trinary map.
+    OutputExistsError
+        An output file exists and `overwrite` is False; nothing is written.
+
+    Notes
+    -----
+    The PGM is written first and the YAML last, each atomically, so a reader
+    that opens the YAML never sees a half-written map.  Identical input gives
+    byte-identical files.
+    """
+    grid = _check_trinary_grid(grid)
+    if not isinstance(metadata, MapMetadata):
+        raise MapFormatError(f"metadata: should be a MapMetadata, got {type(metadata).__name__}")
+    height, width = grid.shape
+    if width > MAX_CELLS or height > MAX_CELLS:
+        raise MapFormatError(
+            f"grid: {width} x {height} cells (width x height) is larger than the {MAX_CELLS} cells "
+            f"per side that nav2 loads; write it at a coarser resolution (--map-resolution) "
+            "or split the raster"
+        )
+    if metadata.resolution < 1e-6:
+        raise MapFormatError(f"resolution: nav2 refuses maps finer than 1e-6 m/cell, got {metadata.resolution}")
+    if metadata.mode != "trinary":
+        raise MapFormatError(f"mode: write_map writes trinary maps, got {metadata.mode!r}")
+    if metadata.negate != 0:
+        raise MapFormatError(f"negate: write_map writes negate: 0 maps (as map_saver does), got {metadata.negate}")
+    if metadata.origin[2] != 0.0:
+        raise MapFormatError(
+            f"origin: yaw must be 0 (costmaps and AMCL ignore yaw; keep the raster north-up), "
+            f"got {metadata.origin[2]}"
+        )
+    if not _decodes_canonically(metadata):
+        raise MapFormatError(
+            f"occupied_thresh/free_thresh: {metadata.occupied_thresh}/{metadata.free_thresh} would not read "
+            "back the written pixels 0/254/205 as occupied/free/unknown in every loader; use 0.65/0.196"
+        )
+    yaml_path, pgm_path = _stem_paths(stem)
+    metadata = dataclasses.replace(metadata, image=pgm_path.name)
+    pgm = encode_pgm(grid, creator=creator)
+    text = map_yaml_text(metadata).encode("utf-8")
+    write_files_atomically([(pgm_path, pgm), (yaml_path, text)], overwrite=overwrite)
+    return yaml_path, pgm_path
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def _pnm_header(data: bytes) -> tuple[str, int] | None:
+    """``(magic, maxval)`` of a PNM file, or None when *data* is not PNM."""
+    if len(data) < 2 or data[:1] != b"P" or data[1:2] not in b"123456":
+        return None
+    magic = data[:2].decode()
+    tokens: list[bytes] = []
+    i, n = 2, len(data)
+    need = 3 if magic in ("P2", "P3", "P5", "P6") else 2
+    while len(tokens) < need and i < n:
+        c = data[i : i + 1]
+        if c == b"#":
+            while i < n and data[i : i + 1] not in (b"\n", b"\r"):
+                i += 1
+        elif c.isspace():
+            i += 1
+        else:
+            j = i
+            while j < n and not data[j : j + 1].isspace() and data[j : j + 1] != b"#":
+                j += 1
+            tokens.append(data[i:j])
+            i = j
+    if len(tokens) < need:
+        raise ValueError("truncated PNM header")
+    maxval = int(tokens[2]) if need == 3 else 1
+    return magic, maxval
+
+
+def _decode_image(data: bytes) -> np.ndarray | None:
+    """cv2.imdecode with OpenCV's own error logging silenced."""
+    logging_ = getattr(getattr(cv2, "utils", None), "logging", None)
+    previous = None
+    if logging_ is not None:
+        previous = logging_.getLogLevel()
+        logging_.setLogLevel(logging_.LOG_LEVEL_SILENT)
+    try:
+        return cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        return None
+    finally:
+        if logging_ is not None:
+            logging_.setLogLevel(previous)
+
+
+def _load_pixels(where: str, image_path: Path) -> np.ndarray:
+    """The image as an (H, W) or (H, W, C) uint8 array, as the loaders see it."""
+    if not image_path.exists():
+        raise MapFormatError(f"{where}: image: file not found: {image_path}")
+    if not image_path.is_file():
+        raise MapFormatError(f"{where}: image: not a file: {image_path}")
+    try:
+        data = image_path.read_bytes()
+    except OSError as exc:
+        raise MapFormatError(f"{where}: image: cannot read {image_path} ({exc.strerror or exc})") from None
+    try:
+        pnm = _pnm_header(data)
+    except ValueError:
+        raise MapFormatError(f"{where}: image: {image_path} is not a readable image (bad PNM header)") from None
+    if pnm is not None:
+        magic, maxval = pnm
+        if magic in ("P1", "P4"):
+            raise MapFormatError(
+                f"{where}: image: {image_path} is a 1-bit PBM, which the loaders read differently; "
+                "save it as an 8-bit grayscale PGM"
+            )
+        if not 1 <= maxval <= 255:
+            raise MapFormatError(
+                f"{where}: image: {image_path} has maxval {maxval}; only 8-bit images "
+                "(maxval <= 255) are supported"
+            )
+    elif data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 25 and data[25] == 3:
+        raise MapFormatError(
+            f"{where}: image: {image_path} is a palette PNG, which ROS 1 reads as palette indices "
+            "and nav2 as colours; save it as 8-bit grayscale"
+        )
+    pixels = _decode_image(data)
+    if pixels is None:
+        raise MapFormatError(f"{where}: image: {image_path} is not a readable image")
+    if pixels.dtype != np.uint8:
+        raise MapFormatError(
+            f"{where}: image: {image_path} has {pixels.dtype} pixels; only 8-bit images are "
+            "supported (convert it to 8-bit grayscale)"
+        )
+    if pixels.ndim == 3 and pixels.shape[2] == 1:
+        pixels = pixels[:, :, 0]
+    if pixels.ndim not in (2, 3) or (pixels.ndim == 3 and pixels.shape[2] not in (3, 4)):
+        raise MapFormatError(f"{where}: image: {image_path} has unsupported shape {pixels.shape}")
+    if pnm is not None and pnm[1] < 255:
+        # SDL_image (ROS 1) stretches a smaller maxval to 0..255 with integer arithmetic.
+        pixels = (pixels.astype(np.uint16) * 255 // pnm[1]).astype(np.uint8)
+    return pixels
+
+
+def _pixels_to_grid(pixels: np.ndarray, meta: MapMetadata) -> np.ndarray:
+    """Occupancy values of the pixels, with ROS 1 ``image_loader.cpp`` semantics."""
+    has_alpha = pixels.ndim == 3 and pixels.shape[2] == 4
+    if pixels.ndim == 2:
+        mean = pixels.astype(np.float64)
+    elif meta.mode == "trinary" or not has_alpha:
+        mean = pixels.astype(np.float64).mean(axis=2)  # trinary averages alpha in too
+    else:
+        mean = pixels[:, :, :3].astype(np.float64).mean(axis=2)
+    if meta.negate:
+        mean = 255 - mean
+    if meta.mode == "raw":
+        value = np.trunc(mean)
+        return np.where((value >= 0) & (value <= 100), value, -1).astype(np.int8)
+
+    p = (255 - mean) / 255.0
+    occ, free = meta.occupied_thresh, meta.free_thresh
+    grid = np.full(p.shape, -1, dtype=np.int8)
+    if meta.mode == "scale":
+        between = (p >= free) & (p <= occ)
+        scaled = np.trunc(99 * (p - free) / (occ - free))
+        grid[between] = scaled[between].astype(np.int8)
+        if has_alpha:
+            grid[between & (pixels[:, :, 3] == 0)] = -1
+    grid[p < free] = 0
+    grid[p > occ] = 100
+    return grid
+
+
+def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> OccupancyMap:
+    """Read a ``map_server`` map (YAML + image) into an :class:`OccupancyMap`.
+
+    Any ``map_server`` map is read, not only vinemap's, with the semantics of
+    the ROS 1 ``map_server`` and nav2 humble loaders.
+
+    Parameters
+    ----------
+    yaml_path : path-like
+        The map YAML file.  It is parsed with ``yaml.safe_load``.
+    allow_outside : bool, optional
+        Read an image whose path resolves outside the YAML file's folder
+        (after following symbolic links).  Refused by default so that a map
+        folder is self-contained.
+
+    Returns
+    -------
+    OccupancyMap
+        The grid in image order (row 0 = top row of the image).
+
+    Raises
+    ------
+    MapFormatError
+        The YAML is missing, unparsable or not a mapping; a required key is
+        missing or has a bad value (the message names the file and the key,
+        e.g. ``"maps/x.yaml: missing required key 'resolution'"``); the
+        image is missing, outside the folder, unreadable or unsupported.
+
+    Notes
+    -----
+    - The image path is relative to the YAML file's folder (absolute paths
+      are used as they are).  PGM (P2/P5), PPM, PNG, BMP and what else OpenCV
+      decodes are read.  Only 8-bit images are supported: 16-bit images,
+      1-bit PBMs and palette PNGs (read differently by ROS 1 and nav2) are
+      refused.  A PGM with maxval below 255 is stretched to 0..255 as SDL_image
+      (ROS 1) does.
+    - A pixel's value is the mean of its channels; in ``trinary`` mode an
+      alpha channel is averaged in as well (ROS 1 and humble do this "to
+      preserve existing behavior"); nav2 jazzy and later use luma instead, so
+      colour images may load differently there.  With ``negate: 0`` the
+      occupancy probability is ``p = (255 - value) / 255``, with ``negate: 1``
+      ``p = value / 255``.
+    - ``trinary``: ``p > occupied_thresh`` -> 100, ``p < free_thresh`` -> 0,
+      else -1 (strict comparisons, ROS 1 and humble; nav2 jazzy compares
+      inclusively).  The canonical pixel values 0 / 254 / 205 with thresholds
+      0.65 / 0.196 give the same result in all loaders.
+    - ``scale`` (ROS 1): as trinary outside the thresholds; in between,
+      ``trunc(99 * (p - free_thresh) / (occupied_thresh - free_thresh))``,
+      or -1 where an alpha channel is 0.  Only the colour channels are
+      averaged.  nav2 rounds ``100 * ratio`` instead and treats any
+      non-opaque pixel as unknown.
+    - ``raw``: the (negated, with ``negate: 1``, as ROS 1 does) channel mean
+      truncated to an integer; values 0..100 are kept and any other value
+      becomes -1 (as nav2 does; ROS 1 would wrap values over 127 into int8,
+      which agrees only for 255 -> -1).
+    - Numbers may be given as strings that C++ parses (``resolution: 1e-2``,
+      which PyYAML leaves a string); `negate` must be the integer 0 or 1
+      (ROS 1 refuses ``true``).  Keys other than the standard ones are kept
+      in ``metadata.extras``.
+    """
+    yaml_path = Path(yaml_path)
+    where = str(yaml_path)
+    try:
+        text = yaml_path.read_bytes()
+    except FileNotFoundError:
+        raise MapFormatError(f"{where}: map YAML file not found") from None
+    except IsADirectoryError:
+        raise MapFormatError(f"{where}: is a folder, not a map YAML file") from None
+    except OSError as exc:
+        raise MapFormatError(f"{where}: cannot read ({exc.strerror or exc})") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        raise MapFormatError(f"{where}: not valid YAML ({problem}{at})") from None
+    try:
+        metadata = MapMetadata.from_dict(doc)
+    except MapFormatError as exc:
+        raise MapFormatError(f"{where}: {exc}") from None
+
+    folder = yaml_path.parent
+    image_path = folder / metadata.image  # an absolute image path replaces folder
+    if not allow_outside:
+        resolved = image_path.resolve()
+        if not resolved.is_relative_to(folder.resolve()):
+            raise MapFormatError(
+                f"{where}: image: {metadata.image!r} resolves outside the map's folder ({resolved}); "
+                "move the image beside the YAML or pass allow_outside=True"
+            )
+    pixels = _load_pixels(where, image_path)
+    grid = _pixels_to_grid(pixels, metadata)
+    return OccupancyMap(grid=grid, metadata=metadata, yaml_path=yaml_path)
