@@ -86,7 +86,12 @@ def _check_grid(grid) -> np.ndarray:
     grid = _check_2d("grid", grid)
     if grid.dtype == np.bool_ or not np.issubdtype(grid.dtype, np.integer):
         raise UsageError(f"grid: should be an integer occupancy grid, got dtype {grid.dtype}.")
-    bad = ~np.isin(grid, _CELL_VALUES)
+    if grid.dtype == np.int8:  # a 256-entry lookup is much faster than np.isin
+        allowed = np.zeros(256, dtype=bool)
+        allowed[np.array(_CELL_VALUES, dtype=np.int8).view(np.uint8)] = True
+        bad = ~allowed[grid.view(np.uint8)]
+    else:
+        bad = ~((grid == UNKNOWN) | (grid == FREE) | (grid == OCCUPIED))
     if bad.any():
         raise UsageError(
             f"grid: cell values must be -1, 0 or 100, found {grid[bad].flat[0]}."
@@ -231,10 +236,12 @@ def occupancy_from_classes(
     >>> import numpy as np
     >>> classes = ("vineyard", "road", "water")
     >>> occupancy_from_classes(np.array([[0, 1, 2]]), np.array([[0.9, 0.8, 0.9]]),
-    ...                        classes=classes, free_classes=("road",))
+    ...                        classes=classes, occupied_classes=("vineyard",),
+    ...                        free_classes=("road",))
     array([[100,   0,  -1]], dtype=int8)
     >>> occupancy_from_classes(np.array([[0, 1, 2]]), np.array([[0.4, 0.8, 0.9]]),
-    ...                        classes=classes, free_classes=("road",))
+    ...                        classes=classes, occupied_classes=("vineyard",),
+    ...                        free_classes=("road",))
     array([[-1,  0, -1]], dtype=int8)
     """
     if isinstance(classes, str) or not all(isinstance(c, str) for c in classes):

@@ -265,10 +265,11 @@ _MOVE_TABLE_CACHE: dict[int, list] = {}
 
 
 def _move_table(width: int) -> list:
-    """For each 8-bit move mask, the tuple of (flat offset, cost) it allows."""
+    """For each 8-bit move mask, the tuple of (flat offset, is_diagonal) it allows."""
     table = _MOVE_TABLE_CACHE.get(width)
     if table is None:
-        table = [tuple((dr * width + dc, cost) for bit, (dr, dc, cost) in enumerate(_MOVES) if mask >> bit & 1)
+        table = [tuple((dr * width + dc, int(bool(dr and dc))) for bit, (dr, dc, _) in enumerate(_MOVES)
+                       if mask >> bit & 1)
                  for mask in range(256)]
         _MOVE_TABLE_CACHE.clear()
         _MOVE_TABLE_CACHE[width] = table
@@ -293,60 +294,100 @@ def _move_masks(free: np.ndarray) -> np.ndarray:
     return masks
 
 
-def _astar_search(free: np.ndarray, start: tuple[int, int], goal: tuple[int, int]):
-    """A* core on a checked mask; returns (flat path list or None, n_expanded)."""
-    h, w = free.shape
-    s = start[0] * w + start[1]
-    t = goal[0] * w + goal[1]
-    if s == t:
-        return [s], 0
-    masks = _move_masks(free).ravel().tolist()
-    moves = _move_table(w)
-    gr, gc = goal
-    k = SQRT2 - 2.0
-    inf = math.inf
-    g = [inf] * (h * w)
-    parent: dict[int, int] = {}
-    closed = bytearray(h * w)
-    dr0, dc0 = abs(start[0] - gr), abs(start[1] - gc)
-    h0 = dr0 + dc0 + k * min(dr0, dc0)
-    g[s] = 0.0
-    # Heap entries (f, h, index): ties in f prefer the node nearer the goal,
-    # then the lower flat index, so the search is deterministic.
-    heap = [(h0, h0, s)]
-    pop, push = heapq.heappop, heapq.heappush
-    expanded = 0
-    found = False
-    while heap:
-        _, _, i = pop(heap)
-        if closed[i]:
-            continue
-        if i == t:
-            found = True
-            break
-        closed[i] = 1
-        expanded += 1
-        gi = g[i]
-        for off, cost in moves[masks[i]]:
-            j = i + off
-            if closed[j]:
+class _GridGraph:
+    """The 8-connected, no-corner-cutting move graph of a free mask, for A* queries.
+
+    Building it (move masks for every cell) costs a few vectorised passes;
+    :meth:`search` reuses it across queries.
+
+    Costs are exact integers: a straight step costs ``S = 2**k`` and a
+    diagonal one ``D = round(sqrt(2) * S)``, with ``S > 1.5 * n**2`` for a
+    grid of ``n`` cells.  Any two paths of at most ``n`` steps then compare
+    in this integer model exactly as their true lengths ``a + b * sqrt(2)``
+    compare, and equal lengths give equal integers, so real ties are ties
+    and the result is optimal for the true costs.  The octile heuristic
+    ``(dmax - dmin) * S + dmin * D`` is consistent for these costs.
+    """
+
+    def __init__(self, free: np.ndarray):
+        self.shape = free.shape
+        h, w = free.shape
+        n = self.n = h * w
+        self.S = 1 << max(20, (3 * n * n // 2).bit_length() + 1)
+        self.D = round(SQRT2 * self.S)
+        self.masks = _move_masks(free).ravel().tolist()
+        self.moves = [tuple((off, self.D if diag else self.S) for off, diag in entry)
+                      for entry in _move_table(w)]
+
+    def heuristic(self, goal: tuple[int, int]) -> list:
+        """Octile heuristic of every cell towards *goal*, as a flat list of ints."""
+        h, w = self.shape
+        S, D = self.S, self.D
+        dr = np.abs(np.arange(h, dtype=np.int64) - goal[0])[:, None]
+        dc = np.abs(np.arange(w, dtype=np.int64) - goal[1])[None, :]
+        lo = np.minimum(dr, dc)
+        if (h + w) * D < 2**62:  # int64 is exact
+            return ((np.maximum(dr, dc) - lo) * S + lo * D).ravel().tolist()
+        return [(max(a, b) - min(a, b)) * S + min(a, b) * D  # pragma: no cover - enormous grids
+                for a in dr.ravel().tolist() for b in dc.ravel().tolist()]
+
+    def search(self, start: tuple[int, int], goal: tuple[int, int]):
+        """A* from *start* to *goal*; returns (flat path list or None, n_expanded)."""
+        h, w = self.shape
+        n = self.n
+        s = start[0] * w + start[1]
+        t = goal[0] * w + goal[1]
+        if s == t:
+            return [s], 0
+        masks, moves = self.masks, self.moves
+        big = self.S * 4 * n  # larger than any path cost or heuristic
+        hcost = self.heuristic(goal)
+        g = [big] * n
+        parent = [-1] * n
+        closed = bytearray(n)
+        g[s] = 0
+        # Heap keys order by (f, h, index): ties in f prefer the node nearer
+        # the goal, then the lower flat index, so the search is
+        # deterministic.  They are packed into one int,
+        # key = (f * big + h) * 2**ib + index, which heapq compares much
+        # faster than tuples.
+        ib = n.bit_length()
+        imask = (1 << ib) - 1
+        h0 = hcost[s]
+        heap = [((h0 * big + h0) << ib) | s]
+        pop, push = heapq.heappop, heapq.heappush
+        expanded = 0
+        found = False
+        while heap:
+            i = pop(heap) & imask
+            if closed[i]:
                 continue
-            ng = gi + cost
-            if ng < g[j]:
-                g[j] = ng
-                parent[j] = i
-                r, c = divmod(j, w)
-                dr = r - gr if r >= gr else gr - r
-                dc = c - gc if c >= gc else gc - c
-                hj = dr + dc + k * (dr if dr < dc else dc)
-                push(heap, (ng + hj, hj, j))
-    if not found:
-        return None, expanded
-    path = [t]
-    while path[-1] != s:
-        path.append(parent[path[-1]])
-    path.reverse()
-    return path, expanded
+            if i == t:
+                found = True
+                break
+            closed[i] = 1
+            expanded += 1
+            gi = g[i]
+            for off, cost in moves[masks[i]]:
+                j = i + off
+                ng = gi + cost
+                if ng < g[j] and not closed[j]:
+                    g[j] = ng
+                    parent[j] = i
+                    hj = hcost[j]
+                    push(heap, (((ng + hj) * big + hj) << ib) | j)
+        if not found:
+            return None, expanded
+        path = [t]
+        while path[-1] != s:
+            path.append(parent[path[-1]])
+        path.reverse()
+        return path, expanded
+
+
+def _astar_search(free: np.ndarray, start: tuple[int, int], goal: tuple[int, int], graph=None):
+    """A* core on a checked mask; returns (flat path list or None, n_expanded)."""
+    return (graph or _GridGraph(free)).search(start, goal)
 
 
 def _grid_path_length(cells: np.ndarray) -> float:
@@ -1177,6 +1218,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
         report.failures.append("the largest free-space component has a single cell: nowhere to go.")
         return report
 
+    graph = _GridGraph(free)
     flat_labels = labels.ravel()
     largest = np.flatnonzero(flat_labels == 1)
     w = grid.shape[1]
@@ -1193,7 +1235,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
         ok = True
         where = f"pair {k} from {xy(s)} (cell {s}) to {xy(g)} (cell {g})"
         t0 = time.perf_counter()
-        flat, _ = _astar_search(free, s, g)
+        flat, _ = _astar_search(free, s, g, graph)
         times["astar"] = time.perf_counter() - t0
         lengths["astar"] = None
         if flat is None:
@@ -1235,7 +1277,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
             where = f"cross pair {k} from {xy(s)} (cell {s}) to {xy(g)} (cell {g}, component of {sizes[other - 1]} cells)"
             lengths, times, ok = {}, {}, True
             t0 = time.perf_counter()
-            flat, _ = _astar_search(free, g, s)  # from the smaller side: cheap flood
+            flat, _ = _astar_search(free, g, s, graph)  # from the smaller side: cheap flood
             times["astar"] = time.perf_counter() - t0
             if flat is None:
                 lengths["astar"] = None

@@ -215,7 +215,7 @@ class MapMetadata:
                 raise MapFormatError(f"missing required key {key!r}")
         origin = doc["origin"]
         if isinstance(origin, list):
-            origin = [_yaml_number(f"origin", v) for v in origin]
+            origin = [_yaml_number("origin", v) for v in origin]
         return cls(
             image=doc["image"],
             resolution=_yaml_number("resolution", doc["resolution"]),
@@ -409,8 +409,7 @@ class OccupancyMap:
 
 def _format_float(value: float) -> str:
     """Shortest digits that read back exactly, never in exponent notation."""
-    text = np.format_float_positional(float(value) + 0.0, unique=True, trim="0")
-    return text
+    return np.format_float_positional(float(value) + 0.0, unique=True, trim="0")
 
 
 def _check_trinary_grid(grid) -> np.ndarray:
@@ -421,7 +420,12 @@ def _check_trinary_grid(grid) -> np.ndarray:
         raise MapFormatError(f"grid: should be an integer occupancy grid, got dtype {grid.dtype}")
     if grid.shape[0] == 0 or grid.shape[1] == 0:
         raise MapFormatError(f"grid: should have at least one row and column, got shape {grid.shape}")
-    bad = ~np.isin(grid, (-1, 0, 100))
+    if grid.dtype == np.int8:  # a 256-entry lookup is much faster than np.isin
+        allowed = np.zeros(256, dtype=bool)
+        allowed[[0, 100, 255]] = True  # 255 is the byte of int8 -1
+        bad = ~allowed[grid.view(np.uint8)]
+    else:
+        bad = ~((grid == 0) | (grid == 100) | (grid == -1))
     if bad.any():
         raise MapFormatError(f"grid: cell values must be -1, 0 or 100, found {grid[bad].flat[0]}")
     return grid.astype(np.int8, copy=False)
@@ -454,7 +458,11 @@ def encode_pgm(grid, *, creator: str = "vinemap") -> bytes:
     >>> encode_pgm([[0, 100, -1]])
     b'P5\\n# CREATOR: vinemap\\n3 1\\n255\\n\\xfe\\x00\\xcd'
     """
-    grid = _check_trinary_grid(grid)
+    return _encode_pgm(_check_trinary_grid(grid), creator)
+
+
+def _encode_pgm(grid: np.ndarray, creator: str) -> bytes:
+    """encode_pgm for an already checked int8 grid."""
     if not isinstance(creator, str) or not (creator.isascii() and creator.isprintable()):
         raise MapFormatError(f"creator: should be one line of printable ASCII, got {creator!r}")
     lut = np.zeros(256, dtype=np.uint8)  # indexed by the cell value's byte
@@ -500,14 +508,15 @@ def map_yaml_text(metadata: MapMetadata) -> str:
         f"occupied_thresh: {_format_float(m.occupied_thresh)}\n",
         f"free_thresh: {_format_float(m.free_thresh)}\n",
     ]
-    if m.extras:
+    for key, value in m.extras.items():
+        # One key at a time keeps the top level in block style; lists of
+        # numbers (a transform) are written on one line.
+        flow = None if isinstance(value, (list, dict)) and value else False
         try:
-            lines.append(
-                yaml.safe_dump(m.extras, default_flow_style=None, sort_keys=False,
-                               width=1 << 30, allow_unicode=True)
-            )
+            lines.append(yaml.safe_dump({key: value}, default_flow_style=flow, sort_keys=False,
+                                        width=1 << 30, allow_unicode=True))
         except yaml.YAMLError as exc:
-            raise MapFormatError(f"extras: cannot be written as YAML ({exc})") from None
+            raise MapFormatError(f"extras: {key!r} cannot be written as YAML ({exc})") from None
     return "".join(lines)
 
 
@@ -601,7 +610,7 @@ def write_map(
         )
     yaml_path, pgm_path = _stem_paths(stem)
     metadata = dataclasses.replace(metadata, image=pgm_path.name)
-    pgm = encode_pgm(grid, creator=creator)
+    pgm = _encode_pgm(grid, creator)
     text = map_yaml_text(metadata).encode("utf-8")
     write_files_atomically([(pgm_path, pgm), (yaml_path, text)], overwrite=overwrite)
     return yaml_path, pgm_path
@@ -702,32 +711,53 @@ def _load_pixels(where: str, image_path: Path) -> np.ndarray:
     return pixels
 
 
-def _pixels_to_grid(pixels: np.ndarray, meta: MapMetadata) -> np.ndarray:
-    """Occupancy values of the pixels, with ROS 1 ``image_loader.cpp`` semantics."""
-    has_alpha = pixels.ndim == 3 and pixels.shape[2] == 4
-    if pixels.ndim == 2:
-        mean = pixels.astype(np.float64)
-    elif meta.mode == "trinary" or not has_alpha:
-        mean = pixels.astype(np.float64).mean(axis=2)  # trinary averages alpha in too
-    else:
-        mean = pixels[:, :, :3].astype(np.float64).mean(axis=2)
+def _value_table(n_channels: int, meta: MapMetadata) -> tuple[np.ndarray, np.ndarray]:
+    """Occupancy value for every possible channel sum, as ROS 1 ``image_loader.cpp`` computes it.
+
+    Also returns which sums fall between the thresholds (where ``scale`` mode
+    looks at alpha).
+    """
+    mean = np.arange(255 * n_channels + 1, dtype=np.float64) / n_channels
     if meta.negate:
         mean = 255 - mean
     if meta.mode == "raw":
         value = np.trunc(mean)
-        return np.where((value >= 0) & (value <= 100), value, -1).astype(np.int8)
-
+        table = np.where((value >= 0) & (value <= 100), value, -1).astype(np.int8)
+        return table, np.zeros(table.shape, dtype=bool)
     p = (255 - mean) / 255.0
     occ, free = meta.occupied_thresh, meta.free_thresh
-    grid = np.full(p.shape, -1, dtype=np.int8)
+    between = (p >= free) & (p <= occ)
+    table = np.full(p.shape, -1, dtype=np.int8)
     if meta.mode == "scale":
-        between = (p >= free) & (p <= occ)
-        scaled = np.trunc(99 * (p - free) / (occ - free))
-        grid[between] = scaled[between].astype(np.int8)
-        if has_alpha:
-            grid[between & (pixels[:, :, 3] == 0)] = -1
-    grid[p < free] = 0
-    grid[p > occ] = 100
+        table[between] = np.trunc(99 * (p[between] - free) / (occ - free)).astype(np.int8)
+    table[p < free] = 0
+    table[p > occ] = 100
+    return table, between
+
+
+def _pixels_to_grid(pixels: np.ndarray, meta: MapMetadata) -> np.ndarray:
+    """Occupancy values of (H, W) or (H, W, C) uint8 pixels, as the loaders compute them.
+
+    The value of a pixel depends only on the integer sum of the channels it
+    averages, so a lookup table over the possible sums gives the loaders'
+    double-precision results exactly at one byte of work per pixel.
+    """
+    has_alpha = pixels.ndim == 3 and pixels.shape[2] == 4
+    if pixels.ndim == 2:
+        channels = pixels[:, :, np.newaxis]
+    elif meta.mode == "trinary" or not has_alpha:
+        channels = pixels  # trinary averages alpha in too (ROS 1 and humble)
+    else:
+        channels = pixels[:, :, :3]
+    n = channels.shape[2]
+    sums = channels[:, :, 0].astype(np.uint16)
+    for k in range(1, n):
+        sums += channels[:, :, k]
+    table, between = _value_table(n, meta)
+    grid = table[sums]
+    if meta.mode == "scale" and has_alpha:
+        # ROS 1: a fully transparent pixel between the thresholds is unknown.
+        grid[between[sums] & (pixels[:, :, 3] == 0)] = -1
     return grid
 
 

@@ -1,0 +1,267 @@
+"""``vinemap train | segment | evaluate | build``: thin click functions."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import click
+
+from ._cli_common import echo_path, finite_float
+from .errors import UsageError
+from .io.atomic import check_writable_dir, write_files_atomically
+from .io.image import read_mask, read_tile
+from .io.model import load_model, save_model
+
+__all__ = ["COMMANDS"]
+
+log = logging.getLogger("vinemap")
+
+# ---------------------------------------------------------------- shared options
+model_option = click.option(
+    "--model", "model_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    help="Model file (.npz). Default: the shipped 2-class model.")
+overwrite_option = click.option("--overwrite", is_flag=True, help="Replace existing output files.")
+gsd_option = click.option(
+    "--resolution", type=float, default=None, callback=finite_float("--resolution", min_value=0, min_inclusive=False),
+    help="Ground sampling distance of the tile in m/px (overrides its georeference).")
+tile_argument = click.argument("tile", type=click.Path(path_type=Path))
+
+
+def _tile_name(path: Path) -> str:
+    return path.name.split(".")[0] or "tile"
+
+
+# ---------------------------------------------------------------- train
+def _parse_pair(value: str) -> tuple[Path, Path]:
+    if ":" not in value:
+        raise click.BadParameter(f"{value!r}: expected TILE:MASK")
+    tile, mask = value.rsplit(":", 1)
+    return Path(tile), Path(mask)
+
+
+@click.command("train")
+@click.argument("pairs", nargs=-1, required=True, metavar="TILE:MASK...")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Model file to write (.npz).")
+@click.option("--descriptor", type=click.Choice(["by-colour", "plus-colour"]), default="by-colour", show_default=True)
+@click.option("--classes", "n_classes", type=click.Choice(["2", "4"]), default="2", show_default=True)
+@click.option("--window", "windows", type=click.IntRange(min=8, max=512), multiple=True,
+              help="Descriptor window in px (repeat for several scales). Default: 64.")
+@click.option("--stride", type=click.IntRange(min=1), default=16, show_default=True, help="Block spacing (px).")
+@click.option("--purity", type=click.FloatRange(0.5, 1.0), default=0.9, show_default=True,
+              help="Share of a block's labelled pixels that must have its class.")
+@click.option("--max-per-class", type=click.IntRange(min=10), default=600, show_default=True,
+              help="Blocks per class and tile at most.")
+@click.option("--C", "C", type=float, default=None, help="SVM C (default: chosen by leave-one-tile-out).")
+@click.option("--gamma", type=float, default=None, help="RBF gamma (default: chosen by leave-one-tile-out).")
+@click.option("--smooth", type=click.FloatRange(min=0), default=0.0, show_default=True,
+              help="Gaussian smoothing of the decision maps (px).")
+@click.option("--seed", type=int, default=0, show_default=True)
+@overwrite_option
+def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per_class, C, gamma, smooth, seed,
+          overwrite):
+    """Train a segmentation model on tiles with label masks.
+
+    Masks: 8-bit PNG, 0 other, 1 vineyard, 2 trees, 3 road, 255 void (ignored).
+    C and gamma are chosen by leave-one-tile-out cross-validation when not given.
+
+    \b
+    $ vinemap train a.png:a_mask.png b.png:b_mask.png c.png:c_mask.png -o model.npz
+    $ vinemap train a.png:a_mask.png b.png:b_mask.png --classes 4 --window 64 -o model4.npz
+    """
+    from .descriptors import pixel_bins
+    from .training import TrainingTile, train_model
+
+    parsed = [_parse_pair(p) for p in pairs]
+    if output.exists() and not overwrite:
+        raise UsageError(f"{output}: output exists; pass --overwrite to replace it")
+    check_writable_dir(output.parent)
+    tiles, gsds = [], set()
+    for tpath, mpath in parsed:
+        tile = read_tile(tpath)
+        mask = read_mask(mpath, tile.image.shape[:2])
+        mask = mask.copy()
+        mask[~tile.valid] = 255
+        tiles.append(TrainingTile(_tile_name(tpath), pixel_bins(tile.image, descriptor), mask))
+        gsds.add(round(tile.gsd, 6) if tile.gsd else None)
+    gsds.discard(None)
+    if len(gsds) > 1:
+        raise UsageError(f"training tiles have different resolutions {sorted(gsds)} m/px; resample them first")
+    gsd = gsds.pop() if gsds else 0.25
+    model, report = train_model(tiles, descriptor=descriptor, n_classes=int(n_classes),
+                                windows=tuple(windows) or (64,), gsd=gsd, stride=stride, purity=purity,
+                                max_per_class=max_per_class, C=C, gamma=gamma, smooth_sigma=smooth, seed=seed)
+    save_model(model, output, overwrite=overwrite)
+    click.echo(_block_table(report), err=True)
+    echo_path(output)
+
+
+def _block_table(report: dict) -> str:
+    labels = report["test_confusion"]["labels"]
+    M = report["test_confusion"]["matrix"]
+    lines = ["class      blocks  train  test  | test blocks classified as: " + " ".join(f"{n:>8}" for n in labels)]
+    for i, name in enumerate(labels):
+        b = report["blocks"][name]
+        acc = M[i][i] / max(1, sum(M[i]))
+        lines.append(f"{name:<10} {b['total']:>6} {b['train']:>6} {b['test']:>5}  | " + " " * 27
+                     + " ".join(f"{v:>8}" for v in M[i]) + f"   {acc:6.1%}")
+    lines.append(f"held-out block accuracy: {report['test_accuracy']:.1%}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- segment
+@click.command("segment")
+@tile_argument
+@model_option
+@click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("maps"),
+              show_default=True, help="Output folder.")
+@click.option("--name", default=None, help="Output file prefix (default: the tile's name).")
+@gsd_option
+@overwrite_option
+def segment(tile, model_path, out_dir, name, resolution, overwrite):
+    """Per-pixel vineyard probability and class maps of a tile, as PNG pictures.
+
+    Writes NAME_vineyard.png (heatmap, blue low -> yellow -> red high),
+    NAME_classes.png (green vineyard, blue trees, yellow road, red other) and
+    NAME_overlay.png (class map over the tile).
+
+    \b
+    $ vinemap segment tile.png -o out/
+    $ vinemap segment ortho.tif --model vineyard-4class.npz -o out/
+    """
+    from .pipeline import segment_tile, segmentation_pictures
+
+    model = load_model(model_path)
+    t = read_tile(tile)
+    out_dir = check_writable_dir(out_dir)
+    name = name or _tile_name(tile)
+    seg = segment_tile(t, model, gsd=resolution)
+    pics = segmentation_pictures(t, seg)
+    files = [(out_dir / f"{name}_{k}.png", v) for k, v in pics.items()]
+    for p in write_files_atomically(files, overwrite=overwrite):
+        echo_path(p)
+
+
+# ---------------------------------------------------------------- evaluate
+@click.command("evaluate")
+@tile_argument
+@click.argument("mask", type=click.Path(path_type=Path))
+@model_option
+@gsd_option
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def evaluate(tile, mask, model_path, resolution, as_json):
+    """Score a model on a tile with a label mask (every non-void pixel).
+
+    Prints the confusion matrix, overall pixel accuracy, per-class TP / FP /
+    FN, precision (the paper's per-class "accuracy", TP/(TP+FP)), recall and
+    F1, and the 2-class view vineyard vs rest.
+
+    \b
+    $ vinemap evaluate tile.png tile_mask.png
+    $ vinemap evaluate tile.png tile_mask.png --model vineyard-4class.npz --json
+    """
+    from .evaluate import score_labels
+    from .pipeline import segment_tile
+
+    model = load_model(model_path)
+    t = read_tile(tile)
+    truth = read_mask(mask, t.image.shape[:2])
+    seg = segment_tile(t, model, gsd=resolution)
+    result = score_labels(truth, seg.labels, seg.classes)
+    if as_json:
+        click.echo(json.dumps(result, indent=1))
+        return
+    labels = result["confusion"]["labels"]
+    click.echo(f"pixels scored: {result['pixels']}   pixel accuracy: {result['accuracy']:.4f}")
+    click.echo("confusion (rows: truth, columns: predicted)")
+    click.echo(" " * 10 + "".join(f"{n:>11}" for n in labels))
+    for n, row in zip(labels, result["confusion"]["matrix"]):
+        click.echo(f"{n:<10}" + "".join(f"{v:>11}" for v in row))
+    click.echo(f"{'class':<10}{'TP':>11}{'FP':>11}{'FN':>11}{'precision':>11}{'recall':>9}{'F1':>8}")
+    for n, c in result["classes"].items():
+        click.echo(f"{n:<10}{c['tp']:>11}{c['fp']:>11}{c['fn']:>11}{c['precision']:>11.3f}{c['recall']:>9.3f}"
+                   f"{c['f1']:>8.3f}")
+    v = result["vineyard"]
+    click.echo(f"vineyard vs rest: accuracy {v['accuracy']:.4f}  precision {v['precision']:.3f}  "
+               f"recall {v['recall']:.3f}  F1 {v['f1']:.3f}")
+
+
+# ---------------------------------------------------------------- build
+@click.command("build")
+@tile_argument
+@model_option
+@click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("maps"),
+              show_default=True, help="Output folder.")
+@click.option("--name", default=None, help="Output file prefix (default: the tile's name).")
+@click.option("--occupied-thresh", type=float, default=0.65, show_default=True,
+              callback=finite_float("--occupied-thresh", min_value=0, max_value=1),
+              help="Vineyard probability at or above which a cell is occupied (2-class model).")
+@click.option("--free-thresh", type=float, default=0.196, show_default=True,
+              callback=finite_float("--free-thresh", min_value=0, max_value=1),
+              help="Vineyard probability at or below which a cell is free (2-class model).")
+@click.option("--min-area", type=float, default=1.0, show_default=True,
+              callback=finite_float("--min-area", min_value=0),
+              help="Remove obstacle specks and free holes smaller than this (m^2).")
+@click.option("--resolution", type=float, default=None,
+              callback=finite_float("--resolution", min_value=0, min_inclusive=False),
+              help="Tile resolution in m/px (overrides GeoTIFF / world file).")
+@click.option("--origin", type=float, nargs=2, default=None, callback=finite_float("--origin"),
+              metavar="X Y", help="Map-frame position of the tile's lower-left corner (m).")
+@click.option("--map-resolution", type=float, default=None,
+              callback=finite_float("--map-resolution", min_value=0, min_inclusive=False),
+              help="Write a coarser grid (a whole multiple of the tile's m/px); an occupied fine cell "
+                   "keeps its coarse cell occupied.")
+@click.option("--occupied-classes", default="vineyard,trees", show_default=True,
+              help="4-class model: classes that are obstacles.")
+@click.option("--free-classes", default="road,other", show_default=True,
+              help="4-class model: classes that are traversable.")
+@click.option("--min-confidence", type=click.FloatRange(0, 1), default=0.5, show_default=True,
+              help="4-class model: pixels whose top class probability is lower are unknown.")
+@overwrite_option
+def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
+          map_resolution, occupied_classes, free_classes, min_confidence, overwrite):
+    """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.pgm) and pictures.
+
+    The vineyard probability of a cell is its occupancy probability (vine rows
+    are obstacles at this stage, other land is traversable): >= --occupied-thresh
+    is occupied (PGM 0), <= --free-thresh free (254), in between unknown (205).
+    Resolution and origin come from the GeoTIFF transform, or a world file
+    (.pgw/.jgw/.wld) beside a PNG/JPEG, or --resolution/--origin; the origin is
+    the raster's lower-left corner in its CRS, yaw 0.  The YAML keeps `crs` and
+    `transform` so GNSS/UTM positions can be tied to the map frame.
+
+    \b
+    $ vinemap build tile.png                       # -> maps/tile.yaml, maps/tile.pgm, pictures
+    $ vinemap build ortho.tif -o maps/ --map-resolution 0.5
+    $ vinemap build tile.png --model vineyard-4class.npz --occupied-classes vineyard,trees
+    """
+    from .pipeline import MapOptions, build_map, segment_tile, write_build_outputs
+
+    if free_thresh >= occupied_thresh:
+        raise click.BadParameter(f"--free-thresh == {free_thresh}, must be < --occupied-thresh ({occupied_thresh}).",
+                                 param_hint="--free-thresh")
+    opts = MapOptions(occupied_thresh=occupied_thresh, free_thresh=free_thresh, min_area=min_area,
+                      resolution=resolution, origin=tuple(origin) if origin else None,
+                      map_resolution=map_resolution,
+                      occupied_classes=tuple(c.strip() for c in occupied_classes.split(",") if c.strip()),
+                      free_classes=tuple(c.strip() for c in free_classes.split(",") if c.strip()),
+                      min_confidence=min_confidence)
+    model = load_model(model_path)
+    t = read_tile(tile)
+    out_dir = check_writable_dir(out_dir)
+    name = name or _tile_name(tile)
+    if not overwrite:
+        from .errors import OutputExistsError
+
+        for suffix in (".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"):
+            if (out_dir / f"{name}{suffix}").exists():
+                raise OutputExistsError(f"{out_dir / (name + suffix)}: output exists; pass --overwrite to replace it")
+    seg = segment_tile(t, model, gsd=resolution)
+    grid, meta = build_map(t, seg, model, opts)
+    for p in write_build_outputs(out_dir, name, t, seg, grid, meta, overwrite=overwrite):
+        echo_path(p)
+
+
+COMMANDS = [train, segment, evaluate, build]

@@ -1,0 +1,244 @@
+"""Reading tiles and label masks (the only place images are decoded).
+
+Supported tiles
+---------------
+* PNG / JPEG (Pillow): 8-bit RGB; RGBA (pixels with alpha 0 are no-data,
+  other alpha values are ignored); palette images are expanded to RGB.
+  Georeference from a world file beside the image (``.pgw`` / ``.jgw`` /
+  ``.wld``, six lines ``a, d, b, e, c, f`` for the *centre* of the upper-left
+  pixel), if present.
+* GeoTIFF (rasterio): 3 or 4 bands of 8 bits; the CRS and affine transform
+  come from the file; pixels that are no-data (``nodata`` value, internal
+  mask, NaN) in any band are masked, not classified.
+
+Grayscale, 2-channel and 16-bit images are refused with a message saying how
+to convert them.  Declared sizes above :data:`MAX_PIXELS` are refused before
+any pixel is decoded (a decompression bomb must not exhaust memory).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ImageReadError, MaskError
+
+__all__ = ["Tile", "read_tile", "read_mask", "MAX_PIXELS", "encode_png", "read_world_file"]
+
+#: largest raster accepted (pixels); 400 MP is a 20000 x 20000 orthophoto
+MAX_PIXELS = int(os.environ.get("VINEMAP_MAX_PIXELS", 400_000_000))
+MASK_LABELS = (0, 1, 2, 3, 255)
+_TIFF = {".tif", ".tiff", ".gtiff"}
+
+
+@dataclass(frozen=True)
+class Tile:
+    """An RGB tile with optional georeference.
+
+    Attributes
+    ----------
+    image : (M, N, 3) uint8
+    valid : (M, N) bool
+        False for no-data pixels.
+    transform : tuple of 6 float or None
+        GDAL order ``(a, b, c, d, e, f)``: ``x = a*col + b*row + c``,
+        ``y = d*col + e*row + f`` for a pixel's upper-left corner.
+    crs : str or None
+        e.g. ``'EPSG:25830'``.
+    path : Path
+    """
+
+    image: np.ndarray
+    valid: np.ndarray
+    transform: tuple[float, ...] | None
+    crs: str | None
+    path: Path
+
+    @property
+    def gsd(self) -> float | None:
+        """Ground sampling distance (m/px) when north-up and square, else None."""
+        if self.transform is None:
+            return None
+        a, b, _, d, e, _ = self.transform
+        if b != 0 or d != 0 or not math.isclose(abs(a), abs(e), rel_tol=1e-6):
+            return None
+        return abs(a)
+
+
+def _check_size(path, width, height):
+    if width <= 0 or height <= 0:
+        raise ImageReadError(f"{path}: image has no pixels ({width}x{height})")
+    if width * height > MAX_PIXELS:
+        raise ImageReadError(
+            f"{path}: declared size {width}x{height} px exceeds the limit of {MAX_PIXELS} pixels "
+            f"(set VINEMAP_MAX_PIXELS to raise it)"
+        )
+
+
+def read_world_file(path: Path) -> tuple[float, ...] | None:
+    """GDAL-order transform from a world file beside ``path``, or None."""
+    ext = path.suffix.lower()
+    candidates = {".png": [".pgw", ".pngw"], ".jpg": [".jgw", ".jpgw"], ".jpeg": [".jgw", ".jpegw"]}.get(ext, [])
+    candidates = candidates + [".wld"]
+    for suffix in candidates:
+        for cand in (path.with_suffix(suffix), path.with_suffix(suffix.upper())):
+            if cand.is_file():
+                try:
+                    vals = [float(v) for v in cand.read_text().split()]
+                except (ValueError, UnicodeDecodeError):
+                    raise ImageReadError(f"{cand}: world file must hold 6 numbers") from None
+                if len(vals) != 6 or not all(map(math.isfinite, vals)):
+                    raise ImageReadError(f"{cand}: world file must hold 6 finite numbers, got {len(vals)}")
+                a, d, b, e, cx, cy = vals
+                # world file gives the centre of the upper-left pixel
+                return (a, b, cx - a / 2 - b / 2, d, e, cy - d / 2 - e / 2)
+    return None
+
+
+def _read_pillow(path: Path):
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                _check_size(path, *im.size)
+                mode = im.mode
+                if mode == "P":
+                    im = im.convert("RGBA" if "transparency" in im.info else "RGB")
+                    mode = im.mode
+                if mode in ("I;16", "I;16B", "I;16L", "I", "F") or mode.startswith("I;16"):
+                    raise ImageReadError(f"{path}: {mode} images (16-bit or float) are not supported; "
+                                         f"convert the tile to 8-bit RGB")
+                if mode in ("L", "1", "LA"):
+                    raise ImageReadError(f"{path}: grayscale image ({mode}); vinemap needs colour: "
+                                         f"an 8-bit RGB tile")
+                if mode not in ("RGB", "RGBA"):
+                    raise ImageReadError(f"{path}: unsupported image mode {mode}; convert to 8-bit RGB")
+                im.load()
+                arr = np.asarray(im)
+    except ImageReadError:
+        raise
+    except FileNotFoundError:
+        raise ImageReadError(f"{path}: no such file") from None
+    except (UnidentifiedImageError, Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
+        raise ImageReadError(f"{path}: not a readable image ({type(exc).__name__})") from None
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise ImageReadError(f"{path}: corrupt or truncated image ({exc})") from None
+    if arr.shape[-1] == 4:
+        valid = arr[..., 3] > 0
+        arr = arr[..., :3]
+    else:
+        valid = np.ones(arr.shape[:2], bool)
+    return np.ascontiguousarray(arr, np.uint8), valid
+
+
+def _read_geotiff(path: Path):
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    try:
+        with rasterio.open(path) as ds:
+            _check_size(path, ds.width, ds.height)
+            if ds.count not in (3, 4):
+                raise ImageReadError(f"{path}: {ds.count}-band raster; vinemap needs 3 (RGB) or 4 (RGBA) bands")
+            dtypes = set(ds.dtypes)
+            if dtypes != {"uint8"}:
+                raise ImageReadError(f"{path}: band type {sorted(dtypes)} is not supported; convert to 8-bit RGB")
+            data = ds.read()
+            mask = ds.dataset_mask() > 0
+            t = ds.transform
+            transform = (t.a, t.b, t.c, t.d, t.e, t.f) if not t.is_identity else None
+            crs = ds.crs.to_string() if ds.crs else None
+    except ImageReadError:
+        raise
+    except RasterioIOError as exc:
+        msg = str(exc)
+        if "No such file" in msg:
+            raise ImageReadError(f"{path}: no such file") from None
+        raise ImageReadError(f"{path}: not a readable GeoTIFF") from None
+    except Exception as exc:  # rasterio raises a zoo of CPLE_* errors on corrupt files
+        raise ImageReadError(f"{path}: corrupt or truncated GeoTIFF ({type(exc).__name__})") from None
+    if data.shape[0] == 4:
+        mask &= data[3] > 0
+    image = np.ascontiguousarray(np.moveaxis(data[:3], 0, -1))
+    return image, mask, transform, crs
+
+
+def read_tile(path: str | os.PathLike) -> Tile:
+    """Read an RGB tile (PNG, JPEG or GeoTIFF) and its georeference.
+
+    Raises
+    ------
+    ImageReadError
+        Missing, empty, corrupt or unsupported file, with the path and reason.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ImageReadError(f"{path}: no such file")
+    if path.is_dir():
+        raise ImageReadError(f"{path}: is a folder, not an image")
+    if path.stat().st_size == 0:
+        raise ImageReadError(f"{path}: empty file")
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    is_tiff = magic in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+    if is_tiff:
+        image, valid, transform, crs = _read_geotiff(path)
+    else:
+        if path.suffix.lower() in _TIFF:
+            raise ImageReadError(f"{path}: not a TIFF file (bad signature)")
+        image, valid = _read_pillow(path)
+        transform, crs = read_world_file(path), None
+    return Tile(image, valid, transform, crs, path)
+
+
+def read_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """Read an 8-bit label mask (0 other, 1 vineyard, 2 trees, 3 road, 255 void).
+
+    Raises
+    ------
+    MaskError
+        Wrong size for its tile or labels outside {0, 1, 2, 3, 255}.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise ImageReadError(f"{path}: no such file")
+    try:
+        with Image.open(path) as im:
+            _check_size(path, *im.size)
+            if im.mode not in ("L", "P"):
+                raise MaskError(f"{path}: mask must be an 8-bit single-channel image, got mode {im.mode}")
+            arr = np.array(im)  # palette masks: the indices are the labels
+    except (MaskError, ImageReadError):
+        raise
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        raise ImageReadError(f"{path}: not a readable mask image ({type(exc).__name__})") from None
+    arr = np.asarray(arr, np.uint8)
+    if shape is not None and arr.shape != tuple(shape):
+        raise MaskError(f"{path}: mask is {arr.shape[1]}x{arr.shape[0]} px but its tile is "
+                        f"{shape[1]}x{shape[0]} px")
+    bad = np.setdiff1d(np.unique(arr), MASK_LABELS)
+    if bad.size:
+        raise MaskError(f"{path}: mask holds labels {bad.tolist()[:5]} outside {{0, 1, 2, 3, 255}}")
+    return arr
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """Deterministic PNG bytes of an (M, N) or (M, N, 3) uint8 RGB array."""
+    import cv2
+
+    image = np.ascontiguousarray(image)
+    if image.ndim == 3:
+        image = image[..., ::-1]  # RGB -> BGR for OpenCV
+    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 6])
+    if not ok:
+        raise ImageReadError("could not encode PNG")
+    return buf.tobytes()

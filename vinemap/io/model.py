@@ -1,0 +1,170 @@
+"""Model files: arrays in a ``.npz`` plus JSON metadata; nothing executes on load.
+
+Layout of a ``.npz`` model (a zip of ``.npy`` arrays, read with
+``allow_pickle=False``):
+
+``metadata``
+    uint8 array holding UTF-8 JSON: ``format`` (``"vinemap-model"``),
+    ``format_version``, ``descriptor``, ``windows``, ``classes``, ``gsd``
+    (m/px), ``gamma``, ``smooth_sigma``, ``n_features``, ``info``
+    (hyperparameters, training data, library versions) and ``sha256``, the
+    checksum of the arrays below (name, dtype, shape and bytes, in order).
+``support_vectors`` (S, D) float64, ``dual_coef`` (B, S) float64,
+``intercept`` (B,) float64, ``sigmoid`` (B, 2) float64.
+
+Every load validates the schema, the version, the shapes, the descriptor
+length, the class names and the checksum, and raises
+:class:`~vinemap.errors.ModelError` naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import zipfile
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..classifier import SVMArrays
+from ..errors import ModelError, ModelNotFoundError
+from ..model import CLASS_SETS, SegmentationModel
+from .atomic import write_files_atomically
+
+__all__ = ["save_model", "load_model", "model_bytes", "default_model_path", "FORMAT", "FORMAT_VERSION"]
+
+FORMAT = "vinemap-model"
+FORMAT_VERSION = 1
+ARRAYS = ("support_vectors", "dual_coef", "intercept", "sigmoid")
+MAX_MEMBER_BYTES = 512 << 20
+DEFAULT_MODELS = {2: "vineyard-2class.npz", 4: "vineyard-4class.npz"}
+
+
+def default_model_path(n_classes: int = 2) -> Path:
+    """Path of a shipped default model (2 or 4 classes)."""
+    return Path(str(resources.files("vinemap") / "data" / DEFAULT_MODELS[n_classes]))
+
+
+def _checksum(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for name in ARRAYS:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{a.dtype.str}:{a.shape}\n".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def model_bytes(model: SegmentationModel) -> bytes:
+    """The ``.npz`` bytes of a model (deterministic: fixed zip timestamps)."""
+    svm = model.svm
+    arrays = {
+        "support_vectors": np.asarray(svm.support_vectors, np.float64),
+        "dual_coef": np.asarray(svm.dual_coef, np.float64),
+        "intercept": np.asarray(svm.intercept, np.float64),
+        "sigmoid": np.asarray(svm.sigmoid, np.float64),
+    }
+    meta = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "descriptor": model.descriptor,
+        "windows": list(model.windows),
+        "classes": list(model.classes),
+        "gsd": model.gsd,
+        "gamma": svm.gamma,
+        "smooth_sigma": model.smooth_sigma,
+        "n_features": int(svm.support_vectors.shape[1]),
+        "info": model.info,
+        "sha256": _checksum(arrays),
+    }
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        members = {"metadata": np.frombuffer(json.dumps(meta, indent=1, sort_keys=True).encode(), np.uint8)}
+        members.update(arrays)
+        for name, arr in members.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(2020, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            b = io.BytesIO()
+            np.save(b, arr, allow_pickle=False)
+            zf.writestr(info, b.getvalue())
+    return buf.getvalue()
+
+
+def save_model(model: SegmentationModel, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
+    """Write a model file atomically."""
+    return write_files_atomically([(path, model_bytes(model))], overwrite=overwrite)[0]
+
+
+def _fail(path, msg):
+    raise ModelError(f"{path}: {msg}")
+
+
+def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> SegmentationModel:
+    """Load and validate a model file (the shipped default when ``path`` is None).
+
+    Raises
+    ------
+    ModelNotFoundError
+        No such file.
+    ModelError
+        Not a model file, truncated, edited (checksum), another format
+        version, or inconsistent arrays.
+    """
+    path = Path(path) if path is not None else default_model_path(n_classes)
+    if not path.is_file():
+        raise ModelNotFoundError(f"{path}: no such model file")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            for n in ("metadata",) + ARRAYS:
+                if f"{n}.npy" not in names:
+                    _fail(path, f"not a vinemap model (missing '{n}')")
+            for zi in zf.infolist():
+                if zi.file_size > MAX_MEMBER_BYTES:
+                    _fail(path, f"member {zi.filename} is too large ({zi.file_size} bytes)")
+            data = {}
+            for n in ("metadata",) + ARRAYS:
+                with zf.open(f"{n}.npy") as fh:
+                    data[n] = np.load(io.BytesIO(fh.read()), allow_pickle=False)
+    except ModelError:
+        raise
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, zipfile.LargeZipFile) as exc:
+        _fail(path, f"not a readable model file (truncated or corrupt: {type(exc).__name__})")
+    try:
+        meta = json.loads(data["metadata"].tobytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        _fail(path, "model metadata is not valid JSON")
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        _fail(path, "not a vinemap model file")
+    if meta.get("format_version") != FORMAT_VERSION:
+        _fail(path, f"model format version {meta.get('format_version')!r} is not supported "
+                    f"(this vinemap reads version {FORMAT_VERSION}); retrain or upgrade vinemap")
+    required = {"descriptor": str, "windows": list, "classes": list, "gsd": (int, float), "gamma": (int, float),
+                "smooth_sigma": (int, float), "n_features": int, "info": dict, "sha256": str}
+    for key, typ in required.items():
+        if key not in meta:
+            _fail(path, f"model metadata lacks '{key}'")
+        if not isinstance(meta[key], typ) or isinstance(meta[key], bool):
+            _fail(path, f"model metadata '{key}' has the wrong type")
+    arrays = {n: data[n] for n in ARRAYS}
+    for n, a in arrays.items():
+        if a.dtype != np.float64:
+            _fail(path, f"array '{n}' has dtype {a.dtype}, expected float64")
+        if not np.all(np.isfinite(a)):
+            _fail(path, f"array '{n}' holds non-finite values")
+    if _checksum(arrays) != meta["sha256"]:
+        _fail(path, "checksum mismatch: the model file has been edited or corrupted")
+    if tuple(meta["classes"]) not in CLASS_SETS.values():
+        _fail(path, f"unknown class names {meta['classes']}")
+    if arrays["support_vectors"].ndim != 2 or arrays["support_vectors"].shape[1] != meta["n_features"]:
+        _fail(path, f"support vectors have shape {arrays['support_vectors'].shape}, expected "
+                    f"(S, {meta['n_features']})")
+    svm = SVMArrays(arrays["support_vectors"], arrays["dual_coef"], arrays["intercept"], arrays["sigmoid"],
+                    float(meta["gamma"]), len(meta["classes"]))
+    try:
+        return SegmentationModel(meta["descriptor"], tuple(int(w) for w in meta["windows"]), tuple(meta["classes"]),
+                                 float(meta["gsd"]), svm, float(meta["smooth_sigma"]), meta["info"])
+    except ValueError as exc:
+        _fail(path, f"inconsistent model: {exc}")

@@ -1,0 +1,177 @@
+"""The jobs behind the CLI: segment a tile file, build its map (paths in, files out)."""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import UsageError, VinemapError
+from .io.atomic import check_writable_dir, write_files_atomically
+from .io.image import Tile, encode_png, read_tile
+from .io.mapfile import MapMetadata, encode_pgm, map_yaml_text
+from .model import SegmentationModel
+from .occupancy import downsample_occupancy, occupancy_from_classes, occupancy_from_probability, remove_specks
+from .render import class_map_image, heatmap, occupancy_image, overlay
+from .segment import Segmentation, segment_image
+
+__all__ = ["segment_tile", "segmentation_pictures", "MapOptions", "build_map", "write_build_outputs"]
+
+log = logging.getLogger("vinemap")
+
+
+def _resize(a: np.ndarray, shape: tuple[int, int], interpolation) -> np.ndarray:
+    return cv2.resize(a, (shape[1], shape[0]), interpolation=interpolation)
+
+
+def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = None, n_jobs: int = 2) -> Segmentation:
+    """Segment a tile, resampling it to the model's GSD when its own is known and differs.
+
+    ``gsd`` (m/px) overrides the tile's georeference.  Probabilities are
+    returned at the tile's own size.
+    """
+    gsd = gsd if gsd is not None else tile.gsd
+    image, valid = tile.image, tile.valid
+    H, W = image.shape[:2]
+    scale = 1.0 if gsd is None else gsd / model.gsd
+    if abs(scale - 1.0) > 0.01:
+        shape = (max(1, round(H * scale)), max(1, round(W * scale)))
+        log.info("resampling %s from %.4g to %.4g m/px (%dx%d -> %dx%d px)", tile.path, gsd, model.gsd,
+                 W, H, shape[1], shape[0])
+        interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+        small = _resize(image, shape, interp)
+        small_valid = _resize(valid.astype(np.uint8), shape, cv2.INTER_NEAREST).astype(bool)
+        _check_window(tile, small.shape, model)
+        seg = segment_image(small, model, valid=small_valid, n_jobs=n_jobs)
+        prob = np.stack([_resize(np.nan_to_num(p), (H, W), cv2.INTER_LINEAR) for p in seg.probabilities])
+        prob[:, ~valid] = np.nan
+        return Segmentation(prob.astype(np.float32), seg.classes, valid)
+    _check_window(tile, image.shape, model)
+    return segment_image(image, model, valid=valid, n_jobs=n_jobs)
+
+
+def _check_window(tile: Tile, shape, model: SegmentationModel) -> None:
+    w = min(model.windows)
+    if shape[0] < w or shape[1] < w:
+        raise VinemapError(
+            f"{tile.path}: tile of {shape[1]}x{shape[0]} px (at the model's {model.gsd} m/px) is smaller "
+            f"than the {w}x{w} px descriptor window"
+        )
+
+
+def segmentation_pictures(tile: Tile, seg: Segmentation) -> dict[str, bytes]:
+    """PNG bytes of the vineyard heatmap, the class map and the overlay."""
+    heat = heatmap(seg.vineyard)
+    classes = class_map_image(seg.labels, seg.classes)
+    return {
+        "vineyard": encode_png(heat),
+        "classes": encode_png(classes),
+        "overlay": encode_png(overlay(tile.image, classes)),
+    }
+
+
+@dataclass(frozen=True)
+class MapOptions:
+    """How a segmentation becomes an occupancy grid (see ``vinemap build --help``)."""
+
+    occupied_thresh: float = 0.65
+    free_thresh: float = 0.196
+    min_area: float = 1.0  # m^2; specks smaller than this are removed
+    resolution: float | None = None  # m/px override
+    origin: tuple[float, float] | None = None
+    map_resolution: float | None = None
+    occupied_classes: tuple[str, ...] = ("vineyard", "trees")
+    free_classes: tuple[str, ...] = ("road", "other")
+    min_confidence: float = 0.5
+
+
+def _georeference(tile: Tile, opts: MapOptions, model: SegmentationModel):
+    """(resolution, origin_xy, crs, transform) of the raster's lower-left corner."""
+    H = tile.image.shape[0]
+    if opts.resolution is not None or opts.origin is not None:
+        res = opts.resolution if opts.resolution is not None else (tile.gsd or model.gsd)
+        ox, oy = opts.origin if opts.origin is not None else (0.0, 0.0)
+        transform = (res, 0.0, ox, 0.0, -res, oy + H * res)
+        return res, (ox, oy), tile.crs, transform
+    if tile.transform is not None:
+        a, b, c, d, e, f = tile.transform
+        if b != 0 or d != 0:
+            raise VinemapError(f"{tile.path}: rotated rasters are not supported (map_server maps are north-up)")
+        if tile.gsd is None:
+            raise VinemapError(f"{tile.path}: pixels are not square ({a} x {e}); resample the raster first")
+        if e > 0:
+            raise VinemapError(f"{tile.path}: south-up raster (positive row spacing) is not supported")
+        return abs(a), (c, f + e * H), tile.crs, tile.transform
+    log.warning("%s has no georeference (no GeoTIFF transform or world file): assuming the model's %.4g m/px "
+                "and origin (0, 0); pass --resolution and --origin to set them", tile.path, model.gsd)
+    res = model.gsd
+    return res, (0.0, 0.0), None, (res, 0.0, 0.0, 0.0, -res, H * res)
+
+
+def build_map(tile: Tile, seg: Segmentation, model: SegmentationModel, opts: MapOptions):
+    """Occupancy grid and map metadata for a segmented tile.
+
+    Returns
+    -------
+    grid : (H, W) int8, image order
+    metadata : MapMetadata
+    """
+    res, (ox, oy), crs, transform = _georeference(tile, opts, model)
+    if len(seg.classes) == 2:
+        grid = occupancy_from_probability(seg.vineyard, occupied_thresh=opts.occupied_thresh,
+                                          free_thresh=opts.free_thresh, valid=seg.valid)
+    else:
+        grid = occupancy_from_classes(seg.labels, seg.confidence, classes=seg.classes,
+                                      occupied_classes=opts.occupied_classes, free_classes=opts.free_classes,
+                                      min_confidence=opts.min_confidence, valid=seg.valid)
+    min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
+    grid = remove_specks(grid, min_cells)
+    H = grid.shape[0]
+    top = oy + H * res
+    if opts.map_resolution is not None and not math.isclose(opts.map_resolution, res, rel_tol=1e-9):
+        factor = opts.map_resolution / res
+        if factor < 1 or not math.isclose(factor, round(factor), rel_tol=0, abs_tol=1e-6):
+            raise UsageError(f"--map-resolution == {opts.map_resolution}, must be a whole multiple of the "
+                             f"image resolution {res} m/px")
+        factor = int(round(factor))
+        grid = downsample_occupancy(grid, factor)
+        res = res * factor
+        oy = top - grid.shape[0] * res  # the top edge stays; a partial bottom row extends the map down
+    extras = {"source_image": str(tile.path)}
+    if crs:
+        extras["crs"] = crs
+    extras["transform"] = [float(v) for v in transform]
+    meta = MapMetadata(image="map.pgm", resolution=float(res), origin=(float(ox), float(oy), 0.0),
+                       occupied_thresh=0.65, free_thresh=0.196, extras=extras)
+    return grid, meta
+
+
+def write_build_outputs(out_dir: str | os.PathLike, name: str, tile: Tile, seg: Segmentation, grid: np.ndarray,
+                        meta: MapMetadata, *, overwrite: bool = False) -> list[Path]:
+    """Write pictures, PGM and YAML (last), all-or-nothing."""
+    out_dir = check_writable_dir(out_dir)
+    if grid.shape[0] > 32767 or grid.shape[1] > 32767:
+        raise VinemapError(f"map of {grid.shape[1]}x{grid.shape[0]} cells exceeds nav2's 32767-cell limit; "
+                           f"pass a coarser --map-resolution")
+    pics = segmentation_pictures(tile, seg)
+    pgm_name = f"{name}.pgm"
+    extras = dict(meta.extras)
+    extras["source_image"] = os.path.relpath(os.path.abspath(tile.path), os.path.abspath(out_dir))
+    meta = MapMetadata(image=pgm_name, resolution=meta.resolution, origin=meta.origin, negate=0,
+                       occupied_thresh=meta.occupied_thresh, free_thresh=meta.free_thresh, mode="trinary",
+                       extras=extras)
+    files = [
+        (out_dir / f"{name}_vineyard.png", pics["vineyard"]),
+        (out_dir / f"{name}_classes.png", pics["classes"]),
+        (out_dir / f"{name}_overlay.png", pics["overlay"]),
+        (out_dir / f"{name}_occupancy.png", encode_png(occupancy_image(grid))),
+        (out_dir / pgm_name, encode_pgm(grid)),
+        (out_dir / f"{name}.yaml", map_yaml_text(meta).encode()),
+    ]
+    return write_files_atomically(files, overwrite=overwrite)
+

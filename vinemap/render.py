@@ -1,0 +1,62 @@
+"""Pictures of results: probability heatmaps, class maps, overlays (pure arrays)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["CLASS_COLOURS", "heatmap", "class_map_image", "overlay", "occupancy_image"]
+
+#: the paper's Fig. 7 colours (RGB)
+CLASS_COLOURS = {
+    "vineyard": (0, 200, 0),
+    "trees": (0, 0, 255),
+    "road": (255, 230, 0),
+    "other": (230, 0, 0),
+}
+NODATA_COLOUR = (0, 0, 0)
+
+# blue (low) -> cyan -> yellow (medium) -> red (high), as the paper's Fig. 5
+_STOPS = np.array([0.0, 0.33, 0.5, 0.75, 1.0])
+_COLOURS = np.array([[0, 0, 160], [0, 160, 255], [255, 255, 0], [255, 140, 0], [200, 0, 0]], float)
+
+
+def heatmap(prob: np.ndarray) -> np.ndarray:
+    """(M, N) probability in [0, 1] -> (M, N, 3) uint8 RGB; NaN -> black.
+
+    Examples
+    --------
+    >>> heatmap(np.array([[0.0, 0.5, 1.0]]))
+    array([[[  0,   0, 160],
+            [255, 255,   0],
+            [200,   0,   0]]], dtype=uint8)
+    """
+    p = np.asarray(prob, float)
+    nan = np.isnan(p)
+    p = np.clip(np.nan_to_num(p), 0, 1)
+    rgb = np.stack([np.interp(p, _STOPS, _COLOURS[:, i]) for i in range(3)], axis=-1)
+    out = np.rint(rgb).astype(np.uint8)
+    out[nan] = NODATA_COLOUR
+    return out
+
+
+def class_map_image(labels: np.ndarray, classes: tuple[str, ...]) -> np.ndarray:
+    """(M, N) class indices (255 = unclassified) -> RGB in Fig. 7's colours."""
+    lut = np.zeros((256, 3), np.uint8)
+    for i, name in enumerate(classes):
+        lut[i] = CLASS_COLOURS[name]
+    return lut[np.asarray(labels, np.uint8)]
+
+
+def overlay(image: np.ndarray, colours: np.ndarray, alpha: float = 0.45) -> np.ndarray:
+    """Blend a colour picture over the RGB tile."""
+    mix = (1 - alpha) * image.astype(np.float32) + alpha * colours.astype(np.float32)
+    return np.rint(mix).astype(np.uint8)
+
+
+def occupancy_image(grid: np.ndarray) -> np.ndarray:
+    """(M, N) {-1, 0, 100} grid -> RGB: free white, occupied black, unknown grey."""
+    g = np.asarray(grid)
+    out = np.full(g.shape + (3,), 205, np.uint8)
+    out[g == 0] = 254
+    out[g == 100] = 0
+    return out
