@@ -28,6 +28,7 @@ from vinemap.segment import decision_maps, probabilities_from_decisions
 from vinemap.training import TrainingTile, map_labels, train_model
 from dataclasses import replace
 
+THRESHOLDS = (0.3, 0.4, 0.5)
 DATA = Path(os.environ.get("VINEMAP_DATA", Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "pnoa"))
 
 
@@ -59,6 +60,10 @@ def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, p
             prob = probabilities_from_decisions(dec, replace(model, smooth_sigma=float(s)))
             pred = prob.argmax(0).astype(np.uint8)
             per_smooth[s].append(score_labels(held.mask, pred, model.classes))
+            if n_classes == 2:
+                for t in THRESHOLDS:
+                    pt = (prob[1] >= t).astype(np.uint8)
+                    per_smooth.setdefault((s, t), []).append(score_labels(held.mask, pt, model.classes))
         folds.append({"held_out": held.name, "C": model.info["hyperparameters"]["C"],
                       "gamma": model.info["hyperparameters"]["gamma"], "n_sv": int(model.svm.support_vectors.shape[0]),
                       "train_s": round(t1 - t0, 1), "segment_s": round(t2 - t1, 1),
@@ -68,7 +73,7 @@ def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, p
               + " ".join(f"s{s}:acc={per_smooth[s][-1]['accuracy']:.3f},F1={per_smooth[s][-1]['vineyard']['f1']:.3f}"
                          for s in smooths), flush=True)
     out = []
-    for s in smooths:
+    for s in list(per_smooth):
         C = sum(np.array(r["confusion"]["matrix"]) for r in per_smooth[s])
         labels = per_smooth[s][0]["confusion"]["labels"]
         # pooled score from the summed confusion matrix
@@ -79,7 +84,7 @@ def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, p
         out.append({"descriptor": descriptor, "classes": n_classes, "windows": list(windows), "smooth_sigma": s,
                     "pooled": pooled, "per_tile": dict(zip([f["held_out"] for f in folds], per_smooth[s])),
                     "folds": folds})
-        print(f"{descriptor} {n_classes}cl win={windows} smooth={s}: pooled acc={pooled['accuracy']:.3f} "
+        print(f"{descriptor} {n_classes}cl win={windows} smooth/thr={s} stride={stride} max={max_per_class} purity={purity}: pooled acc={pooled['accuracy']:.3f} "
               f"vineyard F1={pooled['vineyard']['f1']:.3f} P={pooled['vineyard']['precision']:.3f} "
               f"R={pooled['vineyard']['recall']:.3f}", flush=True)
     return out

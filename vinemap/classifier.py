@@ -19,10 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import expit
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import GroupKFold, StratifiedKFold
 from sklearn.svm import SVC
+from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 __all__ = ["SVMArrays", "VineyardClassifier", "sigmoid_probabilities"]
@@ -73,7 +75,7 @@ def sigmoid_probabilities(decision: np.ndarray, sigmoid: np.ndarray, n_classes: 
     decision = np.asarray(decision)
     A = sigmoid[:, 0].astype(decision.dtype)
     B = sigmoid[:, 1].astype(decision.dtype)
-    p = 1.0 / (1.0 + np.exp(A * decision + B))
+    p = expit(-(A * decision + B))
     if n_classes == 2:
         return np.concatenate([1.0 - p, p], axis=-1)
     total = p.sum(axis=-1, keepdims=True)
@@ -94,7 +96,9 @@ class VineyardClassifier(ClassifierMixin, BaseEstimator):
     cv : int, default=4
         Folds for the out-of-fold calibration decisions (group folds when
         ``groups`` is given to :meth:`fit`, stratified folds otherwise).
-    class_weight : {'balanced', None}, default='balanced'
+    class_weight : {'balanced', None} or dict, default='balanced'
+        'balanced' weighs each binary problem's two sides equally; a dict
+        maps class labels to sample weights.
     random_state : int, default=0
 
     Attributes
@@ -113,8 +117,14 @@ class VineyardClassifier(ClassifierMixin, BaseEstimator):
         self.random_state = random_state
 
     def _svc(self):
-        return SVC(C=self.C, kernel="rbf", gamma=self.gamma, class_weight=self.class_weight,
+        balanced = self.class_weight == "balanced"
+        return SVC(C=self.C, kernel="rbf", gamma=self.gamma, class_weight="balanced" if balanced else None,
                    cache_size=500)
+
+    def _sample_weight(self, y):
+        if isinstance(self.class_weight, dict):
+            return np.array([self.class_weight.get(v, 1.0) for v in y], np.float64)
+        return None
 
     def _problems(self, y):
         if len(self.classes_) == 2:
@@ -123,13 +133,14 @@ class VineyardClassifier(ClassifierMixin, BaseEstimator):
 
     def fit(self, X, y, groups=None):
         X, y = validate_data(self, X, y, dtype=np.float64)
+        check_classification_targets(y)
         if not (self.C > 0):
             raise ValueError(f"C == {self.C}, must be > 0.")
         if not (self.gamma > 0):
             raise ValueError(f"gamma == {self.gamma}, must be > 0.")
         self.classes_ = np.unique(y)
         if len(self.classes_) < 2:
-            raise ValueError("need samples of at least 2 classes to fit")
+            raise ValueError(f"needs samples of at least 2 classes; got {len(self.classes_)} class")
         if groups is not None and len(np.unique(groups)) >= 2:
             n = min(self.cv, len(np.unique(groups)))
             splits = list(GroupKFold(n_splits=n).split(X, y, groups))
@@ -137,15 +148,17 @@ class VineyardClassifier(ClassifierMixin, BaseEstimator):
             n_min = np.bincount(np.searchsorted(self.classes_, y)).min()
             n = max(2, min(self.cv, n_min))
             splits = list(StratifiedKFold(n, shuffle=True, random_state=self.random_state).split(X, y))
+        sw = self._sample_weight(y)
         self.svms_, sig = [], []
         for target in self._problems(y):
             oof = np.full(len(y), np.nan)
             for tr, te in splits:
                 if len(np.unique(target[tr])) < 2:
                     continue
-                oof[te] = self._svc().fit(X[tr], target[tr]).decision_function(X[te])
+                w = None if sw is None else sw[tr]
+                oof[te] = self._svc().fit(X[tr], target[tr], sample_weight=w).decision_function(X[te])
             ok = ~np.isnan(oof)
-            self.svms_.append(self._svc().fit(X, target))
+            self.svms_.append(self._svc().fit(X, target, sample_weight=sw))
             if ok.sum() < 2 or len(np.unique(target[ok])) < 2:
                 oof, ok = self.svms_[-1].decision_function(X), np.ones(len(y), bool)
             lr = LogisticRegression(C=1e4).fit(oof[ok, None], target[ok])
@@ -154,16 +167,27 @@ class VineyardClassifier(ClassifierMixin, BaseEstimator):
         self.sigmoid_ = np.asarray(sig, np.float64)
         return self
 
-    def decision_function(self, X):
+    def raw_decision_function(self, X):
+        """SVM decision values ``f``, (n, B): one column per binary problem."""
         check_is_fitted(self)
         X = validate_data(self, X, reset=False, dtype=np.float64)
-        d = np.stack([s.decision_function(X) for s in self.svms_], axis=1)
-        return d
+        return np.stack([s.decision_function(X) for s in self.svms_], axis=1)
+
+    def decision_function(self, X):
+        """Calibrated log-odds ``-(A f + B)``: (n,) for two classes, (n, n_classes) otherwise.
+
+        Positive for two classes exactly when :meth:`predict` says the second
+        class; for more, the largest column is the predicted class.
+        """
+        d = -(self.raw_decision_function(X) * self.sigmoid_[:, 0] + self.sigmoid_[:, 1])
+        return d[:, 0] if len(self.classes_) == 2 else d
 
     def predict_proba(self, X):
-        return sigmoid_probabilities(self.decision_function(X), self.sigmoid_, len(self.classes_))
+        check_is_fitted(self)
+        return sigmoid_probabilities(self.raw_decision_function(X), self.sigmoid_, len(self.classes_))
 
     def predict(self, X):
+        check_is_fitted(self)
         return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
 
     def to_arrays(self) -> SVMArrays:

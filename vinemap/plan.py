@@ -1050,6 +1050,8 @@ class CheckReport:
     pairs : list of PairCheck
     length_factor : float
     planners : tuple of str
+    attempts : int
+        Most OMPL runs per connected query.
     failures : list of str
         One line per failed requirement; empty when :attr:`ok`.
     """
@@ -1066,6 +1068,7 @@ class CheckReport:
     pairs: list
     length_factor: float
     planners: tuple
+    attempts: int = 1
     failures: list = field(default_factory=list)
 
     @property
@@ -1109,7 +1112,8 @@ class CheckReport:
                     parts.append(f"{name} {len(group) - len(lengths)}/{len(group)} no path, {mean_t:.1f} ms")
             lines.append(f"{what}: {n_ok}/{len(group)} ok; " + "; ".join(parts))
         if any(p.kind == "connected" for p in self.pairs) and len(self.planners) > 1:
-            lines.append(f"length rule: each OMPL path <= {self.length_factor:g} x the A* path")
+            lines.append(f"length rule: each OMPL path (best of up to {self.attempts} run(s)) "
+                         f"<= {self.length_factor:g} x the A* path")
         for f in self.failures:
             lines.append(f"FAIL: {f}")
         lines.append("result: " + ("OK" if self.ok else f"FAILED ({len(self.failures)} problem(s))"))
@@ -1119,28 +1123,41 @@ class CheckReport:
 def check_navigability(grid, *, resolution: float, origin, robot_radius: float = 0.0, pairs: int = 10,
                        seed: int = 0, unknown: str = "obstacle", length_factor: float = 1.5,
                        planners: Sequence[str] = ("astar", "rrtconnect"), time_limit: float = 1.0,
-                       cross_pairs: int | None = None, cross_time_limit: float = 0.1) -> CheckReport:
+                       attempts: int = 5, cross_pairs: int | None = None,
+                       cross_time_limit: float = 0.1) -> CheckReport:
     """Check that a robot can plan on a map, with A* and OMPL agreeing.
 
     1. Shares of free / occupied / unknown cells and the connected components
        of inflated free space (:func:`free_components`).
     2. *pairs* random start/goal cells (distinct, uniform) in the largest
-       component: every planner must find a validated path, and each OMPL
-       path (simplified) must be at most ``length_factor`` times the A*
-       length.  The optimal 8-connected path is at most ~8% longer than the
-       true Euclidean shortest path and simplified RRTConnect paths are
-       usually within a few percent of it; the default factor 1.5 tolerates
-       random detours while flagging a planner that wanders or a map whose
-       corridors only a grid search gets through.
+       component.  A* must find a validated path.  Each OMPL planner must
+       find a validated, simplified path no longer than ``length_factor``
+       times the A* length; it gets up to *attempts* independently seeded
+       runs of *time_limit* seconds each and the shortest path counts (runs
+       stop as soon as one is short enough).
     3. When there is more than one component, *cross_pairs* (default
        *pairs*) queries from the largest component to a random other one:
-       every planner must report no path.  A* searches from the smaller
+       every planner must report no path.  A* searches from the other
        component's side (a genuine search, not a label lookup); OMPL gets
-       *cross_time_limit* seconds and must find no exact solution.
+       one run of *cross_time_limit* seconds and must find no exact
+       solution.
+
+    Why ``length_factor = 1.5`` and retries: the optimal 8-connected path is
+    at most ~8% longer than the Euclidean shortest path, and a simplified
+    RRTConnect path is usually within a few percent of it *when it goes the
+    same way round the obstacles*.  The simplifier cannot change sides,
+    though: between vine rows a single RRTConnect run often goes round the
+    far end of a row (measured on a synthetic 1000 x 1000 vineyard: ratios
+    up to 1.45, and 3.8 in 1 run of 20).  The factor tolerates such detours
+    while flagging a planner that wanders; the retries make a spurious
+    failure unlikely while a map whose corridors only the grid search gets
+    through still fails every run.
 
     Deterministic for a given *seed*: cells are drawn with
-    ``numpy.random.default_rng(seed)`` and each OMPL run gets a seed drawn
-    from the same generator.
+    ``numpy.random.default_rng(seed)`` and every OMPL run gets a seed drawn
+    from the same generator (a fixed number per query, whatever the
+    outcomes).  Time-budgeted optimising planners (``rrtstar``, ``bitstar``,
+    ``prmstar``) are only as repeatable as the machine's speed.
 
     Parameters
     ----------
@@ -1160,7 +1177,9 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
         Must include ``'astar'`` (the reference length); the others are OMPL
         planner names.
     time_limit : float
-        OMPL budget per connected query, seconds.
+        OMPL budget per run of a connected query, seconds.
+    attempts : int
+        Most OMPL runs per connected query and planner, ``>= 1``.
     cross_pairs : int, optional
         Disconnected queries (default: *pairs*).
     cross_time_limit : float
@@ -1170,6 +1189,18 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
     -------
     CheckReport
         ``report.ok``, ``report.failures`` and ``report.summary()``.
+
+    Raises
+    ------
+    UsageError
+        Bad options.
+
+    Examples
+    --------
+    >>> g = np.zeros((20, 20), np.int8); g[:, 10] = 100
+    >>> report = check_navigability(g, resolution=0.1, origin=(0, 0, 0), pairs=2)
+    >>> report.ok, report.component_sizes.tolist()
+    (True, [200, 180])
     """
     grid = _check_grid(grid)
     res = _check_positive("resolution", resolution)
@@ -1184,13 +1215,16 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
             raise UsageError(f"planner == {p!r}, must be one of {', '.join(map(repr, PLANNERS))}.")
     if len(set(planners)) != len(planners):
         raise UsageError(f"planners == {planners!r} lists a planner twice.")
-    if not (isinstance(pairs, (int, np.integer)) and pairs >= 0):
-        raise UsageError(f"pairs == {pairs!r}, must be an integer >= 0.")
     cross_pairs = pairs if cross_pairs is None else cross_pairs
-    if not (isinstance(cross_pairs, (int, np.integer)) and cross_pairs >= 0):
-        raise UsageError(f"cross_pairs == {cross_pairs!r}, must be an integer >= 0.")
-    if not (math.isfinite(float(length_factor)) and length_factor >= 1):
-        raise UsageError(f"length_factor == {length_factor}, must be a finite number >= 1.")
+    for name, v, lo in (("pairs", pairs, 0), ("cross_pairs", cross_pairs, 0), ("attempts", attempts, 1)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise UsageError(f"{name} == {v!r}, must be an integer >= {lo}.")
+    try:
+        factor = float(length_factor)
+    except (TypeError, ValueError):
+        factor = math.nan
+    if not (math.isfinite(factor) and factor >= 1):
+        raise UsageError(f"length_factor == {length_factor!r}, must be a finite number >= 1.")
     time_limit = _check_positive("time_limit", time_limit)
     cross_time_limit = _check_positive("cross_time_limit", cross_time_limit)
 
@@ -1203,39 +1237,41 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
         occupied_share=float(np.count_nonzero(grid > 0)) / n,
         unknown_share=float(np.count_nonzero(grid < 0)) / n,
         inflated_free_share=float(np.count_nonzero(free)) / n,
-        component_sizes=sizes, pairs=[], length_factor=float(length_factor), planners=planners)
-    rng = np.random.default_rng(seed)
-    ompl_names = [p for p in planners if p != "astar"]
-
-    def xy(cell):
-        x, y = cell_to_xy(cell[0], cell[1], resolution=res, origin=origin, shape=grid.shape)
-        return f"({float(x):.6g}, {float(y):.6g}) m"
-
+        component_sizes=sizes, pairs=[], length_factor=factor, planners=planners,
+        attempts=int(attempts))
     if len(sizes) == 0:
-        report.failures.append("no free cell after inflation: the robot cannot be placed anywhere.")
+        report.failures.append("no free cell after inflation: the robot cannot be placed anywhere "
+                               f"(robot radius {radius:g} m, unknown cells as {unknown}).")
         return report
     if pairs and sizes[0] < 2:
         report.failures.append("the largest free-space component has a single cell: nowhere to go.")
         return report
 
+    rng = np.random.default_rng(seed)
+    ompl_names = [p for p in planners if p != "astar"]
     graph = _GridGraph(free)
+    w = grid.shape[1]
     flat_labels = labels.ravel()
     largest = np.flatnonzero(flat_labels == 1)
-    w = grid.shape[1]
 
-    def to_cell(i) -> tuple[int, int]:
+    def cell(i) -> tuple[int, int]:
         return int(i) // w, int(i) % w
+
+    def describe(kind: str, k: int, s, g) -> str:
+        (xs, xg), (ys, yg) = cell_to_xy([s[0], g[0]], [s[1], g[1]], resolution=res, origin=origin,
+                                        shape=grid.shape)
+        return f"{kind} {k} from ({xs:.6g}, {ys:.6g}) m (cell {s}) to ({xg:.6g}, {yg:.6g}) m (cell {g})"
 
     for k in range(pairs):
         a, b = rng.choice(largest, size=2, replace=False)
-        s, g = to_cell(a), to_cell(b)
-        seeds = {name: int(rng.integers(0, 2**31 - 1)) for name in ompl_names}
+        s, g = cell(a), cell(b)
+        seeds = rng.integers(0, 2**31 - 1, size=(len(ompl_names), attempts))
+        where = describe("pair", k, s, g)
         lengths: dict = {}
         times: dict = {}
         ok = True
-        where = f"pair {k} from {xy(s)} (cell {s}) to {xy(g)} (cell {g})"
         t0 = time.perf_counter()
-        flat, _ = _astar_search(free, s, g, graph)
+        flat, _ = graph.search(s, g)
         times["astar"] = time.perf_counter() - t0
         lengths["astar"] = None
         if flat is None:
@@ -1246,50 +1282,59 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
             try:
                 validate_path(free, cells)
                 lengths["astar"] = _grid_path_length(cells) * res
-            except NoPathError as exc:
+            except NoPathError as exc:  # pragma: no cover - A* paths are valid by construction
                 report.failures.append(f"{where}: astar path failed validation: {exc}")
                 ok = False
-        for name in ompl_names:
-            try:
-                path, stats = ompl_path(free, s, g, planner=name, time_limit=time_limit,
-                                        seed=seeds[name], resolution=res)
-                lengths[name] = stats.length_cells * res
-                times[name] = stats.time_s
-            except NoPathError as exc:
+        ref = lengths["astar"]
+        for m, name in enumerate(ompl_names):
+            best, last_error, spent = None, None, 0.0
+            for run in range(attempts):
+                try:
+                    _, stats = ompl_path(free, s, g, planner=name, time_limit=time_limit,
+                                         seed=int(seeds[m, run]), resolution=res)
+                except NoPathError as exc:
+                    last_error = exc
+                    spent += time_limit
+                    continue
+                spent += stats.time_s
+                if best is None or stats.length_cells < best.length_cells:
+                    best = stats
+                if ref is None or best.length_cells * res <= factor * ref + 1e-9:
+                    break
+            times[name] = spent
+            runs = f"{run + 1} run(s) of {time_limit:g} s"
+            if best is None:
                 lengths[name] = None
-                report.failures.append(f"{where}: {name} found no path: {exc}")
+                report.failures.append(f"{where}: {name} found no path in {runs}: {last_error}")
                 ok = False
                 continue
-            ref = lengths.get("astar")
-            if ref is not None and lengths[name] > length_factor * ref + 1e-9:
-                report.failures.append(f"{where}: {name} path {lengths[name]:.3f} m is longer than "
-                                       f"{length_factor:g} x the A* path {ref:.3f} m.")
+            lengths[name] = best.length_cells * res
+            if ref is not None and lengths[name] > factor * ref + 1e-9:
+                report.failures.append(f"{where}: {name} path {lengths[name]:.3f} m (best of {runs}) is longer "
+                                       f"than {factor:g} x the A* path {ref:.3f} m.")
                 ok = False
         report.pairs.append(PairCheck("connected", s, g, lengths, times, ok))
 
     if len(sizes) > 1:
         for k in range(cross_pairs):
             other = int(rng.integers(2, len(sizes) + 1))
-            a = rng.choice(largest)
-            b = rng.choice(np.flatnonzero(flat_labels == other))
-            s, g = to_cell(a), to_cell(b)
-            seeds = {name: int(rng.integers(0, 2**31 - 1)) for name in ompl_names}
-            where = f"cross pair {k} from {xy(s)} (cell {s}) to {xy(g)} (cell {g}, component of {sizes[other - 1]} cells)"
+            s = cell(rng.choice(largest))
+            g = cell(rng.choice(np.flatnonzero(flat_labels == other)))
+            seeds = rng.integers(0, 2**31 - 1, size=len(ompl_names))
+            where = describe("cross pair", k, s, g) + f" in a component of {int(sizes[other - 1])} cells"
             lengths, times, ok = {}, {}, True
             t0 = time.perf_counter()
-            flat, _ = _astar_search(free, g, s, graph)  # from the smaller side: cheap flood
+            flat, _ = graph.search(g, s)  # from the other component: floods only that one
             times["astar"] = time.perf_counter() - t0
-            if flat is None:
-                lengths["astar"] = None
-            else:
-                lengths["astar"] = _grid_path_length(
-                    np.column_stack(np.divmod(np.asarray(flat), w))) * res
+            lengths["astar"] = None
+            if flat is not None:  # pragma: no cover - would be a bug in the components
+                lengths["astar"] = _grid_path_length(np.column_stack(np.divmod(np.asarray(flat), w))) * res
                 report.failures.append(f"{where}: astar found a path between different components.")
                 ok = False
-            for name in ompl_names:
+            for m, name in enumerate(ompl_names):
                 try:
                     _, stats = ompl_path(free, s, g, planner=name, time_limit=cross_time_limit,
-                                         seed=seeds[name], resolution=res)
+                                         seed=int(seeds[m]), resolution=res)
                 except NoPathError:
                     lengths[name] = None
                     times[name] = cross_time_limit

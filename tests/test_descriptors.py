@@ -1,0 +1,123 @@
+import numpy as np
+import pytest
+from skimage.feature import local_binary_pattern
+
+from vinemap import _dense
+from vinemap.descriptors import (
+    DESCRIPTORS,
+    block_descriptors,
+    block_histogram,
+    colour_ranges,
+    get_descriptor,
+    lbp_codes,
+    pixel_bins,
+    rgb_to_gray,
+    window_bounds,
+)
+
+
+def test_descriptor_lengths():
+    assert DESCRIPTORS["by-colour"].n_bins == 472 == 59 * 8
+    assert DESCRIPTORS["plus-colour"].n_bins == 264 == 256 + 8
+    with pytest.raises(ValueError, match="descriptor == 'hog'"):
+        get_descriptor("hog")
+
+
+def test_gray_known_values():
+    img = np.array([[[255, 255, 255], [0, 0, 0], [255, 0, 0], [0, 255, 0], [0, 0, 255], [10, 20, 30]]], np.uint8)
+    # (77 R + 150 G + 29 B + 128) >> 8
+    assert rgb_to_gray(img).tolist() == [[255, 0, 77, 149, 29, (77 * 10 + 150 * 20 + 29 * 30 + 128) >> 8]]
+
+
+def test_colour_ranges_octants():
+    vals = [0, 127, 128, 255]
+    img = np.array([[[r, g, b] for r in vals for g in vals for b in vals]], np.uint8)
+    expect = [4 * (r >= 128) + 2 * (g >= 128) + (b >= 128) for r in vals for g in vals for b in vals]
+    assert colour_ranges(img).ravel().tolist() == expect
+
+
+def test_lbp_known_values_hand_made():
+    # 6x6: a dark centre pixel surrounded by brighter values -> all 8 bits set.
+    img = np.full((6, 6), 50, np.uint8)
+    img[2, 2] = 10
+    codes = lbp_codes(img, "default")
+    assert codes[2, 2] == 255
+    # interior pixels of a constant patch: every neighbour equals the centre -> 255
+    flat = np.full((7, 7), 80, np.uint8)
+    assert lbp_codes(flat, "default")[3, 3] == 255
+    # ... which is the uniform pattern with 8 ones: nri_uniform code P*(P-1)+1 = 57
+    assert lbp_codes(flat, "nri_uniform")[3, 3] == 57
+    # a bright isolated pixel: no neighbour >= centre -> 0 in both codings
+    img[2, 2] = 200
+    assert lbp_codes(img, "default")[2, 2] == 0
+    assert lbp_codes(img, "nri_uniform")[2, 2] == 0
+    # border of a constant image: neighbours outside read as 0 < centre -> bits cleared
+    assert lbp_codes(flat, "default")[0, 0] != 255
+
+
+@pytest.mark.parametrize("method", ["default", "nri_uniform"])
+def test_lbp_equals_skimage(method):
+    rng = np.random.default_rng(1)
+    g = rng.integers(0, 256, (40, 37)).astype(np.uint8)
+    ref = local_binary_pattern(g, 8, 2, method=method)
+    assert np.array_equal(lbp_codes(g, method), ref.astype(np.uint8))
+    assert lbp_codes(g, method).max() <= (255 if method == "default" else 58)
+
+
+def test_pixel_bins_by_colour_and_plus_colour():
+    img = np.zeros((7, 7, 3), np.uint8)
+    img[...] = (200, 50, 50)  # octant 4
+    by = pixel_bins(img, "by-colour")
+    assert by.shape == (1, 7, 7)
+    assert by[0, 3, 3] == 4 * 59 + 57
+    plus = pixel_bins(img, "plus-colour")
+    assert plus.shape == (2, 7, 7)
+    assert plus[0, 3, 3] == 255 and plus[1, 3, 3] == 256 + 4
+
+
+def test_block_histogram_normalised_one_hot():
+    img = np.full((9, 9, 3), (200, 50, 50), np.uint8)
+    bins = pixel_bins(img, "by-colour")
+    h = block_histogram(bins[:, 3:6, 3:6], 472)
+    expect = np.zeros(472)
+    expect[4 * 59 + 57] = 1.0
+    assert np.array_equal(h, expect)
+    hp = block_histogram(pixel_bins(img, "plus-colour")[:, 3:6, 3:6], 264)
+    assert hp.sum() == pytest.approx(2.0) and hp[255] == 1.0 and hp[260] == 1.0
+    with pytest.raises(ValueError, match="empty block"):
+        block_histogram(bins[:, :0, :0], 472)
+
+
+def test_window_bounds_clipped():
+    start, stop = window_bounds(np.arange(6), 6, 4)
+    assert start.tolist() == [0, 0, 0, 1, 2, 3]
+    assert stop.tolist() == [2, 3, 4, 5, 6, 6]
+
+
+@pytest.mark.parametrize("descriptor", ["by-colour", "plus-colour"])
+@pytest.mark.parametrize("win", [7, 8, 24])
+def test_dense_kernels_equal_block_histograms(sample_image, descriptor, win):
+    """Box sums of the fast path equal explicit histograms of the clipped window, borders included."""
+    img = sample_image[:45, :52]
+    bins = pixel_bins(img, descriptor)
+    d = get_descriptor(descriptor)
+    H, W = img.shape[:2]
+    rng = np.random.default_rng(0)
+    table = rng.random((d.n_bins, 5)).astype(np.float32)
+    V = np.zeros((W, 5), np.float32)
+    _dense.init_vertical(bins, table, 0, win, V)
+    out = np.zeros((H, W, 5), np.float32)
+    base = np.zeros((H, W))
+    _dense.accumulate_dots(bins, table, 0, H, win, 1.0, V, out, base, np.zeros(5, np.float32), True, False)
+    sq = np.empty((H, W))
+    _dense.window_sqnorms(np.ascontiguousarray(bins.transpose(0, 2, 1)), d.n_bins, 0, H, win, sq)
+    pts = [(0, 0), (0, W - 1), (H - 1, 0), (H - 1, W - 1), (1, 2), (H // 2, W // 2), (3, W - 2)]
+    pts += [tuple(p) for p in rng.integers(0, (H, W), (10, 2))]
+    for r, c in pts:
+        r0, r1 = window_bounds(r, H, win)
+        c0, c1 = window_bounds(c, W, win)
+        h = block_histogram(bins[:, r0:r1, c0:c1], d.n_bins)
+        np.testing.assert_allclose(out[r, c], h @ table, rtol=1e-5, atol=1e-6)
+        assert sq[r, c] == pytest.approx((h * h).sum(), rel=1e-12)
+        hb = block_descriptors(bins, np.array([[r, c]]), (win,), d.n_bins)[0]
+        assert np.array_equal(hb, h)

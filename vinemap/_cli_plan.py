@@ -1,0 +1,283 @@
+"""Planning subcommands of the ``vinemap`` command line (``vinemap plan``, ``vinemap check``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ._cli_common import echo_path, finite_float
+from .errors import NavigabilityError, NoPathError, OutputExistsError, VinemapError
+from .plan import OMPL_PLANNERS, PLANNERS, check_navigability, plan as plan_path
+
+__all__ = ["plan", "check", "COMMANDS"]
+
+#: RGB colours of the paths in overlays.
+PATH_COLOURS = {"astar": (0, 90, 255), "rrtconnect": (255, 110, 0), "rrtstar": (200, 0, 200),
+                "bitstar": (0, 170, 80), "prmstar": (150, 90, 0)}
+START_COLOUR, GOAL_COLOUR = (0, 190, 0), (230, 0, 0)
+
+
+# --------------------------------------------------------------------------- shared options
+def _common_options(fn):
+    fn = click.option("--time", "time_limit", type=float, default=1.0, show_default=True,
+                      callback=finite_float("--time", min_value=0, min_inclusive=False),
+                      help="OMPL planning time budget per run (s).")(fn)
+    fn = click.option("--seed", type=int, default=0, show_default=True,
+                      help="Random seed (OMPL, and the check's start/goal draws).")(fn)
+    fn = click.option("--unknown", type=click.Choice(["obstacle", "free"]), default="obstacle",
+                      show_default=True, help="Treat unknown cells as obstacles or as free space.")(fn)
+    fn = click.option("--robot-radius", type=float, default=0.0, show_default=True,
+                      callback=finite_float("--robot-radius", min_value=0),
+                      help="Robot radius (m): obstacles are inflated by it.")(fn)
+    return fn
+
+
+def _read(map_yaml: Path):
+    from .io.mapfile import read_map
+
+    return read_map(map_yaml)
+
+
+# --------------------------------------------------------------------------- drawing (pure arrays)
+def _draw_disc(rgb: np.ndarray, rows: np.ndarray, cols: np.ndarray, colour, radius: int) -> None:
+    """Paint discs of *radius* pixels centred on integer pixel positions (clipped)."""
+    h, w = rgb.shape[:2]
+    d = np.arange(-radius, radius + 1)
+    dr, dc = np.meshgrid(d, d, indexing="ij")
+    keep = dr**2 + dc**2 <= radius**2 + radius  # a rounder small disc
+    rr = (rows[:, None] + dr[keep][None, :]).ravel()
+    cc = (cols[:, None] + dc[keep][None, :]).ravel()
+    inside = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+    rgb[rr[inside], cc[inside]] = colour
+
+
+def _draw_polyline(rgb: np.ndarray, pts: np.ndarray, colour, width: int) -> None:
+    """Draw a polyline of (row, col) float pixel positions (pixel centres at .5)."""
+    if len(pts) == 1:
+        pts = np.vstack([pts, pts])
+    seg = np.diff(pts, axis=0)
+    n = np.maximum(1, np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / 0.25)).astype(np.int64)
+    k = np.repeat(np.arange(len(n)), n)
+    frac = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+    samples = np.vstack([pts[k] + frac[:, None] * seg[k], pts[-1:]])
+    px = np.unique(np.floor(samples).astype(np.int64), axis=0)
+    _draw_disc(rgb, px[:, 0], px[:, 1], colour, max(0, (width - 1) // 2))
+
+
+def _overlay_picture(base: np.ndarray, paths: dict, to_px, *, min_size: int = 512) -> np.ndarray:
+    """Paths (map-frame metres) drawn on an RGB picture; small pictures are enlarged first.
+
+    *to_px* maps (K, 2) map-frame points to (K, 2) float (row, col) pixel
+    positions of *base*.
+    """
+    h, w = base.shape[:2]
+    scale = int(min(8, max(1, min_size // max(h, w))))
+    rgb = np.repeat(np.repeat(base, scale, axis=0), scale, axis=1) if scale > 1 else base.copy()
+    width = max(1, round(max(h, w) * scale / 400))
+    for name, xy in paths.items():
+        _draw_polyline(rgb, to_px(xy) * scale, PATH_COLOURS.get(name, (255, 0, 255)), width)
+    first = next(iter(paths.values()))
+    for xy, colour in ((first[:1], START_COLOUR), (first[-1:], GOAL_COLOUR)):
+        p = np.floor(to_px(xy) * scale).astype(np.int64)
+        _draw_disc(rgb, p[:, 0], p[:, 1], colour, 2 * width + 1)
+    return rgb
+
+
+def _map_to_px(grid_shape, resolution, origin):
+    h = grid_shape[0]
+    ox, oy = origin[0], origin[1]
+
+    def to_px(xy):
+        xy = np.asarray(xy, float)
+        return np.column_stack([h - (xy[:, 1] - oy) / resolution, (xy[:, 0] - ox) / resolution])
+
+    return to_px
+
+
+def _source_to_px(meta, grid_shape, image_shape):
+    """Map-frame metres -> source-image pixels: via its `transform` extra, else by proportion."""
+    t = meta.extras.get("transform")
+    if isinstance(t, (list, tuple)) and len(t) == 6 and all(isinstance(v, (int, float)) for v in t):
+        a, b, c, d, e, f = (float(v) for v in t)
+        if b == 0 and d == 0 and a != 0 and e != 0:
+            def to_px(xy):
+                xy = np.asarray(xy, float)
+                return np.column_stack([(xy[:, 1] - f) / e, (xy[:, 0] - c) / a])
+
+            return to_px
+    h, w = grid_shape
+    sy, sx = image_shape[0] / h, image_shape[1] / w
+    base = _map_to_px(grid_shape, meta.resolution, meta.origin)
+
+    def to_px(xy):
+        return base(xy) * [sy, sx]
+
+    return to_px
+
+
+def _source_image_path(occ) -> Path:
+    src = occ.metadata.extras.get("source_image")
+    if not isinstance(src, str) or not src:
+        raise VinemapError(f"{occ.yaml_path}: the map YAML names no source_image, so --overlay-image "
+                           "has nothing to draw on")
+    path = Path(src)
+    if not path.is_absolute():
+        path = Path(occ.yaml_path).parent / path
+    if not path.is_file():
+        raise VinemapError(f"{occ.yaml_path}: source_image {src!r} not found ({path}); "
+                           "drop --overlay-image or restore the image")
+    return path
+
+
+def _csv_bytes(path_xy: np.ndarray) -> bytes:
+    lines = ["x,y"] + [f"{x:.6f},{y:.6f}" for x, y in path_xy]
+    return ("\n".join(lines) + "\n").encode("ascii")
+
+
+# --------------------------------------------------------------------------- plan
+@click.command("plan")
+@click.argument("map_yaml", metavar="MAP.yaml", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--start", nargs=2, type=float, required=True, metavar="X Y", callback=finite_float("--start"),
+              help="Start position: map-frame metres (or pixel column, row with --pixels).")
+@click.option("--goal", nargs=2, type=float, required=True, metavar="X Y", callback=finite_float("--goal"),
+              help="Goal position: map-frame metres (or pixel column, row with --pixels).")
+@click.option("--pixels", is_flag=True,
+              help="--start/--goal are pixel coordinates of the map image: column, row from the top-left.")
+@click.option("--planner", type=click.Choice(PLANNERS + ("both",)), default="astar", show_default=True,
+              help="Grid A*, an OMPL planner, or 'both' (astar and rrtconnect).")
+@_common_options
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the path as CSV (header x,y; map-frame metres).  With --planner both, "
+                   "one file per planner: NAME_astar.csv, NAME_rrtconnect.csv.")
+@click.option("--overlay", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write a PNG of the path(s) drawn on the map.")
+@click.option("--overlay-image", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write a PNG of the path(s) drawn on the map's source image (its YAML key source_image).")
+@click.option("--overwrite", is_flag=True, help="Replace existing output files.")
+def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, time_limit, output, overlay,
+         overlay_image, overwrite):
+    """Plan a collision-free path on a map and report its length.
+
+    Start and goal are map-frame metres (the frame of the YAML origin), or
+    pixel column and row of the map image with --pixels.  Both snap to the
+    centre of their cell.  Prints, per planner, the length (m), the planning
+    time and the number of states explored (cells A* expanded, or vertices
+    of the OMPL graph).  Every path is checked against the inflated map
+    before it is reported.  Exit status 0 when a path is found, 1 when none
+    is (the message says why: start or goal outside the map or in an
+    obstacle, goal unreachable, no OMPL solution in time), 2 for bad usage.
+
+    \b
+    $ vinemap plan maps/sample.yaml --start 2.5 3.0 --goal 40.0 12.5
+    $ vinemap plan maps/sample.yaml --start 2.5 3.0 --goal 40.0 12.5 --robot-radius 0.35 --planner both
+    $ vinemap plan maps/sample.yaml --start 10 20 --goal 300 150 --pixels -o path.csv --overlay path.png
+    $ vinemap plan maps/sample.yaml --start 2.5 3.0 --goal 40.0 12.5 --planner rrtstar --time 2 --seed 7
+    """
+    names = ("astar", "rrtconnect") if planner == "both" else (planner,)
+    outputs: list[Path] = []
+    csv_paths = {}
+    if output is not None:
+        if len(names) == 1:
+            csv_paths[names[0]] = output
+        else:
+            stem, suffix = output.stem, output.suffix or ".csv"
+            csv_paths = {n: output.with_name(f"{stem}_{n}{suffix}") for n in names}
+        outputs += csv_paths.values()
+    outputs += [p for p in (overlay, overlay_image) if p is not None]
+    if len(set(outputs)) != len(outputs):
+        raise click.BadParameter("output files must be distinct (-o, --overlay, --overlay-image).")
+    if not overwrite:
+        for p in outputs:
+            if p.exists():
+                raise OutputExistsError(f"{p}: output exists; pass --overwrite to replace it")
+    occ = _read(map_yaml)
+    meta = occ.metadata
+    source = _source_image_path(occ) if overlay_image is not None else None
+
+    from .plan import free_space
+
+    free = free_space(occ.grid, robot_radius=robot_radius, resolution=meta.resolution, unknown=unknown)
+    results, errors = [], []
+    for name in names:
+        try:
+            results.append(plan_path(occ.grid, start, goal, resolution=meta.resolution, origin=meta.origin,
+                                     robot_radius=robot_radius, planner=name, unknown=unknown, seed=seed,
+                                     time_limit=time_limit, pixels=pixels, free=free))
+        except NoPathError as exc:
+            errors.append(f"{name}: {exc}" if len(names) > 1 else str(exc))
+    for r in results:
+        click.echo(f"{r.planner}: length {r.length_m:.3f} m, time {r.time_s:.3f} s, {r.n_states} states, "
+                   f"{len(r.path_xy)} way points")
+    if errors:
+        raise NoPathError("; ".join(errors))
+
+    files = [(csv_paths[r.planner], _csv_bytes(r.path_xy)) for r in results if r.planner in csv_paths]
+    paths = {r.planner: r.path_xy for r in results}
+    if overlay is not None or overlay_image is not None:
+        from .io.image import encode_png
+        from .render import occupancy_image
+
+        if overlay is not None:
+            pic = _overlay_picture(occupancy_image(occ.grid), paths,
+                                   _map_to_px(occ.grid.shape, meta.resolution, meta.origin))
+            files.append((overlay, encode_png(pic)))
+        if overlay_image is not None:
+            from .io.image import read_tile
+
+            image = read_tile(source).image
+            pic = _overlay_picture(image, paths, _source_to_px(meta, occ.grid.shape, image.shape), min_size=0)
+            files.append((overlay_image, encode_png(pic)))
+    if files:
+        from .io.atomic import write_files_atomically
+
+        for p in write_files_atomically(files, overwrite=overwrite):
+            echo_path(p)
+
+
+# --------------------------------------------------------------------------- check
+@click.command("check")
+@click.argument("map_yaml", metavar="MAP.yaml", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--pairs", type=click.IntRange(min=0), default=10, show_default=True,
+              help="Random start/goal pairs in the largest free component (and as many across components).")
+@click.option("--planner", "planners", type=click.Choice(OMPL_PLANNERS), multiple=True,
+              help="OMPL planner(s) checked against A* (repeatable; default rrtconnect).")
+@click.option("--length-factor", type=float, default=1.5, show_default=True,
+              callback=finite_float("--length-factor", min_value=1),
+              help="Largest allowed OMPL / A* path length ratio.")
+@_common_options
+def check(map_yaml, pairs, planners, length_factor, robot_radius, unknown, seed, time_limit):
+    """Check that a robot can plan on a map: A* and OMPL must agree.
+
+    Reports the shares of free / occupied / unknown cells and the connected
+    components of free space (after inflating obstacles by --robot-radius).
+    Then, for --pairs random start/goal pairs in the largest component, grid
+    A* and OMPL (RRTConnect unless --planner says otherwise) must both find a
+    validated path, with the OMPL path at most --length-factor times the A*
+    one (best of up to 5 seeded OMPL runs).  For pairs in different
+    components both must find none.  The same --seed gives the same report.
+    Exit status 0 when every requirement holds, 1 (with a one-line reason
+    after the report) when one fails, 2 for bad usage.
+
+    \b
+    $ vinemap check maps/sample.yaml
+    $ vinemap check maps/sample.yaml --robot-radius 0.35 --pairs 50 --seed 3
+    $ vinemap check maps/sample.yaml --unknown free --planner rrtconnect --planner bitstar --time 2
+    """
+    occ = _read(map_yaml)
+    meta = occ.metadata
+    report = check_navigability(occ.grid, resolution=meta.resolution, origin=meta.origin,
+                                robot_radius=robot_radius, pairs=pairs, seed=seed, unknown=unknown,
+                                length_factor=length_factor,
+                                planners=("astar",) + (tuple(dict.fromkeys(planners)) or ("rrtconnect",)),
+                                time_limit=time_limit)
+    click.echo(f"map: {map_yaml}")
+    click.echo(report.summary())
+    if not report.ok:
+        more = len(report.failures) - 1
+        raise NavigabilityError(f"{map_yaml}: not navigable: {report.failures[0]}"
+                                + (f" (and {more} more problem(s))" if more else ""))
+
+
+COMMANDS = [plan, check]
