@@ -56,12 +56,29 @@ def test_lbp_known_values_hand_made():
 
 
 @pytest.mark.parametrize("method", ["default", "nri_uniform"])
-def test_lbp_equals_skimage(method):
+@pytest.mark.parametrize("kind", ["random", "flat-ties", "tiny"])
+def test_lbp_kernel_bit_identical_to_skimage(method, kind):
     rng = np.random.default_rng(1)
-    g = rng.integers(0, 256, (40, 37)).astype(np.uint8)
+    if kind == "random":
+        g = rng.integers(0, 256, (40, 37)).astype(np.uint8)
+    elif kind == "flat-ties":  # smooth ramps give many exact/near ties at the interpolated points
+        g = (np.add.outer(np.arange(64), np.arange(71)) // 3 % 7 + 100).astype(np.uint8)
+    else:
+        g = rng.integers(0, 3, (3, 2)).astype(np.uint8)
     ref = local_binary_pattern(g, 8, 2, method=method)
     assert np.array_equal(lbp_codes(g, method), ref.astype(np.uint8))
     assert lbp_codes(g, method).max() <= (255 if method == "default" else 58)
+
+
+@pytest.mark.parametrize("method", ["default", "nri_uniform"])
+def test_lbp_kernel_bit_identical_on_real_tile(sample_image, method):
+    g = rgb_to_gray(sample_image)
+    assert np.array_equal(lbp_codes(g, method), local_binary_pattern(g, 8, 2, method=method).astype(np.uint8))
+
+
+def test_lbp_bad_method():
+    with pytest.raises(ValueError, match="method == 'ror'"):
+        lbp_codes(np.zeros((5, 5), np.uint8), "ror")
 
 
 def test_pixel_bins_by_colour_and_plus_colour():

@@ -12,7 +12,7 @@ No histogram is ever formed.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__ = ["init_vertical", "accumulate_dots", "window_sqnorms"]
 
@@ -151,3 +151,72 @@ def window_sqnorms(bins_t, n_bins, r0, r1, win, out):
                         b = col[rr]
                         counts[b] -= 1
                         ss -= 2 * counts[b] + 1
+
+
+@njit(nogil=True, cache=True, parallel=True)
+def lbp_8_2(gray, rp, cp, uniform, out):
+    """LBP(8, 2) codes, bit-identical to ``skimage.feature.local_binary_pattern``.
+
+    Follows scikit-image's arithmetic exactly (same double-precision sample
+    positions ``r + rp[i]``, bilinear weights and expression order, neighbours
+    outside the image read as 0), so near-ties fall the same way.  ``uniform``
+    selects the ``'nri_uniform'`` coding (59 codes), else ``'default'`` (256).
+    Rows run in parallel (numba ``prange``).
+    """
+    H, W = gray.shape
+    P = 8
+    for r in prange(H):
+        tex = np.empty(P, np.float64)
+        bits = np.empty(P, np.int64)
+        for c in range(W):
+            for i in range(P):
+                rr = r + rp[i]
+                cc = c + cp[i]
+                minr = int(np.floor(rr))
+                minc = int(np.floor(cc))
+                maxr = int(np.ceil(rr))
+                maxc = int(np.ceil(cc))
+                dr = rr - minr
+                dc = cc - minc
+                v00 = float(gray[minr, minc]) if 0 <= minr < H and 0 <= minc < W else 0.0
+                v01 = float(gray[minr, maxc]) if 0 <= minr < H and 0 <= maxc < W else 0.0
+                v10 = float(gray[maxr, minc]) if 0 <= maxr < H and 0 <= minc < W else 0.0
+                v11 = float(gray[maxr, maxc]) if 0 <= maxr < H and 0 <= maxc < W else 0.0
+                top = (1 - dc) * v00 + dc * v01
+                bottom = (1 - dc) * v10 + dc * v11
+                tex[i] = (1 - dr) * top + dr * bottom
+            centre = float(gray[r, c])
+            for i in range(P):
+                bits[i] = 1 if tex[i] - centre >= 0 else 0
+            if uniform:
+                changes = 0
+                for i in range(P - 1):
+                    changes += abs(bits[i] - bits[i + 1])
+                if changes <= 2:
+                    n_ones = 0
+                    first_one = -1
+                    first_zero = -1
+                    for i in range(P):
+                        if bits[i]:
+                            n_ones += 1
+                            if first_one == -1:
+                                first_one = i
+                        elif first_zero == -1:
+                            first_zero = i
+                    if n_ones == 0:
+                        code = 0
+                    elif n_ones == P:
+                        code = P * (P - 1) + 1
+                    else:
+                        if first_one == 0:
+                            rot = n_ones - first_zero
+                        else:
+                            rot = P - first_one
+                        code = 1 + (n_ones - 1) * P + rot
+                else:
+                    code = P * (P - 1) + 2
+            else:
+                code = 0
+                for i in range(P):
+                    code += bits[i] << i
+            out[r, c] = code

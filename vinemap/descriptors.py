@@ -17,7 +17,9 @@ Conventions (all exact, integer arithmetic):
 * **LBP codes** are those of :func:`skimage.feature.local_binary_pattern`
   with ``P=8, R=2`` and ``method='nri_uniform'`` (59 codes) or ``'default'``
   (256 codes), computed on the whole tile (scikit-image's own border rule:
-  neighbours outside the image read as 0).
+  neighbours outside the image read as 0).  scikit-image's bilinear weights
+  come from absolute pixel positions, so a near-tie can fall differently in a
+  crop: codes are always computed on the whole tile.
 * **Colour range**: the RGB octant, each channel split at 128:
   ``4 * (R >= 128) + 2 * (G >= 128) + (B >= 128)``, in 0..7.
 * **Histogram**: counts divided by the number of pixels in the block, so the
@@ -45,6 +47,8 @@ from typing import Sequence
 
 import numpy as np
 from skimage.feature import local_binary_pattern
+
+from . import _dense
 
 __all__ = [
     "DESCRIPTORS",
@@ -129,13 +133,39 @@ def colour_ranges(image: np.ndarray) -> np.ndarray:
     return (4 * hi[..., 0] + 2 * hi[..., 1] + hi[..., 2]).astype(np.uint8)
 
 
+_RP = np.round(-LBP_RADIUS * np.sin(2 * np.pi * np.arange(LBP_POINTS, dtype=np.double) / LBP_POINTS), 5)
+_CP = np.round(LBP_RADIUS * np.cos(2 * np.pi * np.arange(LBP_POINTS, dtype=np.double) / LBP_POINTS), 5)
+
+
 def lbp_codes(gray: np.ndarray, method: str = "nri_uniform") -> np.ndarray:
-    """LBP(8, 2) codes of a grey image, exactly scikit-image's, as uint8."""
+    """LBP(8, 2) codes of a grey image, bit-identical to scikit-image's, as uint8.
+
+    A parallel numba kernel (:func:`vinemap._dense.lbp_8_2`) that repeats
+    :func:`skimage.feature.local_binary_pattern`'s arithmetic; the tests
+    check it against scikit-image on random images and on the real tiles.
+
+    Parameters
+    ----------
+    gray : (M, N) uint8 array
+    method : {'nri_uniform', 'default'}
+    """
+    if method not in ("nri_uniform", "default"):
+        raise ValueError(f"method == {method!r}, must be 'nri_uniform' or 'default'.")
+    gray = np.ascontiguousarray(gray, np.uint8)
+    if gray.ndim != 2:
+        raise ValueError(f"expected a 2-D grey image, got shape {gray.shape}")
+    out = np.empty(gray.shape, np.uint8)
+    _dense.lbp_8_2(gray, _RP, _CP, method == "nri_uniform", out)
+    return out
+
+
+def lbp_codes_reference(gray: np.ndarray, method: str = "nri_uniform") -> np.ndarray:
+    """LBP(8, 2) codes from scikit-image itself (the plain reference)."""
     codes = local_binary_pattern(np.asarray(gray, np.uint8), LBP_POINTS, LBP_RADIUS, method=method)
     return codes.astype(np.uint8)
 
 
-def pixel_bins(image: np.ndarray, descriptor: str = "by-colour") -> np.ndarray:
+def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: bool = False) -> np.ndarray:
     """The histogram bins every pixel contributes to.
 
     Parameters
@@ -143,6 +173,8 @@ def pixel_bins(image: np.ndarray, descriptor: str = "by-colour") -> np.ndarray:
     image : (M, N, 3) uint8 array
         RGB tile.
     descriptor : {'by-colour', 'plus-colour'}
+    reference : bool
+        Use scikit-image's LBP instead of the (identical) fast kernel.
 
     Returns
     -------
@@ -152,7 +184,8 @@ def pixel_bins(image: np.ndarray, descriptor: str = "by-colour") -> np.ndarray:
     """
     d = get_descriptor(descriptor)
     colour = colour_ranges(image).astype(np.int16)
-    codes = lbp_codes(rgb_to_gray(image), d.lbp_method).astype(np.int16)
+    lbp = lbp_codes_reference if reference else lbp_codes
+    codes = lbp(rgb_to_gray(image), d.lbp_method).astype(np.int16)
     if d.name == "by-colour":
         return (colour * d.n_codes + codes)[None]
     return np.stack([codes, 256 + colour])

@@ -176,7 +176,7 @@ def decision_maps_reference(image: np.ndarray, model: SegmentationModel) -> np.n
 
     Memory and time grow as ``M * N * n_features``: use small crops only.
     """
-    bins = pixel_bins(image, model.descriptor)
+    bins = pixel_bins(image, model.descriptor, reference=True)
     X = dense_histograms(bins, model.windows, model.n_bins)
     H, W, D = X.shape
     svm = model.svm

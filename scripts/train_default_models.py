@@ -1,0 +1,64 @@
+"""Train the two shipped default models on the four real PNOA training tiles.
+
+    python scripts/train_default_models.py            # writes vinemap/data/vineyard-{2,4}class.npz
+
+Equivalent to ``vinemap train`` on every ``train/NAME.png:train/NAME_mask.png``
+pair of ``$VINEMAP_DATA`` (default ``../shared/data/pnoa``) with the recipe
+below, which was chosen by leave-one-tile-out evaluation (``scripts/loto.py``;
+figures in the README).  The block tables (the paper's Tables 1 and 3) are
+written to ``results/``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pnoa"))
+
+RECIPE = {
+    "descriptor": "by-colour",
+    "windows": (64,),
+    "stride": 16,
+    "purity": 0.75,
+    "max_per_class": 600,
+    "smooth_sigma": 8.0,
+    "seed": 0,
+}
+
+
+def main() -> int:
+    from vinemap.descriptors import pixel_bins
+    from vinemap.io.image import read_mask, read_tile
+    from vinemap.io.model import default_model_path, save_model
+    from vinemap.training import TrainingTile, train_model
+
+    pairs = sorted((DATA / "train").glob("*_mask.png"))
+    if not pairs:
+        print(f"no training tiles in {DATA / 'train'} (set VINEMAP_DATA)", file=sys.stderr)
+        return 1
+    tiles = []
+    for mpath in pairs:
+        name = mpath.name[: -len("_mask.png")]
+        tile = read_tile(mpath.with_name(f"{name}.png"))
+        mask = read_mask(mpath, tile.image.shape[:2])
+        tiles.append(TrainingTile(name, pixel_bins(tile.image, RECIPE["descriptor"]), mask))
+    (ROOT / "results").mkdir(exist_ok=True)
+    for n_classes in (2, 4):
+        model, report = train_model(tiles, n_classes=n_classes, gsd=0.25, **RECIPE)
+        path = save_model(model, default_model_path(n_classes), overwrite=True)
+        (ROOT / "results" / f"blocks-{n_classes}class.json").write_text(json.dumps(
+            {"model": path.name, "recipe": {**RECIPE, "windows": list(RECIPE["windows"])},
+             "hyperparameters": model.info["hyperparameters"],
+             "n_support_vectors": int(model.svm.support_vectors.shape[0]), **report}, indent=1) + "\n")
+        print(f"{path}: {model.svm.support_vectors.shape[0]} support vectors, "
+              f"C={model.info['hyperparameters']['C']}, gamma={model.info['hyperparameters']['gamma']:.4g}, "
+              f"held-out block accuracy {report['test_accuracy']:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

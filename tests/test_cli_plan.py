@@ -1,0 +1,255 @@
+"""Tests of ``vinemap plan`` and ``vinemap check`` (vinemap._cli_plan) and vinemap.testing."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from vinemap.cli import main
+from vinemap.errors import NavigabilityError
+from vinemap.io.mapfile import MapMetadata, write_map
+from vinemap.testing import assert_navigable
+
+O = 100
+RES, OX, OY = 0.1, 100.0, 200.0
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def rooms(gap=True) -> np.ndarray:
+    """30 x 40 cells, a wall at column 20 with a door in rows 10..13 (or none)."""
+    g = np.zeros((30, 40), np.int8)
+    g[:, 20] = O
+    if gap:
+        g[10:14, 20] = 0
+    g[:3, :3] = -1
+    return g
+
+
+@pytest.fixture
+def map_yaml(tmp_path):
+    yaml_path, _ = write_map(rooms(), MapMetadata("x.pgm", RES, (OX, OY, 0.0)), tmp_path / "sample")
+    return yaml_path
+
+
+@pytest.fixture
+def walled_yaml(tmp_path):
+    yaml_path, _ = write_map(rooms(gap=False), MapMetadata("x.pgm", RES, (OX, OY, 0.0)), tmp_path / "walled")
+    return yaml_path
+
+
+def read_csv(path):
+    lines = path.read_text().splitlines()
+    assert lines[0] == "x,y"
+    return np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+
+
+# --------------------------------------------------------------------------- plan
+def test_plan_found_prints_and_writes_csv(map_yaml, tmp_path):
+    out = tmp_path / "path.csv"
+    result = run("plan", map_yaml, "--start", 100.52, 200.55, "--goal", 103.51, 202.52, "-o", out)
+    assert result.exit_code == 0, result.output
+    assert result.output.startswith("astar: length ")
+    assert " m, time " in result.output and " states, " in result.output
+    assert str(out) in result.output
+    xy = read_csv(out)
+    np.testing.assert_allclose(xy[0], (100.55, 200.55))  # snapped to the cell centre
+    np.testing.assert_allclose(xy[-1], (103.55, 202.55))
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    length = float(result.output.split("length ")[1].split(" m")[0])
+    assert steps.sum() == pytest.approx(length, abs=1e-3)
+    assert ((xy[:, 0] > 102.0) & (xy[:, 0] < 102.1)).any()  # crossed the wall column
+    crossing = xy[(xy[:, 0] > 102.0) & (xy[:, 0] < 102.1)]
+    assert ((crossing[:, 1] > 201.6) & (crossing[:, 1] < 202.0)).all()  # through the door
+
+
+def test_plan_both_planners_and_overlay(map_yaml, tmp_path):
+    out, png = tmp_path / "p.csv", tmp_path / "p.png"
+    args = ("plan", map_yaml, "--start", 100.5, 200.5, "--goal", 103.5, 202.5, "--planner", "both",
+            "--seed", 3, "-o", out, "--overlay", png)
+    result = run(*args)
+    assert result.exit_code == 0, result.output
+    assert "astar: length" in result.output and "rrtconnect: length" in result.output
+    for name in ("astar", "rrtconnect"):
+        xy = read_csv(tmp_path / f"p_{name}.csv")
+        np.testing.assert_allclose(xy[[0, -1]], [(100.55, 200.55), (103.55, 202.55)])
+    first = png.read_bytes()
+    image = cv2.imdecode(np.frombuffer(first, np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape == (240, 320, 3)  # 30 x 40 cells enlarged 8x (at most 8x, towards 512 px)
+    result = run(*args, "--overwrite")
+    assert result.exit_code == 0, result.output
+    assert png.read_bytes() == first  # deterministic
+
+
+def test_plan_overlay_on_source_image(tmp_path):
+    photo = np.zeros((60, 80, 3), np.uint8)
+    photo[..., 1] = 120
+    ok, buf = cv2.imencode(".png", photo)
+    (tmp_path / "tile.png").write_bytes(buf.tobytes())
+    meta = MapMetadata("x.pgm", RES, (OX, OY, 0.0), extras={"source_image": "tile.png"})
+    yaml_path, _ = write_map(rooms(), meta, tmp_path / "m")
+    pic = tmp_path / "on_photo.png"
+    result = run("plan", yaml_path, "--start", 100.5, 200.5, "--goal", 103.5, 202.5, "--overlay-image", pic)
+    assert result.exit_code == 0, result.output
+    drawn = cv2.imdecode(np.frombuffer(pic.read_bytes(), np.uint8), cv2.IMREAD_COLOR)
+    assert drawn.shape == (60, 80, 3)
+    assert (drawn != photo).any(axis=2).sum() > 50  # the path and markers were drawn
+
+
+def test_plan_overlay_image_without_source_image(map_yaml, tmp_path):
+    result = run("plan", map_yaml, "--start", 100.5, 200.5, "--goal", 103.5, 202.5,
+                 "--overlay-image", tmp_path / "x.png")
+    assert result.exit_code == 1
+    assert "names no source_image" in result.output
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_plan_pixels(map_yaml, tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert run("plan", map_yaml, "--start", 5, 24, "--goal", 35, 5, "--pixels", "-o", a).exit_code == 0
+    assert run("plan", map_yaml, "--start", 100.55, 200.55, "--goal", 103.55, 202.45, "-o", b).exit_code == 0
+    assert a.read_text() == b.read_text()
+
+
+@pytest.mark.parametrize("start, goal, extra, message", [
+    ((102.05, 201.05), (103.5, 202.5), (), "is inside an obstacle"),
+    ((100.05, 202.95), (103.5, 202.5), (), "is in unknown space"),
+    ((100.5, 200.5), (104.5, 202.5), (), "goal (104.5, 202.5) m is outside the map"),
+    ((101.95, 201.05), (103.5, 202.5), ("--robot-radius", 0.1), "inflated by the robot radius 0.1 m"),
+])
+def test_plan_no_path_exit_1(map_yaml, start, goal, extra, message):
+    result = run("plan", map_yaml, "--start", *start, "--goal", *goal, *extra)
+    assert result.exit_code == 1, result.output
+    assert message in result.output
+    assert result.output.startswith("Error: ")
+
+
+@pytest.mark.parametrize("planner", ["astar", "rrtconnect", "both"])
+def test_plan_unreachable_exit_1(walled_yaml, tmp_path, planner):
+    out = tmp_path / "p.csv"
+    result = run("plan", walled_yaml, "--start", 100.5, 200.5, "--goal", 103.5, 202.5, "--planner", planner,
+                 "--time", 0.1, "-o", out)
+    assert result.exit_code == 1, result.output
+    assert "not reachable" in result.output
+    assert not list(tmp_path.glob("p*.csv"))
+
+
+@pytest.mark.parametrize("args, option", [
+    (("--start", "nan", 1, "--goal", 1, 1), "--start"),
+    (("--start", 1, 1, "--goal", 1, "inf"), "--goal"),
+    (("--start", 1, 1, "--goal", 1, 1, "--robot-radius", -0.5), "--robot-radius"),
+    (("--start", 1, 1, "--goal", 1, 1, "--time", 0), "--time"),
+    (("--start", 1, 1, "--goal", 1, 1, "--planner", "dijkstra"), "--planner"),
+    (("--start", 1, 1, "--goal", 1, 1, "--unknown", "maybe"), "--unknown"),
+    (("--goal", 1, 1), "--start"),
+])
+def test_plan_bad_usage_exit_2(map_yaml, args, option):
+    result = run("plan", map_yaml, *args)
+    assert result.exit_code == 2, result.output
+    assert option in result.output
+
+
+def test_plan_negative_coordinates_parse(map_yaml):
+    result = run("plan", map_yaml, "--start", -1.5, 200.5, "--goal", 103.5, 202.5)
+    assert result.exit_code == 1 and "outside the map" in result.output
+
+
+def test_plan_refuses_to_overwrite(map_yaml, tmp_path):
+    out = tmp_path / "p.csv"
+    out.write_text("keep")
+    args = ("plan", map_yaml, "--start", 100.5, 200.5, "--goal", 103.5, 202.5, "-o", out)
+    result = run(*args)
+    assert result.exit_code == 1 and "--overwrite" in result.output
+    assert out.read_text() == "keep"
+    assert run(*args, "--overwrite").exit_code == 0
+    assert out.read_text().startswith("x,y\n")
+
+
+def test_plan_missing_map_exit_1(tmp_path):
+    result = run("plan", tmp_path / "nope.yaml", "--start", 0, 0, "--goal", 1, 1)
+    assert result.exit_code == 1 and "not found" in result.output
+
+
+def test_plan_on_hand_written_pgm_map(tmp_path):
+    # 3 x 4 map_saver-style PGM: top row occupied except the last column
+    pixels = np.full((3, 4), 254, np.uint8)
+    pixels[0, :3] = 0
+    (tmp_path / "hand.pgm").write_bytes(b"P5\n4 3\n255\n" + pixels.tobytes())
+    (tmp_path / "hand.yaml").write_text("image: hand.pgm\nresolution: 0.5\norigin: [1.0, 2.0, 0.0]\n"
+                                        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    out = tmp_path / "p.csv"
+    result = run("plan", tmp_path / "hand.yaml", "--start", 1.25, 2.25, "--goal", 2.75, 3.25, "-o", out)
+    assert result.exit_code == 0, result.output
+    # rows bottom to top: (2, 0) -> (1, 1) -> (1, 2) -> (1, 3) -> (0, 3); the optimal paths tie and
+    # the deterministic tie-break (nearer the goal first) takes the diagonal first
+    np.testing.assert_allclose(read_csv(out), [(1.25, 2.25), (1.75, 2.75), (2.25, 2.75), (2.75, 2.75),
+                                               (2.75, 3.25)])
+    assert "length 2.207 m" in result.output  # 3 straight half-metre steps + one diagonal
+
+
+def test_plan_help_has_examples():
+    result = run("plan", "--help")
+    assert result.exit_code == 0
+    assert "$ vinemap plan maps/sample.yaml --start" in result.output
+    assert "--overlay-image" in result.output and "--pixels" in result.output
+
+
+# --------------------------------------------------------------------------- check
+def test_check_ok(map_yaml):
+    result = run("check", map_yaml, "--pairs", 3, "--seed", 1)
+    assert result.exit_code == 0, result.output
+    assert "connected pairs (largest component): 3/3 ok" in result.output
+    assert result.output.rstrip().endswith("result: OK")
+    again = run("check", map_yaml, "--pairs", 3, "--seed", 1)
+    strip = lambda text: [line.split(";")[0] for line in text.splitlines()]  # noqa: E731 - timings vary
+    assert strip(again.output) == strip(result.output)
+
+
+def test_check_two_components(walled_yaml):
+    result = run("check", walled_yaml, "--pairs", 2, "--time", 0.5)
+    assert result.exit_code == 0, result.output
+    assert "2 component(s)" in result.output
+    assert "disconnected pairs (different components): 2/2 ok" in result.output
+
+
+def test_check_failure_exit_1(tmp_path):
+    yaml_path, _ = write_map(np.full((6, 6), O, np.int8), MapMetadata("x.pgm", RES, (OX, OY, 0.0)),
+                             tmp_path / "blocked")
+    result = run("check", yaml_path)
+    assert result.exit_code == 1
+    assert "result: FAILED" in result.output
+    last = result.output.strip().splitlines()[-1]
+    assert last.startswith("Error: ") and "not navigable: no free cell" in last
+
+
+@pytest.mark.parametrize("args, option", [
+    (("--pairs", -1), "--pairs"),
+    (("--robot-radius", "nan"), "--robot-radius"),
+    (("--length-factor", 0.5), "--length-factor"),
+    (("--planner", "astar"), "--planner"),
+])
+def test_check_bad_usage_exit_2(map_yaml, args, option):
+    result = run("check", map_yaml, *args)
+    assert result.exit_code == 2, result.output
+    assert option in result.output
+
+
+def test_check_help_has_examples():
+    result = run("check", "--help")
+    assert result.exit_code == 0 and "$ vinemap check maps/sample.yaml" in result.output
+
+
+# --------------------------------------------------------------------------- vinemap.testing
+def test_assert_navigable(map_yaml, tmp_path):
+    report = assert_navigable(map_yaml, pairs=2)
+    assert report.ok
+    yaml_path, _ = write_map(np.full((6, 6), O, np.int8), MapMetadata("x.pgm", RES, (OX, OY, 0.0)),
+                             tmp_path / "blocked")
+    with pytest.raises(NavigabilityError, match="(?s)is not navigable:.*no free cell"):
+        assert_navigable(yaml_path)
+    with pytest.raises(AssertionError):
+        assert_navigable(yaml_path)

@@ -1,0 +1,122 @@
+import json
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+from PIL import Image
+
+from conftest import SAMPLE
+from vinemap.cli import main
+from vinemap.io.mapfile import read_map
+from vinemap.io.model import save_model
+
+
+@pytest.fixture()
+def model_file(tmp_path, small_model):
+    return save_model(small_model, tmp_path / "model.npz")
+
+
+@pytest.fixture()
+def crop_tile(tmp_path, sample_image):
+    """A 200x240 crop of the sample tile with a world file (0.25 m, known origin)."""
+    p = tmp_path / "crop.png"
+    Image.fromarray(sample_image[100:300, 150:390]).save(p)
+    # centre of the upper-left pixel at (1000.125, 2049.875): corner (1000, 2050)
+    p.with_suffix(".pgw").write_text("0.25\n0\n0\n-0.25\n1000.125\n2049.875\n")
+    return p
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+@pytest.mark.parametrize("cmd", ["train", "segment", "evaluate", "build"])
+def test_help_has_worked_example(cmd):
+    r = run(cmd, "--help")
+    assert r.exit_code == 0 and f"$ vinemap {cmd}" in r.output
+
+
+def test_version():
+    r = run("--version")
+    assert r.exit_code == 0 and "0.1.0" in r.output
+
+
+def test_segment_writes_pictures(tmp_path, model_file, crop_tile):
+    out = tmp_path / "out"
+    r = run("segment", crop_tile, "--model", model_file, "-o", out)
+    assert r.exit_code == 0, r.output
+    written = r.output.split()
+    assert [p.rsplit("/", 1)[-1] for p in written] == ["crop_vineyard.png", "crop_classes.png", "crop_overlay.png"]
+    heat = np.array(Image.open(out / "crop_vineyard.png"))
+    assert heat.shape == (200, 240, 3)
+    classes = np.array(Image.open(out / "crop_classes.png"))
+    colours = {tuple(c) for c in classes.reshape(-1, 3)}
+    assert colours <= {(0, 200, 0), (230, 0, 0)} and len(colours) == 2
+    # refuses to clobber without --overwrite, and leaves the file alone
+    before = (out / "crop_vineyard.png").read_bytes()
+    r = run("segment", crop_tile, "--model", model_file, "-o", out)
+    assert r.exit_code == 1 and "pass --overwrite" in r.output
+    assert (out / "crop_vineyard.png").read_bytes() == before
+
+
+def test_build_map_georeferenced_and_consistent(tmp_path, model_file, crop_tile):
+    out = tmp_path / "maps"
+    r = run("build", crop_tile, "--model", model_file, "-o", out)
+    assert r.exit_code == 0, r.output
+    assert r.output.split()[-1].endswith("crop.yaml")  # YAML written (and printed) last
+    doc = yaml.safe_load((out / "crop.yaml").read_text())
+    assert doc["image"] == "crop.pgm" and doc["resolution"] == 0.25
+    assert doc["origin"] == [1000.0, 2050.0 - 200 * 0.25, 0.0]
+    m = read_map(out / "crop.yaml")
+    assert m.shape == (200, 240)
+    # occupied cells are where the model's vineyard probability is high, same orientation
+    from vinemap.segment import segment_image
+    from vinemap.io.model import load_model
+    seg = segment_image(np.array(Image.open(crop_tile)), load_model(model_file))
+    hi, lo = seg.vineyard >= 0.9, seg.vineyard <= 0.05
+    assert hi.any() and lo.any()
+    assert (m.grid[hi] == 100).mean() > 0.95 and (m.grid[lo] == 0).mean() > 0.95
+
+
+def test_build_map_resolution(tmp_path, model_file, crop_tile):
+    out = tmp_path / "maps"
+    r = run("build", crop_tile, "--model", model_file, "-o", out, "--map-resolution", 0.75)
+    assert r.exit_code == 0, r.output
+    m = read_map(out / "crop.yaml")
+    assert m.shape == (67, 80)  # ceil(200/3), 240/3
+    assert m.metadata.resolution == 0.75
+    # the top edge stays at y = 2050: origin moves down by the partial row
+    assert m.metadata.origin[1] + 67 * 0.75 == pytest.approx(2050.0)
+    r = run("build", crop_tile, "--model", model_file, "-o", out, "--map-resolution", 0.6, "--overwrite")
+    assert r.exit_code == 2 and "whole multiple" in r.output
+
+
+def test_build_without_georeference_uses_options(tmp_path, model_file, sample_image):
+    p = tmp_path / "plain.png"
+    Image.fromarray(sample_image[:100, :100]).save(p)
+    r = run("build", p, "--model", model_file, "-o", tmp_path, "--resolution", 0.25, "--origin", 10, 20)
+    assert r.exit_code == 0, r.output
+    assert read_map(tmp_path / "plain.yaml").metadata.origin == (10.0, 20.0, 0.0)
+
+
+def test_evaluate_json(tmp_path, model_file):
+    r = run("evaluate", SAMPLE, SAMPLE.with_name("sample_tile_mask.png"), "--model", model_file, "--json")
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output)
+    for key in ("pixels", "accuracy", "vineyard", "classes", "confusion"):
+        assert key in res
+    assert set(res["vineyard"]) >= {"accuracy", "precision", "recall", "f1", "tp", "fp", "fn", "tn"}
+    assert 0 <= res["accuracy"] <= 1 and res["pixels"] > 600_000
+    r = run("evaluate", SAMPLE, SAMPLE.with_name("sample_tile_mask.png"), "--model", model_file)
+    assert r.exit_code == 0 and "vineyard vs rest" in r.output
+
+
+def test_train_command(tmp_path):
+    mask = SAMPLE.with_name("sample_tile_mask.png")
+    out = tmp_path / "m.npz"
+    r = run("train", f"{SAMPLE}:{mask}", "-o", out, "--window", 32, "--stride", 32, "--C", 10, "--gamma", 20)
+    assert r.exit_code == 0, r.output
+    assert out.is_file()
+    r = run("train", f"{SAMPLE}", "-o", out)
+    assert r.exit_code == 2 and "expected TILE:MASK" in r.output

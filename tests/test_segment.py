@@ -1,0 +1,65 @@
+import numpy as np
+import pytest
+
+from vinemap.segment import decision_maps, decision_maps_reference, probabilities_from_decisions, segment_image
+
+
+def _margin_ok(ref_prob):
+    # labels must agree where the reference is not within a hair of the decision boundary
+    return np.abs(ref_prob - 0.5) > 1e-3
+
+
+def test_fast_path_matches_plain_reference_on_real_crop(sample_image, small_model):
+    crop = sample_image[100:160, 200:270]
+    ref = decision_maps_reference(crop, small_model)
+    fast = decision_maps(crop, small_model)
+    assert fast.shape == ref.shape == (1, 60, 70)
+    p_ref = probabilities_from_decisions(ref, small_model)
+    p_fast = probabilities_from_decisions(fast, small_model)
+    assert np.abs(p_ref - p_fast).max() <= 1e-3
+    keep = _margin_ok(p_ref[1])
+    assert np.array_equal(p_ref.argmax(0)[keep], p_fast.argmax(0)[keep])
+    # the crop is not trivially one class
+    assert 0.05 < (p_ref[1] > 0.5).mean() < 0.95
+
+
+@pytest.mark.parametrize("n_jobs,band_bytes", [(1, 1 << 30), (2, 1 << 16), (3, 5000)])
+def test_threads_and_bands_do_not_change_results(sample_image, small_model, n_jobs, band_bytes):
+    crop = sample_image[:90, :120]
+    base = decision_maps(crop, small_model, n_jobs=1, band_bytes=1 << 30)
+    other = decision_maps(crop, small_model, n_jobs=n_jobs, band_bytes=band_bytes)
+    np.testing.assert_allclose(other, base, atol=2e-5)
+
+
+def test_segment_image_probabilities_and_nodata(sample_image, small_model):
+    img = sample_image[:64, :80]
+    valid = np.ones(img.shape[:2], bool)
+    valid[:5, :7] = False
+    seg = segment_image(img, small_model, valid=valid)
+    assert seg.probabilities.shape == (2, 64, 80) and seg.probabilities.dtype == np.float32
+    assert np.isnan(seg.probabilities[:, :5, :7]).all()
+    ok = seg.probabilities[:, valid]
+    np.testing.assert_allclose(ok.sum(0), 1.0, atol=1e-6)
+    assert seg.labels[0, 0] == 255 and set(np.unique(seg.labels[valid])) <= {0, 1}
+
+
+def test_image_smaller_than_window_refused(small_model):
+    with pytest.raises(ValueError, match="smaller than the model's 32x32 px descriptor window"):
+        segment_image(np.zeros((20, 50, 3), np.uint8), small_model)
+
+
+def test_fast_path_four_classes_and_plus_colour(sample_image):
+    from vinemap.descriptors import pixel_bins
+    from vinemap.io.image import read_mask
+    from vinemap.training import TrainingTile, train_model
+    from conftest import SAMPLE
+
+    mask = read_mask(SAMPLE.with_name("sample_tile_mask.png"), sample_image.shape[:2])
+    tt = TrainingTile("s", pixel_bins(sample_image, "plus-colour"), mask)
+    model, _ = train_model([tt], descriptor="plus-colour", n_classes=4, windows=(16, 24), stride=8, purity=0.6,
+                           max_per_class=60, C=10.0, gamma=10.0)
+    crop = sample_image[300:340, 40:90]
+    ref = probabilities_from_decisions(decision_maps_reference(crop, model), model)
+    fast = probabilities_from_decisions(decision_maps(crop, model), model)
+    assert ref.shape == (4, 40, 50)
+    assert np.abs(ref - fast).max() <= 1e-3
