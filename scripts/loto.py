@@ -43,7 +43,7 @@ def load_tiles(descriptor):
     return tiles, images
 
 
-def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, purity, hard=0):
+def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, purity):
     tiles, images = load_tiles(descriptor)
     per_smooth = {s: [] for s in smooths}
     folds = []
@@ -51,8 +51,7 @@ def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, p
         t0 = time.time()
         train = [t for j, t in enumerate(tiles) if j != i]
         model, report = train_model(train, descriptor=descriptor, n_classes=n_classes, windows=windows,
-                                    stride=stride, max_per_class=max_per_class, purity=purity,
-                                    hard_per_class=hard)
+                                    stride=stride, max_per_class=max_per_class, purity=purity)
         t1 = time.time()
         dec = decision_maps(images[held.name], model, bins=held.bins)
         t2 = time.time()
@@ -82,10 +81,10 @@ def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, p
         truth = np.repeat(np.arange(n), C.sum(1))
         pred = np.concatenate([np.repeat(np.arange(n), C[i]) for i in range(n)])
         pooled = score_labels(truth.astype(np.uint8), pred.astype(np.uint8), tuple(labels))
-        out.append({"descriptor": descriptor, "classes": n_classes, "windows": list(windows), "smooth_sigma": s, "stride": stride, "max_per_class": max_per_class, "purity": purity, "hard": hard,
+        out.append({"descriptor": descriptor, "classes": n_classes, "windows": list(windows), "smooth_sigma": s, "stride": stride, "max_per_class": max_per_class, "purity": purity,
                     "pooled": pooled, "per_tile": dict(zip([f["held_out"] for f in folds], per_smooth[s])),
                     "folds": folds})
-        print(f"{descriptor} {n_classes}cl win={windows} smooth/thr={s} stride={stride} max={max_per_class} purity={purity} hard={hard}: pooled acc={pooled['accuracy']:.3f} "
+        print(f"{descriptor} {n_classes}cl win={windows} smooth/thr={s} stride={stride} max={max_per_class} purity={purity}: pooled acc={pooled['accuracy']:.3f} "
               f"vineyard F1={pooled['vineyard']['f1']:.3f} P={pooled['vineyard']['precision']:.3f} "
               f"R={pooled['vineyard']['recall']:.3f}", flush=True)
     return out
@@ -101,7 +100,6 @@ def main():
     ap.add_argument("--stride", type=int, default=16)
     ap.add_argument("--max-per-class", type=int, default=600)
     ap.add_argument("--purity", type=float, default=0.9)
-    ap.add_argument("--hard", type=int, default=0, help="hard blocks per class and tile (0: none)")
     ap.add_argument("--out", type=Path)
     a = ap.parse_args()
     results = []
@@ -109,7 +107,7 @@ def main():
         for k in a.classes:
             for w in a.windows:
                 wins = tuple(int(x) for x in w.split(","))
-                results += run_config(d, k, wins, a.smooth, a.stride, a.max_per_class, a.purity, a.hard)
+                results += run_config(d, k, wins, a.smooth, a.stride, a.max_per_class, a.purity)
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps(results, indent=1))

@@ -21,7 +21,7 @@ DATA = Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pn
 
 RECIPE = {
     "descriptor": "by-colour",
-    "windows": (64,),
+    "windows": (48,),
     "stride": 16,
     "purity": 0.75,
     "max_per_class": 600,

@@ -48,9 +48,9 @@ def _parse_pair(value: str) -> tuple[Path, Path]:
 @click.option("--descriptor", type=click.Choice(["by-colour", "plus-colour"]), default="by-colour", show_default=True)
 @click.option("--classes", "n_classes", type=click.Choice(["2", "4"]), default="2", show_default=True)
 @click.option("--window", "windows", type=click.IntRange(min=8, max=512), multiple=True,
-              help="Descriptor window in px (repeat for several scales). Default: 64.")
+              help="Descriptor window in px (repeat for several scales). Default: 48.")
 @click.option("--stride", type=click.IntRange(min=1), default=16, show_default=True, help="Block spacing (px).")
-@click.option("--purity", type=click.FloatRange(0.5, 1.0), default=0.9, show_default=True,
+@click.option("--purity", type=click.FloatRange(0.5, 1.0), default=0.75, show_default=True,
               help="Share of a block's labelled pixels that must have its class.")
 @click.option("--max-per-class", type=click.IntRange(min=10), default=600, show_default=True,
               help="Blocks per class and tile at most.")
@@ -91,7 +91,7 @@ def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per
         raise UsageError(f"training tiles have different resolutions {sorted(gsds)} m/px; resample them first")
     gsd = gsds.pop() if gsds else 0.25
     model, report = train_model(tiles, descriptor=descriptor, n_classes=int(n_classes),
-                                windows=tuple(windows) or (64,), gsd=gsd, stride=stride, purity=purity,
+                                windows=tuple(windows) or (48,), gsd=gsd, stride=stride, purity=purity,
                                 max_per_class=max_per_class, C=C, gamma=gamma, smooth_sigma=smooth, seed=seed)
     save_model(model, output, overwrite=overwrite)
     click.echo(_block_table(report), err=True)

@@ -1138,7 +1138,9 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
     3. When there is more than one component, *cross_pairs* (default
        *pairs*) queries from the largest component to a random other one:
        every planner must report no path.  A* searches from the other
-       component's side (a genuine search, not a label lookup); OMPL gets
+       component's side (a genuine search, not a label lookup, which
+       exhausts that component once; later queries into it reuse the
+       result); OMPL gets
        one run of *cross_time_limit* seconds and must find no exact
        solution.
 
@@ -1316,6 +1318,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
         report.pairs.append(PairCheck("connected", s, g, lengths, times, ok))
 
     if len(sizes) > 1:
+        flooded: set[int] = set()
         for k in range(cross_pairs):
             other = int(rng.integers(2, len(sizes) + 1))
             s = cell(rng.choice(largest))
@@ -1323,9 +1326,14 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
             seeds = rng.integers(0, 2**31 - 1, size=len(ompl_names))
             where = describe("cross pair", k, s, g) + f" in a component of {int(sizes[other - 1])} cells"
             lengths, times, ok = {}, {}, True
-            t0 = time.perf_counter()
-            flat, _ = graph.search(g, s)  # from the other component: floods only that one
-            times["astar"] = time.perf_counter() - t0
+            if other in flooded:  # that component was searched exhaustively already
+                flat, times["astar"] = None, 0.0
+            else:
+                t0 = time.perf_counter()
+                flat, _ = graph.search(g, s)  # from the other component: floods only that one
+                times["astar"] = time.perf_counter() - t0
+                if flat is None:
+                    flooded.add(other)
             lengths["astar"] = None
             if flat is not None:  # pragma: no cover - would be a bug in the components
                 lengths["astar"] = _grid_path_length(np.column_stack(np.divmod(np.asarray(flat), w))) * res

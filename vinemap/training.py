@@ -109,7 +109,7 @@ def sample_blocks(labels: np.ndarray, window: int, *, stride: int, n_classes: in
 
 
 def block_dataset(tiles: list[TrainingTile], *, descriptor: str, windows: tuple[int, ...], n_classes: int,
-                  stride: int, purity: float = 0.9, max_per_class: int | None = 600, seed: int = 0):
+                  stride: int, purity: float = 0.75, max_per_class: int | None = 600, seed: int = 0):
     """Descriptors ``X``, classes ``y`` and tile index ``groups`` of all blocks."""
     d = get_descriptor(descriptor)
     rng = np.random.default_rng(seed)
@@ -154,42 +154,10 @@ def select_hyperparameters(X, y, groups, *, Cs=(1.0, 10.0, 100.0), gamma_factors
     return best["C"], best["gamma"], table
 
 
-def hard_blocks(tiles: list[TrainingTile], model: SegmentationModel, *, stride: int, purity: float,
-                per_class: int, seed: int = 0):
-    """Blocks the model gets wrong: pure blocks whose centre pixel is misclassified.
-
-    Every training tile is segmented densely with ``model``; among all pure
-    blocks (no per-class cap) those whose centre is predicted as another class
-    are sampled, ``per_class`` at most per class and tile.
-    """
-    from .segment import decision_maps, probabilities_from_decisions
-
-    rng = np.random.default_rng(seed + 1)
-    n_classes = len(model.classes)
-    Xs, ys, gs = [], [], []
-    for g, t in enumerate(tiles):
-        pred = probabilities_from_decisions(decision_maps(None, model, bins=t.bins), model).argmax(0)
-        labels = map_labels(t.mask, n_classes)
-        centres, cls = sample_blocks(labels, max(model.windows), stride=max(1, stride // 2), n_classes=n_classes,
-                                     purity=purity)
-        wrong = pred[centres[:, 0], centres[:, 1]] != cls
-        sel = []
-        for k in range(n_classes):
-            idx = np.flatnonzero(wrong & (cls == k))
-            if idx.size > per_class:
-                idx = np.sort(rng.choice(idx, per_class, replace=False))
-            sel.append(idx)
-        sel = np.concatenate(sel)
-        Xs.append(block_descriptors(t.bins, centres[sel], model.windows, model.n_bins))
-        ys.append(cls[sel])
-        gs.append(np.full(len(sel), g))
-    return np.concatenate(Xs), np.concatenate(ys), np.concatenate(gs)
-
-
 def train_model(tiles: list[TrainingTile], *, descriptor: str = "by-colour", n_classes: int = 2,
-                windows: tuple[int, ...] = (48,), gsd: float = 0.25, stride: int = 16, purity: float = 0.9,
+                windows: tuple[int, ...] = (48,), gsd: float = 0.25, stride: int = 16, purity: float = 0.75,
                 max_per_class: int | None = 600, C: float | None = None, gamma: float | None = None,
-                smooth_sigma: float = 0.0, test_size: float = 0.15, seed: int = 0, hard_per_class: int = 0,
+                smooth_sigma: float = 0.0, test_size: float = 0.15, seed: int = 0,
                 tile_names: list[str] | None = None) -> tuple[SegmentationModel, dict]:
     """Sample blocks, choose C/gamma by leave-one-tile-out, fit, and report.
 
@@ -220,17 +188,6 @@ def train_model(tiles: list[TrainingTile], *, descriptor: str = "by-colour", n_c
     idx = np.arange(len(y))
     tr, te = train_test_split(idx, test_size=test_size, stratify=y, random_state=seed)
     clf = VineyardClassifier(C=C, gamma=gamma).fit(X[tr], y[tr], groups=groups[tr])
-    n_hard = 0
-    if hard_per_class:
-        model0 = SegmentationModel(descriptor, tuple(int(w) for w in windows), classes, float(gsd), clf.to_arrays(),
-                                   float(smooth_sigma))
-        Xh, yh, gh = hard_blocks(tiles, model0, stride=stride, purity=purity, per_class=hard_per_class, seed=seed)
-        n_hard = len(yh)
-        if n_hard:
-            Xf = np.concatenate([X[tr], Xh])
-            yf = np.concatenate([y[tr], yh])
-            gf = np.concatenate([groups[tr], gh])
-            clf = VineyardClassifier(C=C, gamma=gamma).fit(Xf, yf, groups=gf)
     pred = clf.predict(X[te])
     K = len(classes)
     conf = np.zeros((K, K), int)
@@ -252,7 +209,6 @@ def train_model(tiles: list[TrainingTile], *, descriptor: str = "by-colour", n_c
     info = {
         "hyperparameters": {"C": float(C), "gamma": float(gamma), "selected_by": "leave-one-tile-out" if cv_table else "given"},
         "training": {"tiles": names, "stride": stride, "purity": purity, "max_per_class": max_per_class,
-                     "hard_per_class": hard_per_class, "n_hard": n_hard,
                      "seed": seed, "n_blocks": int(len(y)), "n_train": int(len(tr))},
         "versions": {"numpy": np.__version__, "scikit-learn": sklearn.__version__,
                      "scikit-image": skimage.__version__, "scipy": scipy.__version__,

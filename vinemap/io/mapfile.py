@@ -729,7 +729,7 @@ def _value_table(n_channels: int, meta: MapMetadata) -> tuple[np.ndarray, np.nda
     between = (p >= free) & (p <= occ)
     table = np.full(p.shape, -1, dtype=np.int8)
     if meta.mode == "scale":
-        table[between] = np.trunc(99 * (p[between] - free) / (occ - free)).astype(np.int8)
+        table[between] = np.trunc(99 * ((p[between] - free) / (occ - free))).astype(np.int8)
     table[p < free] = 0
     table[p > occ] = 100
     return table, between
