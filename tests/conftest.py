@@ -41,3 +41,10 @@ def small_model():
     tt = TrainingTile("sample", pixel_bins(tile.image, "by-colour"), mask)
     model, _ = train_model([tt], windows=(32,), stride=24, max_per_class=150, C=10.0, gamma=20.0)
     return model
+
+
+from hypothesis import settings  # noqa: E402
+
+# property tests are part of CI: the same examples every run
+settings.register_profile("vinemap", derandomize=True, deadline=None)
+settings.load_profile("vinemap")

@@ -41,6 +41,13 @@ class VinemapGroup(click.Group):
             # Unexpected I/O failures (disk full, permission denied) still get one line.
             name = f" {exc.filename!s}:" if getattr(exc, "filename", None) else ""
             raise click.ClickException(f"{name} {exc.strerror or exc}".strip()) from None
+        except (click.ClickException, click.exceptions.Exit, click.exceptions.Abort, SystemExit):
+            raise
+        except Exception as exc:  # a bug: still one line, the traceback with -v
+            log.debug("internal error", exc_info=True)
+            raise click.ClickException(
+                f"internal error: {type(exc).__name__}: {exc} (run with -v for details and please report it)"
+            ) from None
 
 
 def configure_logging(verbose: int, quiet: int) -> None:

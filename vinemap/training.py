@@ -3,6 +3,7 @@
 Blocks are the paper's "sub-images": square windows of the largest
 descriptor window, centred on a regular grid of pixels (``stride``).  A block
 takes a class when at least ``purity`` of its labelled pixels have that class
+(roads, narrower than a window, need only ``THIN_CLASS_PURITY``)
 and at most ``max_void`` of it is void (255); other blocks are skipped.  Each
 class is capped at ``max_per_class`` blocks per tile (random, seeded), so no
 tile or class dominates.
@@ -56,7 +57,13 @@ def _box_counts(indicator: np.ndarray, rows: np.ndarray, cols: np.ndarray, win: 
     return ii[r1, c1] - ii[r0, c1] - ii[r1, c0] + ii[r0, c0]
 
 
-def sample_blocks(labels: np.ndarray, window: int, *, stride: int, n_classes: int, purity: float = 0.9,
+#: thin linear classes (roads, 6-8 m wide) never fill a 48 px (12 m) window: a
+#: block takes such a class when this share of its labelled pixels has it
+THIN_CLASS_PURITY = {"road": 0.35}
+
+
+def sample_blocks(labels: np.ndarray, window: int, *, stride: int, n_classes: int, purity: float = 0.75,
+                  class_purity: dict[int, float] | None = None,
                   max_void: float = 0.25, max_per_class: int | None = None,
                   rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Centres and classes of the pure blocks of one tile.
@@ -71,6 +78,9 @@ def sample_blocks(labels: np.ndarray, window: int, *, stride: int, n_classes: in
         Spacing of block centres.
     n_classes : int
     purity, max_void : float
+    class_purity : dict, optional
+        Per-class purity overriding ``purity`` (class index -> share); a
+        class listed here wins over the others when both qualify.
     max_per_class : int, optional
     rng : numpy Generator
 
@@ -90,9 +100,17 @@ def sample_blocks(labels: np.ndarray, window: int, *, stride: int, n_classes: in
     void = _box_counts(labels == VOID, rr, cc, window)
     counts = np.stack([_box_counts(labels == k, rr, cc, window) for k in range(n_classes)], axis=1)
     labelled = area - void
-    best = counts.argmax(1)
-    frac = counts.max(1) / np.maximum(labelled, 1)
-    keep = (void <= max_void * area) & (labelled > 0) & (frac >= purity)
+    share = counts / np.maximum(labelled, 1)[:, None]
+    need = np.full(n_classes, purity)
+    for k, v in (class_purity or {}).items():
+        need[k] = v
+    ok = share >= need[None, :]
+    # priority: thin classes (own purity) first, then the majority class
+    order = np.argsort([0 if k in (class_purity or {}) else 1 for k in range(n_classes)], kind="stable")
+    best = np.full(len(rr), -1)
+    for k in order[::-1]:
+        best[ok[:, k]] = k
+    keep = (void <= max_void * area) & (labelled > 0) & (best >= 0)
     centres = np.stack([rr[keep], cc[keep]], axis=1)
     classes = best[keep]
     if max_per_class is not None:
@@ -116,7 +134,10 @@ def block_dataset(tiles: list[TrainingTile], *, descriptor: str, windows: tuple[
     Xs, ys, gs = [], [], []
     for g, t in enumerate(tiles):
         labels = map_labels(t.mask, n_classes)
+        class_purity = {CLASS_SETS[n_classes].index(n): v for n, v in THIN_CLASS_PURITY.items()
+                        if n in CLASS_SETS[n_classes]}
         centres, cls = sample_blocks(labels, max(windows), stride=stride, n_classes=n_classes, purity=purity,
+                                     class_purity=class_purity,
                                      max_per_class=max_per_class, rng=rng)
         Xs.append(block_descriptors(t.bins, centres, windows, d.n_bins))
         ys.append(cls)

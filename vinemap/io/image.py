@@ -6,7 +6,7 @@ Supported tiles
   other alpha values are ignored); palette images are expanded to RGB.
   Georeference from a world file beside the image (``.pgw`` / ``.jgw`` /
   ``.wld``, six lines ``a, d, b, e, c, f`` for the *centre* of the upper-left
-  pixel), if present.
+  pixel) and its CRS from a ``.prj`` file (WKT or ``EPSG:code``), if present.
 * GeoTIFF (rasterio): 3 or 4 bands of 8 bits; the CRS and affine transform
   come from the file; pixels that are no-data (``nodata`` value, internal
   mask, NaN) in any band are masked, not classified.
@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ImageReadError, MaskError
 
-__all__ = ["Tile", "read_tile", "read_mask", "MAX_PIXELS", "encode_png", "read_world_file"]
+__all__ = ["Tile", "read_tile", "read_mask", "MAX_PIXELS", "encode_png", "read_world_file", "read_prj_file"]
 
 #: largest raster accepted (pixels); 400 MP is a 20000 x 20000 orthophoto
 MAX_PIXELS = int(os.environ.get("VINEMAP_MAX_PIXELS", 400_000_000))
@@ -100,9 +100,25 @@ def read_world_file(path: Path) -> tuple[float, ...] | None:
     return None
 
 
+def read_prj_file(path: Path) -> str | None:
+    """CRS from a ``.prj`` sidecar (WKT or an ``EPSG:`` code) beside ``path``, or None."""
+    prj = path.with_suffix(".prj")
+    if not prj.is_file():
+        return None
+    from rasterio.crs import CRS
+    from rasterio.errors import CRSError
+
+    try:
+        return CRS.from_user_input(prj.read_text().strip()).to_string()
+    except (CRSError, UnicodeDecodeError, ValueError):
+        raise ImageReadError(f"{prj}: not a valid CRS (expected WKT or 'EPSG:<code>')") from None
+
+
 def _read_pillow(path: Path):
     from PIL import Image, UnidentifiedImageError
 
+    limit = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = None  # vinemap checks the declared size itself, before decoding
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", Image.DecompressionBombWarning)
@@ -130,6 +146,8 @@ def _read_pillow(path: Path):
         raise ImageReadError(f"{path}: not a readable image ({type(exc).__name__})") from None
     except (OSError, SyntaxError, ValueError) as exc:
         raise ImageReadError(f"{path}: corrupt or truncated image ({exc})") from None
+    finally:
+        Image.MAX_IMAGE_PIXELS = limit
     if arr.shape[-1] == 4:
         valid = arr[..., 3] > 0
         arr = arr[..., :3]
@@ -161,7 +179,7 @@ def _read_geotiff(path: Path):
         msg = str(exc)
         if "No such file" in msg:
             raise ImageReadError(f"{path}: no such file") from None
-        raise ImageReadError(f"{path}: not a readable GeoTIFF") from None
+        raise ImageReadError(f"{path}: corrupt or truncated GeoTIFF (GDAL cannot read it)") from None
     except Exception as exc:  # rasterio raises a zoo of CPLE_* errors on corrupt files
         raise ImageReadError(f"{path}: corrupt or truncated GeoTIFF ({type(exc).__name__})") from None
     if data.shape[0] == 4:
@@ -194,7 +212,7 @@ def read_tile(path: str | os.PathLike) -> Tile:
         if path.suffix.lower() in _TIFF:
             raise ImageReadError(f"{path}: not a TIFF file (bad signature)")
         image, valid = _read_pillow(path)
-        transform, crs = read_world_file(path), None
+        transform, crs = read_world_file(path), read_prj_file(path)
     return Tile(image, valid, transform, crs, path)
 
 
@@ -211,6 +229,8 @@ def read_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> 
     path = Path(path)
     if not path.is_file():
         raise ImageReadError(f"{path}: no such file")
+    limit = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = None  # the declared size is checked below, before decoding
     try:
         with Image.open(path) as im:
             _check_size(path, *im.size)
@@ -221,6 +241,8 @@ def read_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> 
         raise
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise ImageReadError(f"{path}: not a readable mask image ({type(exc).__name__})") from None
+    finally:
+        Image.MAX_IMAGE_PIXELS = limit
     arr = np.asarray(arr, np.uint8)
     if shape is not None and arr.shape != tuple(shape):
         raise MaskError(f"{path}: mask is {arr.shape[1]}x{arr.shape[0]} px but its tile is "

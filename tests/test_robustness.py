@@ -1,0 +1,332 @@
+"""Bad inputs: one table, one line per case.
+
+Every case runs a real command and must fail with the given exit status, a
+message naming the problem (and the file), no traceback, and no output files.
+"""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from PIL import Image
+
+from conftest import SAMPLE
+from vinemap.cli import main
+
+MASK = SAMPLE.with_name("sample_tile_mask.png")
+
+
+# ------------------------------------------------------------------ file makers
+def _png(tmp, arr, name="t.png", **kw):
+    p = tmp / name
+    Image.fromarray(arr, **kw).save(p)
+    return p
+
+
+def rgb(tmp, size=(64, 64)):
+    img = np.array(Image.open(SAMPLE))[: size[0], : size[1]]
+    return _png(tmp, img)
+
+
+def missing(tmp):
+    return tmp / "nope.png"
+
+
+def empty(tmp):
+    p = tmp / "empty.png"
+    p.write_bytes(b"")
+    return p
+
+
+def truncated_png(tmp):
+    p = rgb(tmp, (200, 200))
+    p.write_bytes(p.read_bytes()[:3000])
+    return p
+
+
+def truncated_jpeg(tmp):
+    p = tmp / "t.jpg"
+    Image.open(SAMPLE).convert("RGB").save(p, quality=90)
+    p.write_bytes(p.read_bytes()[:5000])
+    return p
+
+
+def _geotiff(tmp, data, name="t.tif", nodata=None, dtype="uint8"):
+    import rasterio
+    from affine import Affine
+
+    p = tmp / name
+    with rasterio.open(p, "w", driver="GTiff", width=data.shape[2], height=data.shape[1], count=data.shape[0],
+                       dtype=dtype, crs="EPSG:25830", transform=Affine(0.25, 0.0, 1000.0, 0.0, -0.25, 2000.0),
+                       nodata=nodata) as ds:
+        ds.write(data.astype(dtype))
+    return p
+
+
+def _sample_bands(n=200):
+    return np.moveaxis(np.array(Image.open(SAMPLE))[:n, :n], -1, 0)
+
+
+def truncated_geotiff(tmp):
+    p = _geotiff(tmp, _sample_bands())
+    p.write_bytes(p.read_bytes()[:20000])
+    return p
+
+
+def text_as_png(tmp):
+    p = tmp / "notes.png"
+    p.write_text("hello, I am not an image\n")
+    return p
+
+
+def text_as_tif(tmp):
+    p = tmp / "notes.tif"
+    p.write_text("hello, I am not a GeoTIFF\n")
+    return p
+
+
+def grayscale(tmp):
+    return _png(tmp, np.zeros((64, 64), np.uint8))
+
+
+def two_channel(tmp):
+    return _png(tmp, np.zeros((64, 64, 2), np.uint8), mode="LA")
+
+
+def two_band_tif(tmp):
+    return _geotiff(tmp, _sample_bands()[:2])
+
+
+def sixteen_bit(tmp):
+    p = tmp / "t16.png"
+    Image.fromarray(np.zeros((64, 64), np.uint16)).save(p)
+    return p
+
+
+def sixteen_bit_tif(tmp):
+    return _geotiff(tmp, _sample_bands().astype(np.uint16) * 256, dtype="uint16")
+
+
+def too_small(tmp):
+    return rgb(tmp, (30, 200))
+
+
+def huge_declared(tmp):
+    """A valid PNG header that declares 100000 x 100000 pixels (a decompression bomb)."""
+    p = rgb(tmp, (8, 8))
+    data = bytearray(p.read_bytes())
+    ihdr = bytearray(data[16:29])
+    ihdr[0:8] = struct.pack(">II", 100_000, 100_000)
+    data[16:29] = ihdr
+    data[29:33] = struct.pack(">I", zlib.crc32(b"IHDR" + bytes(ihdr)) & 0xFFFFFFFF)
+    p.write_bytes(bytes(data))
+    return p
+
+
+def bad_model(tmp):
+    p = tmp / "m.npz"
+    p.write_bytes(b"PK\x03\x04 truncated")
+    return p
+
+
+def model_wrong_version(tmp):
+    import io
+    import json
+    import zipfile
+
+    from vinemap.io.model import default_model_path
+
+    src = default_model_path(2)
+    p = tmp / "m.npz"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(p, "w") as zout:
+        for n in zin.namelist():
+            data = zin.read(n)
+            if n == "metadata.npy":
+                meta = json.loads(np.load(io.BytesIO(data)).tobytes())
+                meta["format_version"] = 2
+                b = io.BytesIO()
+                np.save(b, np.frombuffer(json.dumps(meta).encode(), np.uint8))
+                data = b.getvalue()
+            zout.writestr(n, data)
+    return p
+
+
+def mask_wrong_size(tmp):
+    return _png(tmp, np.zeros((10, 10), np.uint8), name="mask.png")
+
+
+def mask_bad_values(tmp):
+    m = np.array(Image.open(MASK))
+    m[0, 0] = 7
+    return _png(tmp, m, name="mask.png")
+
+
+def a_map(tmp):
+    """A small valid map: 20 x 30 free cells with a wall, 0.5 m/cell."""
+    grid = np.full((20, 30), 254, np.uint8)
+    grid[:, 15] = 0
+    Image.fromarray(grid).save(tmp / "m.pgm")
+    (tmp / "m.yaml").write_text("image: m.pgm\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\nnegate: 0\n"
+                                "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    return tmp / "m.yaml"
+
+
+def map_missing_key(tmp):
+    p = a_map(tmp)
+    p.write_text(p.read_text().replace("resolution: 0.5\n", ""))
+    return p
+
+
+def map_bad_origin(tmp):
+    p = a_map(tmp)
+    p.write_text(p.read_text().replace("origin: [0.0, 0.0, 0.0]", "origin: [0.0, 0.0]"))
+    return p
+
+
+def map_outside_image(tmp):
+    p = a_map(tmp)
+    (tmp / "sub").mkdir()
+    shutil.move(tmp / "m.yaml", tmp / "sub" / "m.yaml")
+    p = tmp / "sub" / "m.yaml"
+    p.write_text(p.read_text().replace("image: m.pgm", "image: ../m.pgm"))
+    return p
+
+
+def a_file(tmp):
+    p = tmp / "file"
+    p.write_text("x")
+    return p
+
+
+OUT = "{out}"
+
+# case id, files to make (name -> maker), argv (with {name} placeholders), exit status, message
+CASES = [
+    ("missing", {"t": missing}, ["segment", "{t}", "-o", OUT], 1, "nope.png: no such file"),
+    ("empty", {"t": empty}, ["segment", "{t}", "-o", OUT], 1, "empty.png: empty file"),
+    ("truncated-png", {"t": truncated_png}, ["segment", "{t}", "-o", OUT], 1, "t.png: corrupt or truncated image"),
+    ("truncated-jpeg", {"t": truncated_jpeg}, ["segment", "{t}", "-o", OUT], 1, "t.jpg: corrupt or truncated image"),
+    ("truncated-geotiff", {"t": truncated_geotiff}, ["build", "{t}", "-o", OUT], 1, "t.tif: corrupt or truncated"),
+    ("text-as-png", {"t": text_as_png}, ["segment", "{t}", "-o", OUT], 1, "notes.png: not a readable image"),
+    ("text-as-tif", {"t": text_as_tif}, ["build", "{t}", "-o", OUT], 1, "notes.tif: not a TIFF file"),
+    ("grayscale", {"t": grayscale}, ["segment", "{t}", "-o", OUT], 1, "t.png: grayscale image (L)"),
+    ("two-channel", {"t": two_channel}, ["segment", "{t}", "-o", OUT], 1, "t.png: grayscale image (LA)"),
+    ("two-band-tif", {"t": two_band_tif}, ["build", "{t}", "-o", OUT], 1, "t.tif: 2-band raster"),
+    ("16-bit-png", {"t": sixteen_bit}, ["segment", "{t}", "-o", OUT], 1, "16-bit or float"),
+    ("16-bit-tif", {"t": sixteen_bit_tif}, ["build", "{t}", "-o", OUT], 1, "band type ['uint16'] is not supported"),
+    ("smaller-than-window", {"t": too_small}, ["build", "{t}", "-o", OUT], 1,
+     "smaller than the 48x48 px descriptor window"),
+    ("decompression-bomb", {"t": huge_declared}, ["segment", "{t}", "-o", OUT], 1,
+     "declared size 100000x100000 px exceeds the limit"),
+    ("model-corrupt", {"t": rgb, "m": bad_model}, ["segment", "{t}", "--model", "{m}", "-o", OUT], 1,
+     "m.npz: not a readable model file"),
+    ("model-version", {"t": rgb, "m": model_wrong_version}, ["build", "{t}", "--model", "{m}", "-o", OUT], 1,
+     "model format version 2 is not supported"),
+    ("model-missing", {"t": rgb}, ["build", "{t}", "--model", "nope.npz", "-o", OUT], 1,
+     "nope.npz: no such model file"),
+    ("mask-size", {"m": mask_wrong_size}, ["evaluate", str(SAMPLE), "{m}"], 1,
+     "mask is 10x10 px but its tile is 800x800 px"),
+    ("mask-values", {"m": mask_bad_values}, ["evaluate", str(SAMPLE), "{m}"], 1,
+     "mask holds labels [7] outside {0, 1, 2, 3, 255}"),
+    ("map-missing-key", {"y": map_missing_key}, ["check", "{y}"], 1, "resolution"),
+    ("map-origin", {"y": map_bad_origin}, ["plan", "{y}", "--start", "1", "1", "--goal", "2", "2"], 1,
+     "origin: should have 3 elements, not 2"),
+    ("map-image-outside", {"y": map_outside_image}, ["info", "{y}"], 1, "outside"),
+    ("plan-start-outside", {"y": a_map}, ["plan", "{y}", "--start", "-5", "1", "--goal", "2", "2"], 1,
+     "outside the map"),
+    ("plan-nan", {"y": a_map}, ["plan", "{y}", "--start", "nan", "1", "--goal", "2", "2"], 2, "finite"),
+    ("plan-negative-radius", {"y": a_map},
+     ["plan", "{y}", "--start", "1", "1", "--goal", "2", "2", "--robot-radius", "-1"], 2, "--robot-radius"),
+    ("plan-unreachable", {"y": a_map}, ["plan", "{y}", "--start", "1", "1", "--goal", "14", "5"], 1,
+     "not reachable"),
+    ("output-not-a-folder", {"t": rgb, "f": a_file}, ["segment", "{t}", "-o", "{f}"], 2, "is a file"),
+    ("free-thresh-above-occupied", {"t": rgb},
+     ["build", "{t}", "-o", OUT, "--free-thresh", "0.7", "--occupied-thresh", "0.6"], 2, "--free-thresh == 0.7"),
+    ("threshold-out-of-range", {"t": rgb}, ["build", "{t}", "-o", OUT, "--occupied-thresh", "1.5"], 2,
+     "--occupied-thresh == 1.5, must be <= 1"),
+    ("bad-mode-choice", {"t": rgb}, ["train", "{t}:x", "-o", "m.npz", "--classes", "3"], 2, "'3' is not one of"),
+]
+
+
+@pytest.mark.parametrize("case,makers,argv,status,message", CASES, ids=[c[0] for c in CASES])
+def test_bad_input(tmp_path, case, makers, argv, status, message):
+    made = {k: str(f(tmp_path)) for k, f in makers.items()}
+    out = tmp_path / "out"
+    args = [a.format(out=out, **made) for a in argv]
+    before = {p for p in tmp_path.rglob("*")}
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == status, r.output
+    assert not isinstance(r.exception, Exception) or isinstance(r.exception, SystemExit), r.exception
+    assert "Traceback" not in r.output
+    err_lines = [ln for ln in r.output.splitlines() if ln.startswith("Error:")]
+    assert len(err_lines) == 1, r.output
+    assert message in err_lines[0]
+    after = {p for p in tmp_path.rglob("*")}
+    assert {p for p in after - before if p.is_file()} == set(), "no output may be written"
+
+
+def test_existing_outputs_are_kept_without_overwrite(tmp_path):
+    out = tmp_path / "out"
+    t = rgb(tmp_path, (120, 120))
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(out)])
+    assert r.exit_code == 1 and "output exists; pass --overwrite" in r.output
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_real_process_exit_status_and_one_line(tmp_path):
+    """Outside CliRunner: the installed command prints one line on stderr and exits 1."""
+    r = subprocess.run([sys.executable, "-m", "vinemap", "segment", str(tmp_path / "nope.png")],
+                       capture_output=True, text=True)
+    assert r.returncode == 1
+    assert r.stderr.strip().splitlines() == [f"Error: {tmp_path / 'nope.png'}: no such file"]
+    assert r.stdout == ""
+
+
+def test_rgba_alpha_is_nodata(tmp_path):
+    """RGBA: pixels with alpha 0 are no-data (unknown in the map), others are classified."""
+    from vinemap.io.mapfile import read_map
+
+    img = np.array(Image.open(SAMPLE))[:160, :160]
+    alpha = np.full(img.shape[:2], 255, np.uint8)
+    alpha[:40, :50] = 0
+    p = _png(tmp_path, np.dstack([img, alpha]), name="rgba.png")
+    r = CliRunner().invoke(main, ["build", str(p), "-o", str(tmp_path / "o"), "--min-area", "0"])
+    assert r.exit_code == 0, r.output
+    m = read_map(tmp_path / "o" / "rgba.yaml")
+    assert (m.grid[:40, :50] == -1).all()
+    assert (m.grid[40:, :] != -1).mean() > 0.6
+
+
+def test_palette_image_is_expanded(tmp_path):
+    img = Image.open(SAMPLE).crop((0, 0, 128, 128)).convert("P", palette=Image.ADAPTIVE)
+    p = tmp_path / "pal.png"
+    img.save(p)
+    from vinemap.io.image import read_tile
+
+    t = read_tile(p)
+    assert t.image.shape == (128, 128, 3) and t.valid.all()
+
+
+def test_geotiff_nodata_is_masked(tmp_path):
+    from vinemap.io.mapfile import read_map
+
+    bands = _sample_bands(160).copy()
+    bands[:, :30, :30] = 0
+    p = _geotiff(tmp_path, bands, nodata=0)
+    r = CliRunner().invoke(main, ["build", str(p), "-o", str(tmp_path / "o"), "--min-area", "0"])
+    assert r.exit_code == 0, r.output
+    m = read_map(tmp_path / "o" / "t.yaml")
+    assert (m.grid[:30, :30] == -1).all()
+    assert m.metadata.origin == (1000.0, 2000.0 - 160 * 0.25, 0.0)
+    assert m.metadata.extras["crs"] == "EPSG:25830"
