@@ -25,7 +25,7 @@ RECIPE = {
     "stride": 16,
     "purity": 0.75,
     "max_per_class": 600,
-    "smooth_sigma": 8.0,
+    "smooth_sigma": 16.0,
     "seed": 0,
 }
 

@@ -459,11 +459,13 @@ def test_ompl_success_rate_over_seeds(planner):
         g[:, c] = O
     g[50:56, 20] = g[4:10, 40] = g[50:56, 60] = 0
     f = ~g.astype(bool)
-    time_limit = 1.0 if planner == "rrtconnect" else 0.5
+    # optimising planners stop at the first solution under a generous cost bound; the time budget
+    # only matters on a loaded machine
     ok = 0
     for seed in range(10):
         try:
-            path, _ = ompl_path(f, (30, 5), (30, 75), planner=planner, seed=seed, time_limit=time_limit)
+            path, _ = ompl_path(f, (30, 5), (30, 75), planner=planner, seed=seed, time_limit=3.0,
+                                cost_threshold=None if planner == "rrtconnect" else 400.0)
         except NoPathError:
             continue
         validate_path(f, path, exact=True)

@@ -63,3 +63,10 @@ def test_fast_path_four_classes_and_plus_colour(sample_image):
     fast = probabilities_from_decisions(decision_maps(crop, model), model)
     assert ref.shape == (4, 40, 50)
     assert np.abs(ref - fast).max() <= 1e-3
+
+
+def test_progress_reports_all_rows(sample_image, small_model):
+    calls = []
+    decision_maps(sample_image[:70, :60], small_model, progress=lambda done, total: calls.append((done, total)))
+    assert calls and calls[-1][0] == calls[-1][1] == 70 * -(-small_model.svm.support_vectors.shape[0] // 256)
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)

@@ -92,3 +92,29 @@ def echo_path(path) -> None:
     """Print one written path on stdout (the result of a command)."""
     click.echo(str(path))
 
+
+
+class progress_bar:
+    """Context manager giving a ``progress(done, total)`` callback (tqdm on a terminal), or None."""
+
+    def __init__(self, desc: str):
+        self.desc = desc
+        self.bar = None
+
+    def __enter__(self):
+        if not show_progress():
+            return None
+        from tqdm import tqdm
+
+        def update(done, total):
+            if self.bar is None:
+                self.bar = tqdm(total=total, desc=self.desc, unit="row", file=sys.stderr, leave=False)
+            self.bar.n = done
+            self.bar.refresh()
+
+        return update
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+        return False

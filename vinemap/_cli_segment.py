@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from ._cli_common import echo_path, finite_float
+from ._cli_common import echo_path, finite_float, progress_bar
 from .errors import UsageError
 from .io.atomic import check_writable_dir, write_files_atomically
 from .io.image import read_mask, read_tile
@@ -137,7 +137,8 @@ def segment(tile, model_path, out_dir, name, resolution, overwrite):
     t = read_tile(tile)
     out_dir = check_writable_dir(out_dir)
     name = name or _tile_name(tile)
-    seg = segment_tile(t, model, gsd=resolution)
+    with progress_bar(f"segmenting {tile.name}") as progress:
+        seg = segment_tile(t, model, gsd=resolution, progress=progress)
     pics = segmentation_pictures(t, seg)
     files = [(out_dir / f"{name}_{k}.png", v) for k, v in pics.items()]
     for p in write_files_atomically(files, overwrite=overwrite):
@@ -168,7 +169,8 @@ def evaluate(tile, mask, model_path, resolution, as_json):
     model = load_model(model_path)
     t = read_tile(tile)
     truth = read_mask(mask, t.image.shape[:2])
-    seg = segment_tile(t, model, gsd=resolution)
+    with progress_bar(f"segmenting {tile.name}") as progress:
+        seg = segment_tile(t, model, gsd=resolution, progress=progress)
     result = score_labels(truth, seg.labels, seg.classes)
     if as_json:
         click.echo(json.dumps(result, indent=1))
@@ -258,7 +260,8 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
         for suffix in (".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"):
             if (out_dir / f"{name}{suffix}").exists():
                 raise OutputExistsError(f"{out_dir / (name + suffix)}: output exists; pass --overwrite to replace it")
-    seg = segment_tile(t, model, gsd=resolution)
+    with progress_bar(f"segmenting {tile.name}") as progress:
+        seg = segment_tile(t, model, gsd=resolution, progress=progress)
     grid, meta = build_map(t, seg, model, opts)
     for p in write_build_outputs(out_dir, name, t, seg, grid, meta, overwrite=overwrite):
         echo_path(p)

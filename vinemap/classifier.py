@@ -16,10 +16,7 @@ dense fast path evaluates.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-from scipy.special import expit
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import GroupKFold, StratifiedKFold
@@ -27,61 +24,9 @@ from sklearn.svm import SVC
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from .model import SVMArrays, sigmoid_probabilities
+
 __all__ = ["SVMArrays", "VineyardClassifier", "sigmoid_probabilities"]
-
-
-@dataclass(frozen=True)
-class SVMArrays:
-    """A fitted one-vs-rest RBF SVM as plain arrays.
-
-    Attributes
-    ----------
-    support_vectors : (S, D) float64
-    dual_coef : (B, S) float64
-        One row per binary problem (B = 1 for two classes, else n_classes).
-    intercept : (B,) float64
-    sigmoid : (B, 2) float64
-        Platt ``(A, B)`` per binary problem.
-    gamma : float
-        RBF ``exp(-gamma ||x - s||^2)``.
-    n_classes : int
-    """
-
-    support_vectors: np.ndarray
-    dual_coef: np.ndarray
-    intercept: np.ndarray
-    sigmoid: np.ndarray
-    gamma: float
-    n_classes: int
-
-    def decision_function(self, X: np.ndarray) -> np.ndarray:
-        """Plain evaluation: ``(n, B)`` decision values (reference implementation)."""
-        X = np.asarray(X, np.float64)
-        sv = self.support_vectors
-        d2 = (X * X).sum(1)[:, None] - 2.0 * X @ sv.T + (sv * sv).sum(1)[None, :]
-        np.maximum(d2, 0.0, out=d2)
-        return np.exp(-self.gamma * d2) @ self.dual_coef.T + self.intercept
-
-    def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        return sigmoid_probabilities(self.decision_function(X), self.sigmoid, self.n_classes)
-
-
-def sigmoid_probabilities(decision: np.ndarray, sigmoid: np.ndarray, n_classes: int) -> np.ndarray:
-    """Class probabilities from one-vs-rest decision values, last axis = problems.
-
-    Two classes: ``[1 - p, p]`` with ``p`` the positive class's sigmoid.  More:
-    each class's sigmoid divided by their sum (uniform where all are 0).
-    """
-    decision = np.asarray(decision)
-    A = sigmoid[:, 0].astype(decision.dtype)
-    B = sigmoid[:, 1].astype(decision.dtype)
-    p = expit(-(A * decision + B))
-    if n_classes == 2:
-        return np.concatenate([1.0 - p, p], axis=-1)
-    total = p.sum(axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(total > 0, p / np.where(total > 0, total, 1), 1.0 / n_classes)
-    return out
 
 
 class VineyardClassifier(ClassifierMixin, BaseEstimator):

@@ -46,7 +46,6 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from skimage.feature import local_binary_pattern
 
 from . import _dense
 
@@ -161,6 +160,8 @@ def lbp_codes(gray: np.ndarray, method: str = "nri_uniform") -> np.ndarray:
 
 def lbp_codes_reference(gray: np.ndarray, method: str = "nri_uniform") -> np.ndarray:
     """LBP(8, 2) codes from scikit-image itself (the plain reference)."""
+    from skimage.feature import local_binary_pattern
+
     codes = local_binary_pattern(np.asarray(gray, np.uint8), LBP_POINTS, LBP_RADIUS, method=method)
     return codes.astype(np.uint8)
 

@@ -29,7 +29,8 @@ def _resize(a: np.ndarray, shape: tuple[int, int], interpolation) -> np.ndarray:
     return cv2.resize(a, (shape[1], shape[0]), interpolation=interpolation)
 
 
-def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = None, n_jobs: int = 2) -> Segmentation:
+def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = None, n_jobs: int = 2,
+                 progress=None) -> Segmentation:
     """Segment a tile, resampling it to the model's GSD when its own is known and differs.
 
     ``gsd`` (m/px) overrides the tile's georeference.  Probabilities are
@@ -47,12 +48,12 @@ def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = No
         small = _resize(image, shape, interp)
         small_valid = _resize(valid.astype(np.uint8), shape, cv2.INTER_NEAREST).astype(bool)
         _check_window(tile, small.shape, model)
-        seg = segment_image(small, model, valid=small_valid, n_jobs=n_jobs)
+        seg = segment_image(small, model, valid=small_valid, n_jobs=n_jobs, progress=progress)
         prob = np.stack([_resize(np.nan_to_num(p), (H, W), cv2.INTER_LINEAR) for p in seg.probabilities])
         prob[:, ~valid] = np.nan
         return Segmentation(prob.astype(np.float32), seg.classes, valid)
     _check_window(tile, image.shape, model)
-    return segment_image(image, model, valid=valid, n_jobs=n_jobs)
+    return segment_image(image, model, valid=valid, n_jobs=n_jobs, progress=progress)
 
 
 def _check_window(tile: Tile, shape, model: SegmentationModel) -> None:

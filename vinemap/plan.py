@@ -43,7 +43,6 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-from scipy import ndimage
 
 from .errors import NoPathError, UsageError
 
@@ -215,6 +214,8 @@ def free_space(grid, *, robot_radius: float = 0.0, resolution: float, unknown: s
         obstacle |= grid < 0
     if radius == 0.0 or not obstacle.any():
         return ~obstacle
+    from scipy import ndimage
+
     dist = ndimage.distance_transform_edt(~obstacle)
     return dist > (radius / res) * (1.0 + _RADIUS_RTOL)
 
@@ -248,6 +249,8 @@ def free_components(free) -> tuple[np.ndarray, np.ndarray]:
     array([3, 1])
     """
     free = _check_free(free)
+    from scipy import ndimage
+
     raw, n = ndimage.label(free, structure=[[0, 1, 0], [1, 1, 1], [0, 1, 0]])
     if n == 0:
         return raw.astype(np.int32), np.zeros(0, np.int64)

@@ -19,18 +19,18 @@ benchmark.
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
+from typing import Callable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from sklearn.metrics.pairwise import rbf_kernel
 from threadpoolctl import threadpool_limits
 
 from . import _dense
-from .classifier import sigmoid_probabilities
 from .descriptors import dense_histograms, pixel_bins
-from .model import SegmentationModel
+from .model import SegmentationModel, sigmoid_probabilities
 
 __all__ = [
     "Segmentation",
@@ -89,7 +89,7 @@ def image_bins(image: np.ndarray, descriptor: str) -> np.ndarray:
     return pixel_bins(image, descriptor)
 
 
-def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, band_rows, out):
+def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, band_rows, out, progress=None):
     """Decision values for rows [r_start, r_stop) into out[:, r_start:r_stop]."""
     svm = model.svm
     n_bins = model.n_bins
@@ -128,10 +128,13 @@ def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, ban
                 np.exp(b, out=b)
                 dec = b.reshape(-1, k) @ svm.dual_coef[:, j0:j1].T.astype(np.float32)
                 out[:, r0:r1] += dec.T.reshape(-1, r1 - r0, W)
+                if progress is not None:
+                    progress(r1 - r0)
 
 
 def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 2,
-                  band_bytes: int = 4 << 20, bins: np.ndarray | None = None) -> np.ndarray:
+                  band_bytes: int = 4 << 20, bins: np.ndarray | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """Exact SVM decision values at every pixel (fast path).
 
     Parameters
@@ -144,6 +147,9 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
         Size of the per-thread working buffer; bounds peak memory.
     bins : (n_maps, M, N) array, optional
         Precomputed :func:`image_bins`.
+    progress : callable, optional
+        ``progress(done, total)`` is called (from worker threads) as rows are
+        finished, ``total`` counting rows times support-vector blocks.
 
     Returns
     -------
@@ -160,11 +166,21 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
     n_jobs = max(1, min(n_jobs, H // 16 or 1))
     cuts = np.linspace(0, H, n_jobs + 1).astype(int)
     bins_t = np.ascontiguousarray(bins.transpose(0, 2, 1))
+    tick = None
+    if progress is not None:
+        total = H * -(-model.svm.support_vectors.shape[0] // SV_BLOCK)
+        lock = threading.Lock()
+        done = [0]
+
+        def tick(n):
+            with lock:
+                done[0] += n
+                progress(done[0], total)
     if n_jobs == 1:
-        _rows_decisions(bins, bins_t, model, 0, H, band_rows, out)
+        _rows_decisions(bins, bins_t, model, 0, H, band_rows, out, tick)
     else:
         with ThreadPoolExecutor(n_jobs) as ex:
-            futures = [ex.submit(_rows_decisions, bins, bins_t, model, cuts[i], cuts[i + 1], band_rows, out)
+            futures = [ex.submit(_rows_decisions, bins, bins_t, model, cuts[i], cuts[i + 1], band_rows, out, tick)
                        for i in range(n_jobs)]
             for f in futures:
                 f.result()
@@ -176,6 +192,8 @@ def decision_maps_reference(image: np.ndarray, model: SegmentationModel) -> np.n
 
     Memory and time grow as ``M * N * n_features``: use small crops only.
     """
+    from sklearn.metrics.pairwise import rbf_kernel
+
     bins = pixel_bins(image, model.descriptor, reference=True)
     X = dense_histograms(bins, model.windows, model.n_bins)
     H, W, D = X.shape
@@ -196,7 +214,7 @@ def probabilities_from_decisions(decision: np.ndarray, model: SegmentationModel)
 
 
 def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndarray | None = None,
-                  n_jobs: int = 2) -> Segmentation:
+                  n_jobs: int = 2, progress: Callable[[int, int], None] | None = None) -> Segmentation:
     """Dense segmentation of an RGB tile.
 
     Parameters
@@ -206,6 +224,8 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
     valid : (M, N) bool array, optional
         False marks no-data pixels: they get NaN probabilities.
     n_jobs : int
+    progress : callable, optional
+        See :func:`decision_maps`.
 
     Returns
     -------
@@ -220,7 +240,7 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
             f"image of {image.shape[1]}x{image.shape[0]} px is smaller than the model's "
             f"{w}x{w} px descriptor window"
         )
-    dec = decision_maps(image, model, n_jobs=n_jobs)
+    dec = decision_maps(image, model, n_jobs=n_jobs, progress=progress)
     prob = probabilities_from_decisions(dec, model)
     if valid is None:
         valid = np.ones(image.shape[:2], bool)

@@ -153,7 +153,8 @@ def median_sq_distance(X: np.ndarray, rng: np.random.Generator | None = None, n:
     return float(np.median(d2[np.triu_indices(len(A), 1)]))
 
 
-def select_hyperparameters(X, y, groups, *, Cs=(1.0, 10.0, 100.0), gamma_factors=(0.5, 1.0, 2.0, 4.0)):
+def select_hyperparameters(X, y, groups, *, Cs=(1.0, 10.0, 100.0, 1000.0),
+                           gamma_factors=(1 / 8, 1 / 4, 1 / 2, 1.0, 2.0)):
     """Leave-one-tile-out grid search; returns (C, gamma, table of scores)."""
     med = median_sq_distance(X)
     table = []

@@ -29,9 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..classifier import SVMArrays
 from ..errors import ModelError, ModelNotFoundError
-from ..model import CLASS_SETS, SegmentationModel
+from ..model import CLASS_SETS, SegmentationModel, SVMArrays
 from .atomic import write_files_atomically
 
 __all__ = ["save_model", "load_model", "model_bytes", "default_model_path", "FORMAT", "FORMAT_VERSION"]
