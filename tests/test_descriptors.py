@@ -112,29 +112,53 @@ def test_window_bounds_clipped():
 
 
 @pytest.mark.parametrize("descriptor", ["by-colour", "plus-colour"])
-@pytest.mark.parametrize("win", [7, 8, 24])
-def test_dense_kernels_equal_block_histograms(sample_image, descriptor, win):
-    """Box sums of the fast path equal explicit histograms of the clipped window, borders included."""
+@pytest.mark.parametrize("wins", [(7,), (8,), (24,), (8, 21)])
+def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins):
+    """The box-sum kernels equal explicit histograms of the clipped windows, borders included."""
     img = sample_image[:45, :52]
     bins = pixel_bins(img, descriptor)
     d = get_descriptor(descriptor)
     H, W = img.shape[:2]
     rng = np.random.default_rng(0)
-    table = rng.random((d.n_bins, 5)).astype(np.float32)
-    V = np.zeros((W, 5), np.float32)
-    _dense.init_vertical(bins, table, 0, win, V)
-    out = np.zeros((H, W, 5), np.float32)
-    base = np.zeros((H, W))
-    _dense.accumulate_dots(bins, table, 0, H, win, 1.0, V, out, base, np.zeros(5, np.float32), True, False)
-    sq = np.empty((H, W))
-    _dense.window_sqnorms(np.ascontiguousarray(bins.transpose(0, 2, 1)), d.n_bins, 0, H, win, sq)
+    k, gamma = 5, 3.0
+    sv = rng.random((k, d.n_bins * len(wins))) / d.n_bins * 4
+    dual = rng.standard_normal((2, k))
+    tables = np.ascontiguousarray(sv.reshape(k, len(wins), d.n_bins).transpose(1, 2, 0), dtype=np.float32)
+    V = np.zeros((len(wins), W, k), np.float32)
+    for i, w in enumerate(wins):
+        _dense.init_vertical(bins, tables[i], 0, w, V[i])
+    sq = np.zeros((H, W))
+    for w in wins:
+        tmp = np.empty((H, W))
+        _dense.window_sqnorms(np.ascontiguousarray(bins.transpose(0, 2, 1)), d.n_bins, 0, H, w, tmp)
+        sq += tmp
+    out = np.zeros((2, H, W), np.float32)
+    _dense.rbf_band(bins, tables, np.array(wins, np.int64), 0, H, 2 * gamma, V, (-gamma * sq).astype(np.float32),
+                    (-gamma * (sv * sv).sum(1)).astype(np.float32), dual.astype(np.float32), out)
     pts = [(0, 0), (0, W - 1), (H - 1, 0), (H - 1, W - 1), (1, 2), (H // 2, W // 2), (3, W - 2)]
     pts += [tuple(p) for p in rng.integers(0, (H, W), (10, 2))]
     for r, c in pts:
-        r0, r1 = window_bounds(r, H, win)
-        c0, c1 = window_bounds(c, W, win)
-        h = block_histogram(bins[:, r0:r1, c0:c1], d.n_bins)
-        np.testing.assert_allclose(out[r, c], h @ table, rtol=1e-5, atol=1e-6)
+        hs = []
+        for w in wins:
+            r0, r1 = window_bounds(r, H, w)
+            c0, c1 = window_bounds(c, W, w)
+            hs.append(block_histogram(bins[:, r0:r1, c0:c1], d.n_bins))
+        h = np.concatenate(hs)
         assert sq[r, c] == pytest.approx((h * h).sum(), rel=1e-12)
-        hb = block_descriptors(bins, np.array([[r, c]]), (win,), d.n_bins)[0]
+        expect = dual @ np.exp(-gamma * ((h - sv) ** 2).sum(1))
+        np.testing.assert_allclose(out[:, r, c], expect, rtol=2e-5, atol=2e-6)
+        hb = block_descriptors(bins, np.array([[r, c]]), wins, d.n_bins)[0]
         assert np.array_equal(hb, h)
+
+
+@pytest.mark.parametrize("x", [0.0, -1e-6, -0.3, -1.0, -7.7, -40.0, -86.0])
+def test_kernel_exp_accuracy(x):
+    """The float32 exp inside the kernel: relative error ~1e-7 over the useful range."""
+    H = W = 1
+    bins = np.zeros((1, H, W), np.int16)
+    tables = np.zeros((1, 1, 1), np.float32)
+    V = np.zeros((1, W, 1), np.float32)
+    out = np.zeros((1, H, W), np.float32)
+    _dense.rbf_band(bins, tables, np.array([3], np.int64), 0, H, 0.0, V, np.zeros((H, W), np.float32),
+                    np.array([x], np.float32), np.ones((1, 1), np.float32), out)
+    assert out[0, 0, 0] == pytest.approx(np.exp(np.float64(np.float32(x))), rel=3e-7)

@@ -23,11 +23,11 @@ def test_fast_path_matches_plain_reference_on_real_crop(sample_image, small_mode
     assert 0.05 < (p_ref[1] > 0.5).mean() < 0.95
 
 
-@pytest.mark.parametrize("n_jobs,band_bytes", [(1, 1 << 30), (2, 1 << 16), (3, 5000)])
-def test_threads_and_bands_do_not_change_results(sample_image, small_model, n_jobs, band_bytes):
+@pytest.mark.parametrize("n_jobs,band_rows", [(1, 1000), (2, 1), (3, 7)])
+def test_threads_and_bands_do_not_change_results(sample_image, small_model, n_jobs, band_rows):
     crop = sample_image[:90, :120]
-    base = decision_maps(crop, small_model, n_jobs=1, band_bytes=1 << 30)
-    other = decision_maps(crop, small_model, n_jobs=n_jobs, band_bytes=band_bytes)
+    base = decision_maps(crop, small_model, n_jobs=1, band_rows=1000)
+    other = decision_maps(crop, small_model, n_jobs=n_jobs, band_rows=band_rows)
     np.testing.assert_allclose(other, base, atol=2e-5)
 
 

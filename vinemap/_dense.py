@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["init_vertical", "accumulate_dots", "window_sqnorms"]
+__all__ = ["init_vertical", "rbf_band", "window_sqnorms", "lbp_8_2"]
 
 
 @njit(nogil=True, cache=True)
@@ -34,76 +34,119 @@ def init_vertical(bins, table, row, win, V):
                     V[x, j] += table[b, j]
 
 
+_LOG2E = np.float32(1.4426950408889634)
+_LN2_HI = np.float32(0.693359375)
+_LN2_LO = np.float32(-2.12194440e-4)
+
+
 @njit(nogil=True, cache=True, fastmath=True)
-def accumulate_dots(bins, table, r0, r1, win, scale, V, out, base, offset, first, last):
-    """Kernel arguments ``-gamma ||h - s_j||^2`` for rows ``r0 <= r < r1``, in ``out``.
+def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out):
+    """Add ``sum_j dual[b, j] * exp(-gamma ||h - s_j||^2)`` to ``out[b, r - r0, x]``.
 
-    Adds ``scale * (h . s_j)`` to ``out[r - r0, x, j]``, where ``h`` is the
-    normalised (clipped) window histogram of pixel ``(r, x)``.  With ``first``
-    the output starts from ``base[r - r0, x] + offset[j]`` instead of its old
-    value; with ``last`` it is clipped to <= 0 (a squared distance is >= 0).
+    For rows ``r0 <= r < r1`` and every column, with ``h`` the concatenated
+    normalised (clipped) window histograms of pixel ``(r, x)``:
 
-    ``V`` must hold the vertical window sums of row ``r0`` (:func:`init_vertical`)
-    and holds those of row ``r1`` on return, so consecutive bands continue.
+    * ``h . s_j`` is kept as running box sums: ``V[w, x, j]`` (vertical sums of
+      ``tables[w][bin, j]`` over the window rows, carried from row to row) and a
+      horizontal running sum of ``V`` while the window slides right;
+    * the exponent is ``base[r - r0, x] + offset[j] + scale * sum_w h_w . s_j``
+      with ``base = -gamma ||h||^2``, ``offset = -gamma ||s_j||^2``,
+      ``scale = 2 gamma``, clipped to <= 0 (a squared distance is >= 0);
+    * ``exp`` is evaluated in float32 by range reduction ``x = n ln2 + r``,
+      ``|r| <= ln2 / 2``, a degree-6 polynomial and ``2**n`` built from its
+      IEEE bits (relative error about 1e-7), which vectorises.
+
+    ``V`` must hold the vertical window sums of row ``r0`` (:func:`init_vertical`
+    for each window) and holds those of row ``r1`` on return.
     """
     n_maps, H, W = bins.shape
-    k = table.shape[1]
-    lo = win // 2
-    run = np.empty(k, V.dtype)
+    n_win = tables.shape[0]
+    k = tables.shape[2]
+    B = dual.shape[0]
+    run = np.empty((n_win, k), np.float32)
+    z = np.empty(k, np.float32)
+    scale_f = np.empty(k, np.float32)
+    scale_bits = scale_f.view(np.int32)
     for r in range(r0, r1):
-        nr = min(H, r - lo + win) - max(0, r - lo)
-        # horizontal running sum over the window columns of x = 0
-        run[:] = 0.0
-        for x in range(0, min(W, win - lo)):
-            for j in range(k):
-                run[j] += V[x, j]
+        for w in range(n_win):
+            win = wins[w]
+            lo = win // 2
+            run[w, :] = 0.0
+            for x in range(0, min(W, win - lo)):
+                for j in range(k):
+                    run[w, j] += V[w, x, j]
         for x in range(W):
-            nc = min(W, x - lo + win) - max(0, x - lo)
-            f = scale / (nr * nc)
-            o = out[r - r0, x]
-            if first:
-                bv = base[r - r0, x]
+            bv = base[r - r0, x]
+            for j in range(k):
+                z[j] = bv + offset[j]
+            for w in range(n_win):
+                win = wins[w]
+                lo = win // 2
+                nr = min(H, r - lo + win) - max(0, r - lo)
+                nc = min(W, x - lo + win) - max(0, x - lo)
+                f = np.float32(scale / (nr * nc))
+                rw = run[w]
                 for j in range(k):
-                    o[j] = bv + offset[j] + f * run[j]
-            else:
+                    z[j] += f * rw[j]
+            for j in range(k):
+                t = min(z[j], np.float32(0.0))
+                t = max(t, np.float32(-87.0))
+                n = np.floor(t * _LOG2E + np.float32(0.5))
+                q = t - n * _LN2_HI - n * _LN2_LO
+                p = np.float32(1.0) + q * (np.float32(1.0) + q * (np.float32(0.5) + q * (
+                    np.float32(1.0 / 6.0) + q * (np.float32(1.0 / 24.0) + q * (
+                        np.float32(1.0 / 120.0) + q * np.float32(1.0 / 720.0))))))
+                z[j] = p
+                scale_bits[j] = (np.int32(n) + np.int32(127)) << np.int32(23)  # 2**n as float32 bits
+            for b in range(B):
+                acc = np.float32(0.0)
+                db = dual[b]
                 for j in range(k):
-                    o[j] += f * run[j]
-            if last:
-                for j in range(k):
-                    o[j] = min(o[j], 0.0)
+                    acc += db[j] * (z[j] * scale_f[j])
+                out[b, r - r0, x] += acc
             # slide right: add column x - lo + win, drop column x - lo
-            xa = x - lo + win
-            xd = x - lo
-            if xa < W and xd >= 0:
-                va = V[xa]
-                vd = V[xd]
-                for j in range(k):
-                    run[j] += va[j] - vd[j]
-            elif xa < W:
-                for j in range(k):
-                    run[j] += V[xa, j]
-            elif xd >= 0:
-                for j in range(k):
-                    run[j] -= V[xd, j]
+            for w in range(n_win):
+                win = wins[w]
+                lo = win // 2
+                xa = x - lo + win
+                xd = x - lo
+                rw = run[w]
+                if xa < W and xd >= 0:
+                    va = V[w, xa]
+                    vd = V[w, xd]
+                    for j in range(k):
+                        rw[j] += va[j] - vd[j]
+                elif xa < W:
+                    va = V[w, xa]
+                    for j in range(k):
+                        rw[j] += va[j]
+                elif xd >= 0:
+                    vd = V[w, xd]
+                    for j in range(k):
+                        rw[j] -= vd[j]
         # slide down: add row r - lo + win, drop row r - lo
-        ra = r - lo + win
-        rd = r - lo
-        for m in range(n_maps):
-            for x in range(W):
-                vx = V[x]
-                if ra < H and rd >= 0:
-                    ta = table[bins[m, ra, x]]
-                    td = table[bins[m, rd, x]]
-                    for j in range(k):
-                        vx[j] += ta[j] - td[j]
-                elif ra < H:
-                    ta = table[bins[m, ra, x]]
-                    for j in range(k):
-                        vx[j] += ta[j]
-                elif rd >= 0:
-                    td = table[bins[m, rd, x]]
-                    for j in range(k):
-                        vx[j] -= td[j]
+        for w in range(n_win):
+            win = wins[w]
+            lo = win // 2
+            ra = r - lo + win
+            rd = r - lo
+            table = tables[w]
+            for m in range(n_maps):
+                for x in range(W):
+                    vx = V[w, x]
+                    if ra < H and rd >= 0:
+                        ta = table[bins[m, ra, x]]
+                        td = table[bins[m, rd, x]]
+                        for j in range(k):
+                            vx[j] += ta[j] - td[j]
+                    elif ra < H:
+                        ta = table[bins[m, ra, x]]
+                        for j in range(k):
+                            vx[j] += ta[j]
+                    elif rd >= 0:
+                        td = table[bins[m, rd, x]]
+                        for j in range(k):
+                            vx[j] -= td[j]
 
 
 @njit(nogil=True, cache=True)

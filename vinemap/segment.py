@@ -7,10 +7,12 @@ window size ``w`` and support vector ``s``
     h . s = (1/n) * box-sum over the window of s[bin(pixel)]
     ||h - s||^2 = ||h||^2 - 2 h . s + ||s||^2
 
-where ``||h||^2`` is kept exactly while the window slides.  Rows are processed
-in bands with a reused buffer (``band_bytes``), support vectors in blocks, and
-the image is split between ``n_jobs`` threads (the kernels release the GIL;
-``exp`` and the final matrix product run in NumPy).
+where ``||h||^2`` is kept exactly while the window slides.  One kernel pass
+per block of support vectors keeps the running sums, evaluates ``exp`` (a
+vectorised float32 range reduction + polynomial, relative error ~1e-7) and the
+weighted sum over support vectors pixel by pixel, so no per-pixel histogram or
+kernel matrix is ever stored: memory is the image, its bin map and the output.
+The image is split between ``n_jobs`` threads (the kernels release the GIL).
 
 :func:`decision_maps_reference` is the plain implementation (explicit
 histograms per pixel, scikit-learn's ``rbf_kernel``) used by the tests and the
@@ -26,7 +28,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from . import _dense
 from .descriptors import dense_histograms, pixel_bins
@@ -90,50 +91,40 @@ def image_bins(image: np.ndarray, descriptor: str) -> np.ndarray:
 
 
 def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, band_rows, out, progress=None):
-    """Decision values for rows [r_start, r_stop) into out[:, r_start:r_stop]."""
+    """Decision values for rows [r_start, r_stop) added into out[:, r_start:r_stop]."""
     svm = model.svm
     n_bins = model.n_bins
     W = bins.shape[2]
     sv = svm.support_vectors
     gamma = svm.gamma
-    S = sv.shape[0]
-    n_win = len(model.windows)
-    # squared norms of the window histograms, exact
+    wins = np.asarray(model.windows, np.int64)
+    # -gamma ||h||^2 of every window, exact
     nh2 = np.zeros((r_stop - r_start, W), np.float64)
     tmp = np.empty_like(nh2)
     for w in model.windows:
         _dense.window_sqnorms(bins_t, n_bins, r_start, r_stop, int(w), tmp)
         nh2 += tmp
-    nh2 *= -gamma
-    with threadpool_limits(1):
-        for j0 in range(0, S, SV_BLOCK):
-            j1 = min(S, j0 + SV_BLOCK)
-            k = j1 - j0
-            block = sv[j0:j1]
-            ns = (block * block).sum(1)
-            tables = [np.ascontiguousarray(block[:, i * n_bins:(i + 1) * n_bins].T, dtype=np.float32)
-                      for i in range(n_win)]
-            Vs = [np.zeros((W, k), np.float32) for _ in range(n_win)]
-            for i, w in enumerate(model.windows):
-                _dense.init_vertical(bins, tables[i], r_start, int(w), Vs[i])
-            buf = np.empty((band_rows, W, k), np.float32)
-            offset = (-gamma * ns).astype(np.float32)
-            for r0 in range(r_start, r_stop, band_rows):
-                r1 = min(r_stop, r0 + band_rows)
-                b = buf[: r1 - r0]
-                base = nh2[r0 - r_start:r1 - r_start]
-                for i, w in enumerate(model.windows):
-                    _dense.accumulate_dots(bins, tables[i], r0, r1, int(w), 2.0 * gamma, Vs[i], b,
-                                           base, offset, i == 0, i == n_win - 1)
-                np.exp(b, out=b)
-                dec = b.reshape(-1, k) @ svm.dual_coef[:, j0:j1].T.astype(np.float32)
-                out[:, r0:r1] += dec.T.reshape(-1, r1 - r0, W)
-                if progress is not None:
-                    progress(r1 - r0)
+    base = (-gamma * nh2).astype(np.float32)
+    for j0 in range(0, sv.shape[0], SV_BLOCK):
+        block = sv[j0:j0 + SV_BLOCK]
+        k = block.shape[0]
+        # tables[w][bin, j] = s_j's entry for that bin in window w's histogram
+        tables = np.ascontiguousarray(block.reshape(k, len(wins), n_bins).transpose(1, 2, 0), dtype=np.float32)
+        V = np.zeros((len(wins), W, k), np.float32)
+        for i, w in enumerate(wins):
+            _dense.init_vertical(bins, tables[i], r_start, int(w), V[i])
+        offset = (-gamma * (block * block).sum(1)).astype(np.float32)
+        dual = np.ascontiguousarray(svm.dual_coef[:, j0:j0 + k], dtype=np.float32)
+        for r0 in range(r_start, r_stop, band_rows):
+            r1 = min(r_stop, r0 + band_rows)
+            _dense.rbf_band(bins, tables, wins, r0, r1, 2.0 * gamma, V, base[r0 - r_start:r1 - r_start], offset,
+                            dual, out[:, r0:r1])
+            if progress is not None:
+                progress(r1 - r0)
 
 
 def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 2,
-                  band_bytes: int = 4 << 20, bins: np.ndarray | None = None,
+                  band_rows: int = 16, bins: np.ndarray | None = None,
                   progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """Exact SVM decision values at every pixel (fast path).
 
@@ -143,8 +134,9 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
     model : SegmentationModel
     n_jobs : int
         Threads (row ranges processed in parallel).
-    band_bytes : int
-        Size of the per-thread working buffer; bounds peak memory.
+    band_rows : int
+        Rows per kernel call (progress granularity); the working memory per
+        thread is a few rows of running sums, whatever the image size.
     bins : (n_maps, M, N) array, optional
         Precomputed :func:`image_bins`.
     progress : callable, optional
@@ -159,8 +151,6 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
     if bins is None:
         bins = image_bins(image, model.descriptor)
     _, H, W = bins.shape
-    k = min(SV_BLOCK, model.svm.support_vectors.shape[0])
-    band_rows = int(max(1, min(H, band_bytes // max(1, W * k * 4))))
     out = np.zeros((model.svm.dual_coef.shape[0], H, W), np.float32)
     out += model.svm.intercept.astype(np.float32)[:, None, None]
     n_jobs = max(1, min(n_jobs, H // 16 or 1))
