@@ -25,16 +25,10 @@ def main(ctx: click.Context, verbose: int, quiet: int) -> None:
 
 
 def _register() -> None:
-    import importlib
+    from . import _cli_maps, _cli_plan, _cli_segment
 
-    for module in ("_cli_segment", "_cli_maps", "_cli_plan"):
-        try:
-            mod = importlib.import_module(f"vinemap.{module}")
-        except ModuleNotFoundError as exc:  # pragma: no cover - during development only
-            if exc.name != f"vinemap.{module}":
-                raise
-            continue
-        for cmd in getattr(mod, "COMMANDS", []):
+    for mod in (_cli_segment, _cli_maps, _cli_plan):
+        for cmd in mod.COMMANDS:
             main.add_command(cmd)
 
 
