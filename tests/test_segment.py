@@ -68,5 +68,24 @@ def test_fast_path_four_classes_and_plus_colour(sample_image):
 def test_progress_reports_all_rows(sample_image, small_model):
     calls = []
     decision_maps(sample_image[:70, :60], small_model, progress=lambda done, total: calls.append((done, total)))
-    assert calls and calls[-1][0] == calls[-1][1] == 70 * -(-small_model.svm.support_vectors.shape[0] // 256)
+    assert calls and calls[-1][0] == calls[-1][1] == 70 * 60 * -(-small_model.svm.support_vectors.shape[0] // 256)
     assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+
+
+@pytest.mark.parametrize("strip_rows", [64, 100, 333])
+def test_strips_equal_whole_tile(sample_image, small_model, strip_rows):
+    """Strip-wise processing (with halos for LBP, windows and smoothing) equals the whole tile."""
+    from dataclasses import replace
+
+    model = replace(small_model, smooth_sigma=6.0)
+    img = sample_image[:400, :300]
+    whole = probabilities_from_decisions(decision_maps(img, model), model)
+    strips = segment_image(img, model, strip_rows=strip_rows).probabilities
+    np.testing.assert_allclose(strips, whole, atol=2e-6)
+
+
+def test_segment_image_progress_ends_at_total(sample_image, small_model):
+    calls = []
+    segment_image(sample_image[:300, :90], small_model, strip_rows=100, progress=lambda d, t: calls.append((d, t)))
+    assert calls[-1][0] == calls[-1][1]
+    assert all(d <= t for d, t in calls)

@@ -131,7 +131,7 @@ def segment(tile, model_path, out_dir, name, resolution, overwrite):
     $ vinemap segment tile.png -o out/
     $ vinemap segment ortho.tif --model vineyard-4class.npz -o out/
     """
-    from .pipeline import segment_tile, segmentation_pictures
+    from .pipeline import encode_pngs, segment_tile, segmentation_pictures
 
     model = load_model(model_path)
     t = read_tile(tile)
@@ -139,8 +139,8 @@ def segment(tile, model_path, out_dir, name, resolution, overwrite):
     name = name or _tile_name(tile)
     with progress_bar(f"segmenting {tile.name}") as progress:
         seg = segment_tile(t, model, gsd=resolution, progress=progress)
-    pics = segmentation_pictures(t, seg)
-    files = [(out_dir / f"{name}_{k}.png", v) for k, v in pics.items()]
+    pngs = encode_pngs(segmentation_pictures(t, seg))
+    files = [(out_dir / f"{name}_{k}.png", v) for k, v in pngs.items()]
     for p in write_files_atomically(files, overwrite=overwrite):
         echo_path(p)
 

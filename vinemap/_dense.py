@@ -197,14 +197,16 @@ def window_sqnorms(bins_t, n_bins, r0, r1, win, out):
 
 
 @njit(nogil=True, cache=True, parallel=True)
-def lbp_8_2(gray, rp, cp, uniform, out):
+def lbp_8_2(gray, rp, cp, uniform, row0, out):
     """LBP(8, 2) codes, bit-identical to ``skimage.feature.local_binary_pattern``.
 
     Follows scikit-image's arithmetic exactly (same double-precision sample
     positions ``r + rp[i]``, bilinear weights and expression order, neighbours
-    outside the image read as 0), so near-ties fall the same way.  ``uniform``
+    outside the array read as 0), so near-ties fall the same way.  ``uniform``
     selects the ``'nri_uniform'`` coding (59 codes), else ``'default'`` (256).
-    Rows run in parallel (numba ``prange``).
+    ``gray`` may be a strip of a larger image starting at row ``row0``: sample
+    positions use absolute rows, so the codes of every strip row at least 2
+    rows from a cut equal those of the whole image.  Rows run in parallel.
     """
     H, W = gray.shape
     P = 8
@@ -213,14 +215,16 @@ def lbp_8_2(gray, rp, cp, uniform, out):
         bits = np.empty(P, np.int64)
         for c in range(W):
             for i in range(P):
-                rr = r + rp[i]
+                rr = (r + row0) + rp[i]
                 cc = c + cp[i]
-                minr = int(np.floor(rr))
+                minr_abs = int(np.floor(rr))
                 minc = int(np.floor(cc))
-                maxr = int(np.ceil(rr))
+                maxr_abs = int(np.ceil(rr))
                 maxc = int(np.ceil(cc))
-                dr = rr - minr
+                dr = rr - minr_abs
                 dc = cc - minc
+                minr = minr_abs - row0
+                maxr = maxr_abs - row0
                 v00 = float(gray[minr, minc]) if 0 <= minr < H and 0 <= minc < W else 0.0
                 v01 = float(gray[minr, maxc]) if 0 <= minr < H and 0 <= maxc < W else 0.0
                 v10 = float(gray[maxr, minc]) if 0 <= maxr < H and 0 <= minc < W else 0.0

@@ -19,7 +19,7 @@ Conventions (all exact, integer arithmetic):
   (256 codes), computed on the whole tile (scikit-image's own border rule:
   neighbours outside the image read as 0).  scikit-image's bilinear weights
   come from absolute pixel positions, so a near-tie can fall differently in a
-  crop: codes are always computed on the whole tile.
+  crop: strips are computed with their absolute row offset (``row0``).
 * **Colour range**: the RGB octant, each channel split at 128:
   ``4 * (R >= 128) + 2 * (G >= 128) + (B >= 128)``, in 0..7.
 * **Histogram**: counts divided by the number of pixels in the block, so the
@@ -128,15 +128,15 @@ def colour_ranges(image: np.ndarray) -> np.ndarray:
     array([[0, 4, 2, 7]], dtype=uint8)
     """
     image = _check_rgb(image)
-    hi = image >= 128
-    return (4 * hi[..., 0] + 2 * hi[..., 1] + hi[..., 2]).astype(np.uint8)
+    top = image >> 7  # 1 where the channel is >= 128
+    return (top[..., 0] << 2) | (top[..., 1] << 1) | top[..., 2]
 
 
 _RP = np.round(-LBP_RADIUS * np.sin(2 * np.pi * np.arange(LBP_POINTS, dtype=np.double) / LBP_POINTS), 5)
 _CP = np.round(LBP_RADIUS * np.cos(2 * np.pi * np.arange(LBP_POINTS, dtype=np.double) / LBP_POINTS), 5)
 
 
-def lbp_codes(gray: np.ndarray, method: str = "nri_uniform") -> np.ndarray:
+def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0) -> np.ndarray:
     """LBP(8, 2) codes of a grey image, bit-identical to scikit-image's, as uint8.
 
     A parallel numba kernel (:func:`vinemap._dense.lbp_8_2`) that repeats
@@ -147,6 +147,9 @@ def lbp_codes(gray: np.ndarray, method: str = "nri_uniform") -> np.ndarray:
     ----------
     gray : (M, N) uint8 array
     method : {'nri_uniform', 'default'}
+    row0 : int
+        Row of the whole image where ``gray`` starts, when ``gray`` is a strip:
+        codes at least 2 rows from a cut then equal the whole image's.
     """
     if method not in ("nri_uniform", "default"):
         raise ValueError(f"method == {method!r}, must be 'nri_uniform' or 'default'.")
@@ -154,7 +157,7 @@ def lbp_codes(gray: np.ndarray, method: str = "nri_uniform") -> np.ndarray:
     if gray.ndim != 2:
         raise ValueError(f"expected a 2-D grey image, got shape {gray.shape}")
     out = np.empty(gray.shape, np.uint8)
-    _dense.lbp_8_2(gray, _RP, _CP, method == "nri_uniform", out)
+    _dense.lbp_8_2(gray, _RP, _CP, method == "nri_uniform", int(row0), out)
     return out
 
 
@@ -166,7 +169,8 @@ def lbp_codes_reference(gray: np.ndarray, method: str = "nri_uniform") -> np.nda
     return codes.astype(np.uint8)
 
 
-def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: bool = False) -> np.ndarray:
+def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: bool = False,
+               row0: int = 0) -> np.ndarray:
     """The histogram bins every pixel contributes to.
 
     Parameters
@@ -176,6 +180,8 @@ def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: b
     descriptor : {'by-colour', 'plus-colour'}
     reference : bool
         Use scikit-image's LBP instead of the (identical) fast kernel.
+    row0 : int
+        First row of ``image`` in the whole tile (strips); see :func:`lbp_codes`.
 
     Returns
     -------
@@ -185,8 +191,13 @@ def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: b
     """
     d = get_descriptor(descriptor)
     colour = colour_ranges(image).astype(np.int16)
-    lbp = lbp_codes_reference if reference else lbp_codes
-    codes = lbp(rgb_to_gray(image), d.lbp_method).astype(np.int16)
+    gray = rgb_to_gray(image)
+    if reference:
+        if row0:
+            raise ValueError("the scikit-image reference works on whole tiles only (row0 must be 0)")
+        codes = lbp_codes_reference(gray, d.lbp_method).astype(np.int16)
+    else:
+        codes = lbp_codes(gray, d.lbp_method, row0=row0).astype(np.int16)
     if d.name == "by-colour":
         return (colour * d.n_codes + codes)[None]
     return np.stack([codes, 256 + colour])

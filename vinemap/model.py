@@ -46,23 +46,30 @@ class SVMArrays:
         return sigmoid_probabilities(self.decision_function(X), self.sigmoid, self.n_classes)
 
 
-def sigmoid_probabilities(decision: np.ndarray, sigmoid: np.ndarray, n_classes: int) -> np.ndarray:
-    """Class probabilities from one-vs-rest decision values, last axis = problems.
+def sigmoid_probabilities(decision: np.ndarray, sigmoid: np.ndarray, n_classes: int, *,
+                          axis: int = -1) -> np.ndarray:
+    """Class probabilities from one-vs-rest decision values along ``axis`` (the problems).
 
     Two classes: ``[1 - p, p]`` with ``p`` the positive class's sigmoid.  More:
     each class's sigmoid divided by their sum (uniform where all are 0).
     """
-    decision = np.asarray(decision)
-    A = sigmoid[:, 0].astype(decision.dtype)
-    B = sigmoid[:, 1].astype(decision.dtype)
-    z = -(A * decision + B)
-    p = 0.5 * (1.0 + np.tanh(0.5 * z))  # the logistic function, without overflow
+    decision = np.moveaxis(np.asarray(decision), axis, 0)
+    shape = (-1,) + (1,) * (decision.ndim - 1)
+    A = sigmoid[:, 0].astype(decision.dtype).reshape(shape)
+    B = sigmoid[:, 1].astype(decision.dtype).reshape(shape)
+    z = A * decision
+    z += B
+    z *= -0.5
+    np.tanh(z, out=z)
+    z += 1.0
+    z *= 0.5  # p = 1 / (1 + exp(A f + B)), the logistic function without overflow
     if n_classes == 2:
-        return np.concatenate([1.0 - p, p], axis=-1)
-    total = p.sum(axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(total > 0, p / np.where(total > 0, total, 1), 1.0 / n_classes)
-    return out
+        out = np.concatenate([1.0 - z, z], axis=0)
+    else:
+        total = z.sum(axis=0, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(total > 0, z / np.where(total > 0, total, 1), 1.0 / n_classes)
+    return np.moveaxis(out, 0, axis)
 
 
 #: class names by index; indices equal the label values of the masks (0 other,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from .occupancy import downsample_occupancy, occupancy_from_classes, occupancy_f
 from .render import class_map_image, heatmap, occupancy_image, overlay
 from .segment import Segmentation, segment_image
 
-__all__ = ["segment_tile", "segmentation_pictures", "MapOptions", "build_map", "write_build_outputs"]
+__all__ = ["segment_tile", "segmentation_pictures", "encode_pngs", "MapOptions", "build_map", "write_build_outputs"]
 
 log = logging.getLogger("vinemap")
 
@@ -65,14 +66,20 @@ def _check_window(tile: Tile, shape, model: SegmentationModel) -> None:
         )
 
 
-def segmentation_pictures(tile: Tile, seg: Segmentation) -> dict[str, bytes]:
-    """PNG bytes of the vineyard heatmap, the class map and the overlay."""
-    heat = heatmap(seg.vineyard)
+def encode_pngs(pictures: dict[str, np.ndarray], n_jobs: int = 2) -> dict[str, bytes]:
+    """PNG-encode several pictures on threads (OpenCV releases the GIL)."""
+    with ThreadPoolExecutor(max(1, n_jobs)) as ex:
+        futures = {k: ex.submit(encode_png, v) for k, v in pictures.items()}
+        return {k: f.result() for k, f in futures.items()}
+
+
+def segmentation_pictures(tile: Tile, seg: Segmentation) -> dict[str, np.ndarray]:
+    """RGB pictures: the vineyard heatmap, the class map and the class map over the tile."""
     classes = class_map_image(seg.labels, seg.classes)
     return {
-        "vineyard": encode_png(heat),
-        "classes": encode_png(classes),
-        "overlay": encode_png(overlay(tile.image, classes)),
+        "vineyard": heatmap(seg.vineyard),
+        "classes": classes,
+        "overlay": overlay(tile.image, classes),
     }
 
 
@@ -160,6 +167,8 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, tile: Tile, seg: 
         raise VinemapError(f"map of {grid.shape[1]}x{grid.shape[0]} cells exceeds nav2's 32767-cell limit; "
                            f"pass a coarser --map-resolution")
     pics = segmentation_pictures(tile, seg)
+    pics["occupancy"] = occupancy_image(grid)
+    pngs = encode_pngs(pics)
     pgm_name = f"{name}.pgm"
     extras = dict(meta.extras)
     extras["source_image"] = os.path.relpath(os.path.abspath(tile.path), os.path.abspath(out_dir))
@@ -167,10 +176,10 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, tile: Tile, seg: 
                        occupied_thresh=meta.occupied_thresh, free_thresh=meta.free_thresh, mode="trinary",
                        extras=extras)
     files = [
-        (out_dir / f"{name}_vineyard.png", pics["vineyard"]),
-        (out_dir / f"{name}_classes.png", pics["classes"]),
-        (out_dir / f"{name}_overlay.png", pics["overlay"]),
-        (out_dir / f"{name}_occupancy.png", encode_png(occupancy_image(grid))),
+        (out_dir / f"{name}_vineyard.png", pngs["vineyard"]),
+        (out_dir / f"{name}_classes.png", pngs["classes"]),
+        (out_dir / f"{name}_overlay.png", pngs["overlay"]),
+        (out_dir / f"{name}_occupancy.png", pngs["occupancy"]),
         (out_dir / pgm_name, encode_pgm(grid)),
         (out_dir / f"{name}.yaml", map_yaml_text(meta).encode()),
     ]

@@ -20,8 +20,12 @@ _STOPS = np.array([0.0, 0.33, 0.5, 0.75, 1.0])
 _COLOURS = np.array([[0, 0, 160], [0, 160, 255], [255, 255, 0], [255, 140, 0], [200, 0, 0]], float)
 
 
+_HEAT_LUT = np.rint(np.stack([np.interp(np.linspace(0, 1, 1024), _STOPS, _COLOURS[:, i]) for i in range(3)],
+                             axis=-1)).astype(np.uint8)
+
+
 def heatmap(prob: np.ndarray) -> np.ndarray:
-    """(M, N) probability in [0, 1] -> (M, N, 3) uint8 RGB; NaN -> black.
+    """(M, N) probability in [0, 1] -> (M, N, 3) uint8 RGB (1024 levels); NaN -> black.
 
     Examples
     --------
@@ -30,12 +34,10 @@ def heatmap(prob: np.ndarray) -> np.ndarray:
             [255, 255,   0],
             [200,   0,   0]]], dtype=uint8)
     """
-    p = np.asarray(prob, float)
-    nan = np.isnan(p)
-    p = np.clip(np.nan_to_num(p), 0, 1)
-    rgb = np.stack([np.interp(p, _STOPS, _COLOURS[:, i]) for i in range(3)], axis=-1)
-    out = np.rint(rgb).astype(np.uint8)
-    out[nan] = NODATA_COLOUR
+    p = np.asarray(prob, np.float32)
+    idx = np.clip(np.nan_to_num(p, nan=0.0) * 1023.0 + 0.5, 0, 1023).astype(np.int16)
+    out = _HEAT_LUT[idx]
+    out[np.isnan(p)] = NODATA_COLOUR
     return out
 
 
@@ -48,9 +50,15 @@ def class_map_image(labels: np.ndarray, classes: tuple[str, ...]) -> np.ndarray:
 
 
 def overlay(image: np.ndarray, colours: np.ndarray, alpha: float = 0.45) -> np.ndarray:
-    """Blend a colour picture over the RGB tile."""
-    mix = (1 - alpha) * image.astype(np.float32) + alpha * colours.astype(np.float32)
-    return np.rint(mix).astype(np.uint8)
+    """Blend a colour picture over the RGB tile (row by row: no float copy of the tile)."""
+    out = np.empty_like(image)
+    a = np.float32(alpha)
+    for r0 in range(0, image.shape[0], 512):
+        sl = slice(r0, r0 + 512)
+        mix = (1 - a) * image[sl].astype(np.float32) + a * colours[sl].astype(np.float32)
+        np.rint(mix, out=mix)
+        out[sl] = mix
+    return out
 
 
 def occupancy_image(grid: np.ndarray) -> np.ndarray:

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from . import _dense
-from .descriptors import dense_histograms, pixel_bins
+from .descriptors import LBP_HALO, dense_histograms, pixel_bins
 from .model import SegmentationModel, sigmoid_probabilities
 
 __all__ = [
@@ -43,6 +43,7 @@ __all__ = [
 ]
 
 SV_BLOCK = 256  # support vectors per kernel pass
+TILE_COLS = 512  # columns per tile: the running sums of a tile stay in cache
 
 
 @dataclass(frozen=True)
@@ -90,41 +91,59 @@ def image_bins(image: np.ndarray, descriptor: str) -> np.ndarray:
     return pixel_bins(image, descriptor)
 
 
-def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, band_rows, out, progress=None):
-    """Decision values for rows [r_start, r_stop) added into out[:, r_start:r_stop]."""
+def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, band_rows, out, out_row0,
+                    progress=None):
+    """Decision values of bins rows [r_start, r_stop) added into out rows [r_start - out_row0, ...).
+
+    Columns are processed in tiles of ``TILE_COLS`` (plus half a window of
+    context on each side) so the running sums of a tile stay in cache.
+    """
     svm = model.svm
     n_bins = model.n_bins
     W = bins.shape[2]
     sv = svm.support_vectors
     gamma = svm.gamma
     wins = np.asarray(model.windows, np.int64)
-    # -gamma ||h||^2 of every window, exact
-    nh2 = np.zeros((r_stop - r_start, W), np.float64)
-    tmp = np.empty_like(nh2)
-    for w in model.windows:
-        _dense.window_sqnorms(bins_t, n_bins, r_start, r_stop, int(w), tmp)
-        nh2 += tmp
-    base = (-gamma * nh2).astype(np.float32)
-    for j0 in range(0, sv.shape[0], SV_BLOCK):
-        block = sv[j0:j0 + SV_BLOCK]
-        k = block.shape[0]
-        # tables[w][bin, j] = s_j's entry for that bin in window w's histogram
-        tables = np.ascontiguousarray(block.reshape(k, len(wins), n_bins).transpose(1, 2, 0), dtype=np.float32)
-        V = np.zeros((len(wins), W, k), np.float32)
-        for i, w in enumerate(wins):
-            _dense.init_vertical(bins, tables[i], r_start, int(w), V[i])
-        offset = (-gamma * (block * block).sum(1)).astype(np.float32)
-        dual = np.ascontiguousarray(svm.dual_coef[:, j0:j0 + k], dtype=np.float32)
-        for r0 in range(r_start, r_stop, band_rows):
-            r1 = min(r_stop, r0 + band_rows)
-            _dense.rbf_band(bins, tables, wins, r0, r1, 2.0 * gamma, V, base[r0 - r_start:r1 - r_start], offset,
-                            dual, out[:, r0:r1])
-            if progress is not None:
-                progress(r1 - r0)
+    lo = int(wins.max()) // 2
+    hi = int(wins.max()) - lo - 1
+    n_rows = r_stop - r_start
+    for c0 in range(0, W, TILE_COLS):
+        c1 = min(W, c0 + TILE_COLS)
+        h0, h1 = max(0, c0 - lo), min(W, c1 + hi)
+        tile = np.ascontiguousarray(bins[:, :, h0:h1])
+        tile_t = bins_t[:, h0:h1, :]
+        Wt = h1 - h0
+        # -gamma ||h||^2 of every window, exact
+        nh2 = np.zeros((n_rows, Wt), np.float64)
+        tmp = np.empty_like(nh2)
+        for w in model.windows:
+            _dense.window_sqnorms(tile_t, n_bins, r_start, r_stop, int(w), tmp)
+            nh2 += tmp
+        base = (-gamma * nh2).astype(np.float32)
+        acc = np.zeros((out.shape[0], min(band_rows, n_rows), Wt), np.float32)
+        for j0 in range(0, sv.shape[0], SV_BLOCK):
+            block = sv[j0:j0 + SV_BLOCK]
+            k = block.shape[0]
+            # tables[w][bin, j] = s_j's entry for that bin in window w's histogram
+            tables = np.ascontiguousarray(block.reshape(k, len(wins), n_bins).transpose(1, 2, 0), dtype=np.float32)
+            V = np.zeros((len(wins), Wt, k), np.float32)
+            for i, w in enumerate(wins):
+                _dense.init_vertical(tile, tables[i], r_start, int(w), V[i])
+            offset = (-gamma * (block * block).sum(1)).astype(np.float32)
+            dual = np.ascontiguousarray(svm.dual_coef[:, j0:j0 + k], dtype=np.float32)
+            for r0 in range(r_start, r_stop, band_rows):
+                r1 = min(r_stop, r0 + band_rows)
+                a = acc[:, :r1 - r0]
+                a[...] = 0.0
+                _dense.rbf_band(tile, tables, wins, r0, r1, 2.0 * gamma, V, base[r0 - r_start:r1 - r_start],
+                                offset, dual, a)
+                out[:, r0 - out_row0:r1 - out_row0, c0:c1] += a[:, :, c0 - h0:c1 - h0]
+                if progress is not None:
+                    progress((r1 - r0) * (c1 - c0))
 
 
 def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 2,
-                  band_rows: int = 16, bins: np.ndarray | None = None,
+                  band_rows: int = 16, bins: np.ndarray | None = None, rows: tuple[int, int] | None = None,
                   progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """Exact SVM decision values at every pixel (fast path).
 
@@ -139,26 +158,32 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
         thread is a few rows of running sums, whatever the image size.
     bins : (n_maps, M, N) array, optional
         Precomputed :func:`image_bins`.
+    rows : (start, stop), optional
+        Only these rows of ``bins`` (the others serve as context: a strip with
+        its halo).
     progress : callable, optional
-        ``progress(done, total)`` is called (from worker threads) as rows are
-        finished, ``total`` counting rows times support-vector blocks.
+        ``progress(done, total)`` is called (from worker threads) as pixels are
+        finished, ``total`` counting pixels times support-vector blocks.
 
     Returns
     -------
     decision : (B, M, N) float32 array
-        One map per binary problem (B = 1 for a 2-class model).
+        One map per binary problem (B = 1 for a 2-class model); ``M`` is
+        ``stop - start`` with ``rows``.
     """
     if bins is None:
         bins = image_bins(image, model.descriptor)
     _, H, W = bins.shape
-    out = np.zeros((model.svm.dual_coef.shape[0], H, W), np.float32)
+    start, stop = (0, H) if rows is None else rows
+    n_rows = stop - start
+    out = np.zeros((model.svm.dual_coef.shape[0], n_rows, W), np.float32)
     out += model.svm.intercept.astype(np.float32)[:, None, None]
-    n_jobs = max(1, min(n_jobs, H // 16 or 1))
-    cuts = np.linspace(0, H, n_jobs + 1).astype(int)
+    n_jobs = max(1, min(n_jobs, n_rows // 16 or 1))
+    cuts = np.linspace(start, stop, n_jobs + 1).astype(int)
     bins_t = np.ascontiguousarray(bins.transpose(0, 2, 1))
     tick = None
     if progress is not None:
-        total = H * -(-model.svm.support_vectors.shape[0] // SV_BLOCK)
+        total = n_rows * W * -(-model.svm.support_vectors.shape[0] // SV_BLOCK)
         lock = threading.Lock()
         done = [0]
 
@@ -167,11 +192,11 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
                 done[0] += n
                 progress(done[0], total)
     if n_jobs == 1:
-        _rows_decisions(bins, bins_t, model, 0, H, band_rows, out, tick)
+        _rows_decisions(bins, bins_t, model, start, stop, band_rows, out, start, tick)
     else:
         with ThreadPoolExecutor(n_jobs) as ex:
-            futures = [ex.submit(_rows_decisions, bins, bins_t, model, cuts[i], cuts[i + 1], band_rows, out, tick)
-                       for i in range(n_jobs)]
+            futures = [ex.submit(_rows_decisions, bins, bins_t, model, cuts[i], cuts[i + 1], band_rows, out, start,
+                                 tick) for i in range(n_jobs)]
             for f in futures:
                 f.result()
     return out
@@ -195,17 +220,23 @@ def decision_maps_reference(image: np.ndarray, model: SegmentationModel) -> np.n
 
 def probabilities_from_decisions(decision: np.ndarray, model: SegmentationModel) -> np.ndarray:
     """(B, M, N) decisions -> (K, M, N) float32 probabilities (smoothing, sigmoid, OvR)."""
-    dec = np.asarray(decision, np.float32)
+    dec = np.array(decision, np.float32)  # a copy: smoothed in place
     if model.smooth_sigma > 0:
-        dec = np.stack([cv2.GaussianBlur(d, (0, 0), float(model.smooth_sigma), borderType=cv2.BORDER_REFLECT)
-                        for d in dec])
-    prob = sigmoid_probabilities(np.moveaxis(dec, 0, -1), model.svm.sigmoid, len(model.classes))
-    return np.ascontiguousarray(np.moveaxis(prob, -1, 0), dtype=np.float32)
+        for d in dec:
+            cv2.GaussianBlur(d, (0, 0), float(model.smooth_sigma), dst=d, borderType=cv2.BORDER_REFLECT)
+    prob = sigmoid_probabilities(dec, model.svm.sigmoid, len(model.classes), axis=0)
+    return np.ascontiguousarray(prob, dtype=np.float32)
 
 
 def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndarray | None = None,
-                  n_jobs: int = 2, progress: Callable[[int, int], None] | None = None) -> Segmentation:
-    """Dense segmentation of an RGB tile.
+                  n_jobs: int = 2, progress: Callable[[int, int], None] | None = None,
+                  strip_rows: int = 2048) -> Segmentation:
+    """Dense segmentation of an RGB tile, strip by strip.
+
+    Each strip of ``strip_rows`` rows is processed with the halo its results
+    depend on (the smoothing radius, half a window, the LBP radius), so the
+    result equals whole-tile processing while the working memory (bin maps,
+    running sums, decision maps) is bounded by the strip size.
 
     Parameters
     ----------
@@ -216,6 +247,8 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
     n_jobs : int
     progress : callable, optional
         See :func:`decision_maps`.
+    strip_rows : int
+        Rows per strip.
 
     Returns
     -------
@@ -230,10 +263,40 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
             f"image of {image.shape[1]}x{image.shape[0]} px is smaller than the model's "
             f"{w}x{w} px descriptor window"
         )
-    dec = decision_maps(image, model, n_jobs=n_jobs, progress=progress)
-    prob = probabilities_from_decisions(dec, model)
+    H = image.shape[0]
+    strip_rows = max(64, int(strip_rows))
+    prob = np.empty((len(model.classes),) + image.shape[:2], np.float32)
+    halo_dec = _smoothing_radius(model)
+    lo = max(model.windows) // 2
+    hi = max(model.windows) - lo - 1
+    n_blocks = -(-model.svm.support_vectors.shape[0] // SV_BLOCK)
+    strips = []
+    for a in range(0, H, strip_rows):
+        b = min(H, a + strip_rows)
+        d0, d1 = max(0, a - halo_dec), min(H, b + halo_dec)  # decision rows the smoothing needs
+        strips.append((a, b, d0, d1))
+    total = sum(d1 - d0 for _, _, d0, d1 in strips) * image.shape[1] * n_blocks
+    done_before = 0
+    for a, b, d0, d1 in strips:
+        b0, b1 = max(0, d0 - lo), min(H, d1 + hi)  # bin rows their windows need
+        i0, i1 = max(0, b0 - LBP_HALO), min(H, b1 + LBP_HALO)  # image rows their LBP codes need
+        bins = pixel_bins(image[i0:i1], model.descriptor, row0=i0)[:, b0 - i0:b1 - i0]
+        report = None
+        if progress is not None:
+            def report(done, _total, before=done_before):
+                progress(before + done, total)
+        dec = decision_maps(None, model, bins=bins, rows=(d0 - b0, d1 - b0), n_jobs=n_jobs, progress=report)
+        prob[:, a:b] = probabilities_from_decisions(dec, model)[:, a - d0:b - d0]
+        done_before += (d1 - d0) * image.shape[1] * n_blocks
     if valid is None:
         valid = np.ones(image.shape[:2], bool)
     else:
         prob[:, ~valid] = np.nan
     return Segmentation(prob, model.classes, np.asarray(valid, bool))
+
+
+def _smoothing_radius(model: SegmentationModel) -> int:
+    """Rows of decisions that the Gaussian smoothing reads on each side (OpenCV's kernel radius)."""
+    if model.smooth_sigma <= 0:
+        return 0
+    return int(round(model.smooth_sigma * 4)) + 1

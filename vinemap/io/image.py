@@ -253,14 +253,18 @@ def read_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> 
     return arr
 
 
-def encode_png(image: np.ndarray) -> bytes:
-    """Deterministic PNG bytes of an (M, N) or (M, N, 3) uint8 RGB array."""
+def encode_png(image: np.ndarray, *, compression: int = 2) -> bytes:
+    """Deterministic PNG bytes of an (M, N) or (M, N, 3) uint8 RGB array.
+
+    ``compression`` is zlib's level (0-9); the default favours speed, as these
+    pictures are for people and the maps are PGM.
+    """
     import cv2
 
     image = np.ascontiguousarray(image)
     if image.ndim == 3:
-        image = image[..., ::-1]  # RGB -> BGR for OpenCV
-    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 6])
+        image = np.ascontiguousarray(image[..., ::-1])  # RGB -> BGR for OpenCV
+    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
     if not ok:
         raise ImageReadError("could not encode PNG")
     return buf.tobytes()
