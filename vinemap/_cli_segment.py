@@ -239,7 +239,8 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
     $ vinemap build ortho.tif -o maps/ --map-resolution 0.5
     $ vinemap build tile.png --model vineyard-4class.npz --occupied-classes vineyard,trees
     """
-    from .pipeline import MapOptions, build_map, segment_tile, write_build_outputs
+    from .io.image import open_raster
+    from .pipeline import MapOptions, build_map, write_build_outputs
 
     if free_thresh >= occupied_thresh:
         raise click.BadParameter(f"--free-thresh == {free_thresh}, must be < --occupied-thresh ({occupied_thresh}).",
@@ -251,19 +252,23 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
                       free_classes=tuple(c.strip() for c in free_classes.split(",") if c.strip()),
                       min_confidence=min_confidence)
     model = load_model(model_path)
-    t = read_tile(tile)
-    out_dir = check_writable_dir(out_dir)
-    name = name or _tile_name(tile)
-    if not overwrite:
-        from .errors import OutputExistsError
+    source = open_raster(tile)
+    try:
+        out_dir = check_writable_dir(out_dir)
+        name = name or _tile_name(tile)
+        if not overwrite:
+            from .errors import OutputExistsError
 
-        for suffix in (".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"):
-            if (out_dir / f"{name}{suffix}").exists():
-                raise OutputExistsError(f"{out_dir / (name + suffix)}: output exists; pass --overwrite to replace it")
-    with progress_bar(f"segmenting {tile.name}") as progress:
-        seg = segment_tile(t, model, gsd=resolution, progress=progress)
-    grid, meta = build_map(t, seg, model, opts)
-    for p in write_build_outputs(out_dir, name, t, seg, grid, meta, overwrite=overwrite):
+            for suffix in (".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"):
+                if (out_dir / f"{name}{suffix}").exists():
+                    raise OutputExistsError(f"{out_dir / (name + suffix)}: output exists; pass --overwrite to "
+                                            f"replace it")
+        with progress_bar(f"segmenting {tile.name}") as progress:
+            built = build_map(source, model, opts, gsd=resolution, progress=progress)
+    finally:
+        if hasattr(source, "close"):
+            source.close()
+    for p in write_build_outputs(out_dir, name, built, overwrite=overwrite):
         echo_path(p)
 
 

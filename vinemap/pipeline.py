@@ -19,9 +19,10 @@ from .io.mapfile import MapMetadata, encode_pgm, map_yaml_text
 from .model import SegmentationModel
 from .occupancy import downsample_occupancy, occupancy_from_classes, occupancy_from_probability, remove_specks
 from .render import class_map_image, heatmap, occupancy_image, overlay
-from .segment import Segmentation, segment_image
+from .segment import Segmentation, StripResult, segment_image, segment_strips
 
-__all__ = ["segment_tile", "segmentation_pictures", "encode_pngs", "MapOptions", "build_map", "write_build_outputs"]
+__all__ = ["segment_tile", "segmentation_pictures", "encode_pngs", "MapOptions", "BuiltMap", "build_map",
+           "write_build_outputs"]
 
 log = logging.getLogger("vinemap")
 
@@ -57,7 +58,7 @@ def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = No
     return segment_image(image, model, valid=valid, n_jobs=n_jobs, progress=progress)
 
 
-def _check_window(tile: Tile, shape, model: SegmentationModel) -> None:
+def _check_window(tile, shape, model: SegmentationModel) -> None:
     w = min(model.windows)
     if shape[0] < w or shape[1] < w:
         raise VinemapError(
@@ -98,48 +99,94 @@ class MapOptions:
     min_confidence: float = 0.5
 
 
-def _georeference(tile: Tile, opts: MapOptions, model: SegmentationModel):
+def _georeference(source, opts: MapOptions, model: SegmentationModel):
     """(resolution, origin_xy, crs, transform) of the raster's lower-left corner."""
-    H = tile.image.shape[0]
+    H = source.height
     if opts.resolution is not None or opts.origin is not None:
-        res = opts.resolution if opts.resolution is not None else (tile.gsd or model.gsd)
+        res = opts.resolution if opts.resolution is not None else (source.gsd or model.gsd)
         ox, oy = opts.origin if opts.origin is not None else (0.0, 0.0)
         transform = (res, 0.0, ox, 0.0, -res, oy + H * res)
-        return res, (ox, oy), tile.crs, transform
-    if tile.transform is not None:
-        a, b, c, d, e, f = tile.transform
+        return res, (ox, oy), source.crs, transform
+    if source.transform is not None:
+        a, b, c, d, e, f = source.transform
         if b != 0 or d != 0:
-            raise VinemapError(f"{tile.path}: rotated rasters are not supported (map_server maps are north-up)")
-        if tile.gsd is None:
-            raise VinemapError(f"{tile.path}: pixels are not square ({a} x {e}); resample the raster first")
+            raise VinemapError(f"{source.path}: rotated rasters are not supported (map_server maps are north-up)")
+        if source.gsd is None:
+            raise VinemapError(f"{source.path}: pixels are not square ({a} x {e}); resample the raster first")
         if e > 0:
-            raise VinemapError(f"{tile.path}: south-up raster (positive row spacing) is not supported")
-        return abs(a), (c, f + e * H), tile.crs, tile.transform
+            raise VinemapError(f"{source.path}: south-up raster (positive row spacing) is not supported")
+        return abs(a), (c, f + e * H), source.crs, source.transform
     log.warning("%s has no georeference (no GeoTIFF transform or world file): assuming the model's %.4g m/px "
-                "and origin (0, 0); pass --resolution and --origin to set them", tile.path, model.gsd)
+                "and origin (0, 0); pass --resolution and --origin to set them", source.path, model.gsd)
     res = model.gsd
     return res, (0.0, 0.0), None, (res, 0.0, 0.0, 0.0, -res, H * res)
 
 
-def build_map(tile: Tile, seg: Segmentation, model: SegmentationModel, opts: MapOptions):
-    """Occupancy grid and map metadata for a segmented tile.
+def _occupancy(seg: Segmentation, opts: MapOptions, labels: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    if len(seg.classes) == 2:
+        return occupancy_from_probability(seg.vineyard, occupied_thresh=opts.occupied_thresh,
+                                          free_thresh=opts.free_thresh, valid=seg.valid)
+    return occupancy_from_classes(labels, confidence, classes=seg.classes,
+                                  occupied_classes=opts.occupied_classes, free_classes=opts.free_classes,
+                                  min_confidence=opts.min_confidence, valid=seg.valid)
+
+
+#: pictures of rasters larger than this (pixels on a side) are subsampled to fit
+PREVIEW_MAX = 8192
+
+
+@dataclass(frozen=True)
+class BuiltMap:
+    """What ``vinemap build`` writes: the grid, its metadata and RGB pictures."""
+
+    grid: np.ndarray
+    metadata: MapMetadata
+    pictures: dict
+
+
+def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None, n_jobs: int = 2,
+              progress=None, strip_rows: int = 2048) -> BuiltMap:
+    """Segment a raster strip by strip and turn it into an occupancy grid and pictures.
+
+    ``source`` is a :class:`~vinemap.io.image.Tile` or an open
+    :class:`~vinemap.io.image.GeoTiffRaster`; only a strip of it (plus halos)
+    is in memory at a time, besides the grid (1 byte per pixel) and the
+    pictures (subsampled to at most ``PREVIEW_MAX`` pixels on a side).  A
+    raster whose resolution differs from the model's is resampled in memory.
 
     Returns
     -------
-    grid : (H, W) int8, image order
-    metadata : MapMetadata
+    BuiltMap
+        ``grid`` (H, W) int8 in image order, ``metadata`` and ``pictures``.
     """
-    res, (ox, oy), crs, transform = _georeference(tile, opts, model)
-    if len(seg.classes) == 2:
-        grid = occupancy_from_probability(seg.vineyard, occupied_thresh=opts.occupied_thresh,
-                                          free_thresh=opts.free_thresh, valid=seg.valid)
+    res, (ox, oy), crs, transform = _georeference(source, opts, model)
+    H, W = source.height, source.width
+    f = max(1, math.ceil(max(H, W) / PREVIEW_MAX))
+    own_gsd = gsd if gsd is not None else source.gsd
+    if own_gsd is not None and abs(own_gsd / model.gsd - 1.0) > 0.01:
+        tile = source if isinstance(source, Tile) else Tile(*source.read_rows(0, H), source.transform,
+                                                             source.crs, source.path)
+        seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs, progress=progress)
+        strips = [StripResult((0, H), tile.image, seg.valid, seg.probabilities)]
     else:
-        grid = occupancy_from_classes(seg.labels, seg.confidence, classes=seg.classes,
-                                      occupied_classes=opts.occupied_classes, free_classes=opts.free_classes,
-                                      min_confidence=opts.min_confidence, valid=seg.valid)
+        _check_window(source, (H, W), model)
+        strips = segment_strips(source.read_rows, (H, W), model, n_jobs=n_jobs, strip_rows=f * math.ceil(strip_rows / f),
+                                progress=progress)
+    grid = np.empty((H, W), np.int8)
+    ph, pw = -(-H // f), -(-W // f)
+    pics = {k: np.empty((ph, pw, 3), np.uint8) for k in ("vineyard", "classes", "overlay")}
+    for st in strips:
+        a, b = st.rows
+        seg = Segmentation(st.probabilities, model.classes, st.valid)
+        labels, confidence = seg._best()
+        grid[a:b] = _occupancy(seg, opts, labels, confidence)
+        rows = slice(a // f, a // f + -(-(b - a) // f))
+        classes = class_map_image(labels[::f, ::f], seg.classes)
+        pics["vineyard"][rows] = heatmap(seg.vineyard[::f, ::f])
+        pics["classes"][rows] = classes
+        pics["overlay"][rows] = overlay(st.image[::f, ::f], classes)
     min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
     grid = remove_specks(grid, min_cells)
-    H = grid.shape[0]
     top = oy + H * res
     if opts.map_resolution is not None and not math.isclose(opts.map_resolution, res, rel_tol=1e-9):
         factor = opts.map_resolution / res
@@ -150,38 +197,32 @@ def build_map(tile: Tile, seg: Segmentation, model: SegmentationModel, opts: Map
         grid = downsample_occupancy(grid, factor)
         res = res * factor
         oy = top - grid.shape[0] * res  # the top edge stays; a partial bottom row extends the map down
-    extras = {"source_image": str(tile.path)}
+    if grid.shape[0] > 32767 or grid.shape[1] > 32767:
+        raise VinemapError(f"map of {grid.shape[1]}x{grid.shape[0]} cells exceeds nav2's 32767-cell limit; "
+                           f"pass a coarser --map-resolution")
+    g = max(1, math.ceil(max(grid.shape) / PREVIEW_MAX))
+    pics["occupancy"] = occupancy_image(grid[::g, ::g])
+    extras = {"source_image": str(source.path)}
     if crs:
         extras["crs"] = crs
     extras["transform"] = [float(v) for v in transform]
     meta = MapMetadata(image="map.pgm", resolution=float(res), origin=(float(ox), float(oy), 0.0),
                        occupied_thresh=0.65, free_thresh=0.196, extras=extras)
-    return grid, meta
+    return BuiltMap(grid, meta, pics)
 
 
-def write_build_outputs(out_dir: str | os.PathLike, name: str, tile: Tile, seg: Segmentation, grid: np.ndarray,
-                        meta: MapMetadata, *, overwrite: bool = False) -> list[Path]:
-    """Write pictures, PGM and YAML (last), all-or-nothing."""
+def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, *,
+                        overwrite: bool = False) -> list[Path]:
+    """Write the pictures, the PGM and the YAML (last), all-or-nothing."""
     out_dir = check_writable_dir(out_dir)
-    if grid.shape[0] > 32767 or grid.shape[1] > 32767:
-        raise VinemapError(f"map of {grid.shape[1]}x{grid.shape[0]} cells exceeds nav2's 32767-cell limit; "
-                           f"pass a coarser --map-resolution")
-    pics = segmentation_pictures(tile, seg)
-    pics["occupancy"] = occupancy_image(grid)
-    pngs = encode_pngs(pics)
+    pngs = encode_pngs(built.pictures)
     pgm_name = f"{name}.pgm"
+    meta = built.metadata
     extras = dict(meta.extras)
-    extras["source_image"] = os.path.relpath(os.path.abspath(tile.path), os.path.abspath(out_dir))
+    extras["source_image"] = os.path.relpath(os.path.abspath(extras["source_image"]), os.path.abspath(out_dir))
     meta = MapMetadata(image=pgm_name, resolution=meta.resolution, origin=meta.origin, negate=0,
                        occupied_thresh=meta.occupied_thresh, free_thresh=meta.free_thresh, mode="trinary",
                        extras=extras)
-    files = [
-        (out_dir / f"{name}_vineyard.png", pngs["vineyard"]),
-        (out_dir / f"{name}_classes.png", pngs["classes"]),
-        (out_dir / f"{name}_overlay.png", pngs["overlay"]),
-        (out_dir / f"{name}_occupancy.png", pngs["occupancy"]),
-        (out_dir / pgm_name, encode_pgm(grid)),
-        (out_dir / f"{name}.yaml", map_yaml_text(meta).encode()),
-    ]
+    files = [(out_dir / f"{name}_{k}.png", pngs[k]) for k in ("vineyard", "classes", "overlay", "occupancy")]
+    files += [(out_dir / pgm_name, encode_pgm(built.grid)), (out_dir / f"{name}.yaml", map_yaml_text(meta).encode())]
     return write_files_atomically(files, overwrite=overwrite)
-

@@ -63,8 +63,7 @@ def overlay(image: np.ndarray, colours: np.ndarray, alpha: float = 0.45) -> np.n
 
 def occupancy_image(grid: np.ndarray) -> np.ndarray:
     """(M, N) {-1, 0, 100} grid -> RGB: free white, occupied black, unknown grey."""
-    g = np.asarray(grid)
-    out = np.full(g.shape + (3,), 205, np.uint8)
-    out[g == 0] = 254
-    out[g == 100] = 0
-    return out
+    lut = np.full((256, 3), 205, np.uint8)  # indexed by the int8 value's byte: -1 -> 255
+    lut[0] = 254
+    lut[100] = 0
+    return lut[np.asarray(grid, np.int8).view(np.uint8)]

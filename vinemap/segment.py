@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable
+from typing import Callable, Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -39,6 +39,8 @@ __all__ = [
     "decision_maps",
     "decision_maps_reference",
     "segment_image",
+    "segment_strips",
+    "StripResult",
     "probabilities_from_decisions",
 ]
 
@@ -70,15 +72,26 @@ class Segmentation:
 
     @property
     def labels(self) -> np.ndarray:
-        """(M, N) uint8 most probable class index (255 where invalid)."""
-        lab = np.argmax(np.nan_to_num(self.probabilities, nan=-1.0), axis=0).astype(np.uint8)
-        lab[~self.valid] = 255
-        return lab
+        """(M, N) uint8 most probable class index (255 where invalid; ties go to the lower index)."""
+        return self._best()[0]
 
     @property
     def confidence(self) -> np.ndarray:
-        """(M, N) probability of the most probable class."""
-        return np.nanmax(self.probabilities, axis=0) if self.valid.any() else np.zeros(self.valid.shape, np.float32)
+        """(M, N) float32 probability of the most probable class (NaN where invalid)."""
+        return self._best()[1]
+
+    def _best(self):
+        # a running max over the few classes: much faster than argmax along axis 0
+        p = self.probabilities
+        lab = np.zeros(p.shape[1:], np.uint8)
+        best = p[0].copy()
+        for k in range(1, p.shape[0]):
+            better = p[k] > best
+            lab[better] = k
+            np.maximum(best, p[k], out=best, where=better)
+        lab[~self.valid] = 255
+        best[~self.valid] = np.nan
+        return lab, best
 
 
 def image_bins(image: np.ndarray, descriptor: str) -> np.ndarray:
@@ -228,15 +241,83 @@ def probabilities_from_decisions(decision: np.ndarray, model: SegmentationModel)
     return np.ascontiguousarray(prob, dtype=np.float32)
 
 
+def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]], shape: tuple[int, int],
+                   model: SegmentationModel, *, n_jobs: int = 2, strip_rows: int = 2048,
+                   progress: Callable[[int, int], None] | None = None) -> Iterator[StripResult]:
+    """Dense segmentation of a raster read strip by strip.
+
+    Each strip of ``strip_rows`` rows is processed with the halo its results
+    depend on (the smoothing radius, the window, the LBP radius), so results
+    equal whole-tile processing (LBP codes exactly; probabilities to float32
+    rounding, ~1e-6, as running sums restart at each strip) while the working
+    memory (rows read, bin maps, running sums, decision maps) is bounded by the
+    strip size: a raster larger than memory streams through.
+
+    Parameters
+    ----------
+    read_rows : callable
+        ``read_rows(r0, r1) -> (rgb (r1 - r0, N, 3) uint8, valid (r1 - r0, N) bool)``;
+        called with overlapping ranges (the halos).
+    shape : (M, N)
+    model : SegmentationModel
+    n_jobs, progress
+        See :func:`decision_maps`; ``progress`` counts the whole raster.
+    strip_rows : int
+
+    Yields
+    ------
+    StripResult
+        ``rows`` (start, stop), ``image`` and ``valid`` of the strip, and its
+        ``probabilities`` (K, rows, N) float32 (NaN where not valid).
+    """
+    H, W = shape
+    w = min(model.windows)
+    if H < w or W < w:
+        raise ValueError(f"image of {W}x{H} px is smaller than the model's {w}x{w} px descriptor window")
+    strip_rows = max(64, int(strip_rows))
+    halo_dec = _smoothing_radius(model)
+    lo = max(model.windows) // 2
+    hi = max(model.windows) - lo - 1
+    n_blocks = -(-model.svm.support_vectors.shape[0] // SV_BLOCK)
+    strips = []
+    for a in range(0, H, strip_rows):
+        b = min(H, a + strip_rows)
+        d0, d1 = max(0, a - halo_dec), min(H, b + halo_dec)  # decision rows the smoothing needs
+        strips.append((a, b, d0, d1))
+    total = sum(d1 - d0 for _, _, d0, d1 in strips) * W * n_blocks
+    done_before = 0
+    for a, b, d0, d1 in strips:
+        b0, b1 = max(0, d0 - lo), min(H, d1 + hi)  # bin rows their windows need
+        i0, i1 = max(0, b0 - LBP_HALO), min(H, b1 + LBP_HALO)  # image rows their LBP codes need
+        rgb, valid = read_rows(i0, i1)
+        bins = pixel_bins(rgb, model.descriptor, row0=i0)[:, b0 - i0:b1 - i0]
+        report = None
+        if progress is not None:
+            def report(done, _total, before=done_before):
+                progress(before + done, total)
+        dec = decision_maps(None, model, bins=bins, rows=(d0 - b0, d1 - b0), n_jobs=n_jobs, progress=report)
+        prob = probabilities_from_decisions(dec, model)[:, a - d0:b - d0]
+        strip_valid = np.asarray(valid[a - i0:b - i0], bool)
+        if not strip_valid.all():
+            prob[:, ~strip_valid] = np.nan
+        yield StripResult((a, b), rgb[a - i0:b - i0], strip_valid, np.ascontiguousarray(prob))
+        done_before += (d1 - d0) * W * n_blocks
+
+
+@dataclass(frozen=True)
+class StripResult:
+    """One strip of :func:`segment_strips`."""
+
+    rows: tuple[int, int]
+    image: np.ndarray
+    valid: np.ndarray
+    probabilities: np.ndarray
+
+
 def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndarray | None = None,
                   n_jobs: int = 2, progress: Callable[[int, int], None] | None = None,
                   strip_rows: int = 2048) -> Segmentation:
-    """Dense segmentation of an RGB tile, strip by strip.
-
-    Each strip of ``strip_rows`` rows is processed with the halo its results
-    depend on (the smoothing radius, half a window, the LBP radius), so the
-    result equals whole-tile processing while the working memory (bin maps,
-    running sums, decision maps) is bounded by the strip size.
+    """Dense segmentation of an RGB tile in memory (strip by strip, see :func:`segment_strips`).
 
     Parameters
     ----------
@@ -257,42 +338,13 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise ValueError(f"expected an (M, N, 3) uint8 RGB image, got {image.dtype} {image.shape}")
-    w = min(model.windows)
-    if image.shape[0] < w or image.shape[1] < w:
-        raise ValueError(
-            f"image of {image.shape[1]}x{image.shape[0]} px is smaller than the model's "
-            f"{w}x{w} px descriptor window"
-        )
-    H = image.shape[0]
-    strip_rows = max(64, int(strip_rows))
+    valid = np.ones(image.shape[:2], bool) if valid is None else np.asarray(valid, bool)
     prob = np.empty((len(model.classes),) + image.shape[:2], np.float32)
-    halo_dec = _smoothing_radius(model)
-    lo = max(model.windows) // 2
-    hi = max(model.windows) - lo - 1
-    n_blocks = -(-model.svm.support_vectors.shape[0] // SV_BLOCK)
-    strips = []
-    for a in range(0, H, strip_rows):
-        b = min(H, a + strip_rows)
-        d0, d1 = max(0, a - halo_dec), min(H, b + halo_dec)  # decision rows the smoothing needs
-        strips.append((a, b, d0, d1))
-    total = sum(d1 - d0 for _, _, d0, d1 in strips) * image.shape[1] * n_blocks
-    done_before = 0
-    for a, b, d0, d1 in strips:
-        b0, b1 = max(0, d0 - lo), min(H, d1 + hi)  # bin rows their windows need
-        i0, i1 = max(0, b0 - LBP_HALO), min(H, b1 + LBP_HALO)  # image rows their LBP codes need
-        bins = pixel_bins(image[i0:i1], model.descriptor, row0=i0)[:, b0 - i0:b1 - i0]
-        report = None
-        if progress is not None:
-            def report(done, _total, before=done_before):
-                progress(before + done, total)
-        dec = decision_maps(None, model, bins=bins, rows=(d0 - b0, d1 - b0), n_jobs=n_jobs, progress=report)
-        prob[:, a:b] = probabilities_from_decisions(dec, model)[:, a - d0:b - d0]
-        done_before += (d1 - d0) * image.shape[1] * n_blocks
-    if valid is None:
-        valid = np.ones(image.shape[:2], bool)
-    else:
-        prob[:, ~valid] = np.nan
-    return Segmentation(prob, model.classes, np.asarray(valid, bool))
+    for strip in segment_strips(lambda r0, r1: (image[r0:r1], valid[r0:r1]), image.shape[:2], model,
+                                n_jobs=n_jobs, strip_rows=strip_rows, progress=progress):
+        a, b = strip.rows
+        prob[:, a:b] = strip.probabilities
+    return Segmentation(prob, model.classes, valid)
 
 
 def _smoothing_radius(model: SegmentationModel) -> int:

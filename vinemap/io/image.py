@@ -28,7 +28,8 @@ import numpy as np
 
 from ..errors import ImageReadError, MaskError
 
-__all__ = ["Tile", "read_tile", "read_mask", "MAX_PIXELS", "encode_png", "read_world_file", "read_prj_file"]
+__all__ = ["Tile", "GeoTiffRaster", "read_tile", "open_raster", "read_mask", "MAX_PIXELS", "encode_png",
+           "read_world_file", "read_prj_file"]
 
 #: largest raster accepted (pixels); 400 MP is a 20000 x 20000 orthophoto
 MAX_PIXELS = int(os.environ.get("VINEMAP_MAX_PIXELS", 400_000_000))
@@ -62,12 +63,101 @@ class Tile:
     @property
     def gsd(self) -> float | None:
         """Ground sampling distance (m/px) when north-up and square, else None."""
-        if self.transform is None:
-            return None
-        a, b, _, d, e, _ = self.transform
-        if b != 0 or d != 0 or not math.isclose(abs(a), abs(e), rel_tol=1e-6):
-            return None
-        return abs(a)
+        return _gsd(self.transform)
+
+    @property
+    def height(self) -> int:
+        return self.image.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.image.shape[1]
+
+    def read_rows(self, r0: int, r1: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rows ``r0 <= r < r1``: (RGB, valid)."""
+        return self.image[r0:r1], self.valid[r0:r1]
+
+
+def _gsd(transform) -> float | None:
+    if transform is None:
+        return None
+    a, b, _, d, e, _ = transform
+    if b != 0 or d != 0 or not math.isclose(abs(a), abs(e), rel_tol=1e-6):
+        return None
+    return abs(a)
+
+
+class GeoTiffRaster:
+    """An RGB GeoTIFF opened for reading in row strips (nothing is read up front).
+
+    Has the same ``height``, ``width``, ``transform``, ``crs``, ``gsd``,
+    ``path`` and ``read_rows`` as :class:`Tile`, so a raster larger than
+    memory can stream through :func:`vinemap.segment.segment_strips`.
+    Use as a context manager.
+    """
+
+    def __init__(self, path: Path):
+        import rasterio
+
+        self.path = path
+        self._ds = _open_geotiff(path, rasterio)
+        ds = self._ds
+        t = ds.transform
+        self.transform = (t.a, t.b, t.c, t.d, t.e, t.f) if not t.is_identity else None
+        self.crs = ds.crs.to_string() if ds.crs else None
+        self.height, self.width = ds.height, ds.width
+
+    @property
+    def gsd(self) -> float | None:
+        return _gsd(self.transform)
+
+    def read_rows(self, r0: int, r1: int) -> tuple[np.ndarray, np.ndarray]:
+        from rasterio.windows import Window
+
+        window = Window(0, r0, self.width, r1 - r0)
+        try:
+            data = self._ds.read(window=window)
+            mask = self._ds.dataset_mask(window=window) > 0
+        except Exception as exc:  # truncated tiles fail only when their blocks are read
+            raise ImageReadError(f"{self.path}: corrupt or truncated GeoTIFF (rows {r0}-{r1}: "
+                                 f"{type(exc).__name__})") from None
+        if data.shape[0] == 4:
+            mask &= data[3] > 0
+        return np.ascontiguousarray(np.moveaxis(data[:3], 0, -1)), mask
+
+    def close(self) -> None:
+        self._ds.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def _open_geotiff(path: Path, rasterio):
+    from rasterio.errors import RasterioIOError
+
+    try:
+        ds = rasterio.open(path)
+    except RasterioIOError as exc:
+        if "No such file" in str(exc):
+            raise ImageReadError(f"{path}: no such file") from None
+        raise ImageReadError(f"{path}: corrupt or truncated GeoTIFF (GDAL cannot read it)") from None
+    except Exception as exc:  # rasterio raises a zoo of CPLE_* errors on corrupt files
+        raise ImageReadError(f"{path}: corrupt or truncated GeoTIFF ({type(exc).__name__})") from None
+    try:
+        _check_size(path, ds.width, ds.height)
+        if ds.count not in (3, 4):
+            raise ImageReadError(f"{path}: {ds.count}-band raster; vinemap needs 3 (RGB) or 4 (RGBA) bands")
+        dtypes = set(ds.dtypes)
+        if dtypes != {"uint8"}:
+            raise ImageReadError(f"{path}: band type {sorted(dtypes)} is not supported; convert to 8-bit RGB")
+    except BaseException:
+        ds.close()
+        raise
+    return ds
 
 
 def _check_size(path, width, height):
@@ -157,35 +247,25 @@ def _read_pillow(path: Path):
 
 
 def _read_geotiff(path: Path):
-    import rasterio
-    from rasterio.errors import RasterioIOError
+    with GeoTiffRaster(path) as r:
+        image, valid = r.read_rows(0, r.height)
+        return image, valid, r.transform, r.crs
 
-    try:
-        with rasterio.open(path) as ds:
-            _check_size(path, ds.width, ds.height)
-            if ds.count not in (3, 4):
-                raise ImageReadError(f"{path}: {ds.count}-band raster; vinemap needs 3 (RGB) or 4 (RGBA) bands")
-            dtypes = set(ds.dtypes)
-            if dtypes != {"uint8"}:
-                raise ImageReadError(f"{path}: band type {sorted(dtypes)} is not supported; convert to 8-bit RGB")
-            data = ds.read()
-            mask = ds.dataset_mask() > 0
-            t = ds.transform
-            transform = (t.a, t.b, t.c, t.d, t.e, t.f) if not t.is_identity else None
-            crs = ds.crs.to_string() if ds.crs else None
-    except ImageReadError:
-        raise
-    except RasterioIOError as exc:
-        msg = str(exc)
-        if "No such file" in msg:
-            raise ImageReadError(f"{path}: no such file") from None
-        raise ImageReadError(f"{path}: corrupt or truncated GeoTIFF (GDAL cannot read it)") from None
-    except Exception as exc:  # rasterio raises a zoo of CPLE_* errors on corrupt files
-        raise ImageReadError(f"{path}: corrupt or truncated GeoTIFF ({type(exc).__name__})") from None
-    if data.shape[0] == 4:
-        mask &= data[3] > 0
-    image = np.ascontiguousarray(np.moveaxis(data[:3], 0, -1))
-    return image, mask, transform, crs
+
+def _check_file(path: Path) -> bool:
+    """Basic checks; True when the file is a TIFF."""
+    if not path.exists():
+        raise ImageReadError(f"{path}: no such file")
+    if path.is_dir():
+        raise ImageReadError(f"{path}: is a folder, not an image")
+    if path.stat().st_size == 0:
+        raise ImageReadError(f"{path}: empty file")
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    is_tiff = magic in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+    if not is_tiff and path.suffix.lower() in _TIFF:
+        raise ImageReadError(f"{path}: not a TIFF file (bad signature)")
+    return is_tiff
 
 
 def read_tile(path: str | os.PathLike) -> Tile:
@@ -197,23 +277,20 @@ def read_tile(path: str | os.PathLike) -> Tile:
         Missing, empty, corrupt or unsupported file, with the path and reason.
     """
     path = Path(path)
-    if not path.exists():
-        raise ImageReadError(f"{path}: no such file")
-    if path.is_dir():
-        raise ImageReadError(f"{path}: is a folder, not an image")
-    if path.stat().st_size == 0:
-        raise ImageReadError(f"{path}: empty file")
-    with open(path, "rb") as fh:
-        magic = fh.read(4)
-    is_tiff = magic in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
-    if is_tiff:
+    if _check_file(path):
         image, valid, transform, crs = _read_geotiff(path)
     else:
-        if path.suffix.lower() in _TIFF:
-            raise ImageReadError(f"{path}: not a TIFF file (bad signature)")
         image, valid = _read_pillow(path)
         transform, crs = read_world_file(path), read_prj_file(path)
     return Tile(image, valid, transform, crs, path)
+
+
+def open_raster(path: str | os.PathLike) -> Tile | GeoTiffRaster:
+    """A tile to read in row strips: GeoTIFFs stay on disk, PNG/JPEG are decoded (:func:`read_tile`)."""
+    path = Path(path)
+    if _check_file(path):
+        return GeoTiffRaster(path)
+    return read_tile(path)
 
 
 def read_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> np.ndarray:
