@@ -116,3 +116,11 @@ def test_bad_model_files(tmp_path, small_model, corrupt, message):
 def test_missing_model(tmp_path):
     with pytest.raises(ModelNotFoundError, match="no such model file"):
         load_model(tmp_path / "nope.npz")
+
+
+def test_shipped_models_by_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert load_model("vineyard-4class").classes == ("other", "vineyard", "trees", "road")
+    assert load_model("vineyard-2class.npz").classes == ("other", "vineyard")
+    with pytest.raises(ModelNotFoundError, match="shipped models: vineyard-2class, vineyard-4class"):
+        load_model("vineyard-3class")

@@ -21,12 +21,16 @@ log = logging.getLogger("vinemap")
 # ---------------------------------------------------------------- shared options
 model_option = click.option(
     "--model", "model_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-    help="Model file (.npz). Default: the shipped 2-class model.")
+    help="Model file (.npz), or a shipped model by name: vineyard-2class (the default), vineyard-4class.")
 overwrite_option = click.option("--overwrite", is_flag=True, help="Replace existing output files.")
 gsd_option = click.option(
     "--resolution", type=float, default=None, callback=finite_float("--resolution", min_value=0, min_inclusive=False),
-    help="Ground sampling distance of the tile in m/px (overrides its georeference).")
+    help="Ground sampling distance of the tile in m/px (overrides its GeoTIFF / world file).")
 tile_argument = click.argument("tile", type=click.Path(path_type=Path))
+output_dir_option = click.option(
+    "-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("maps"),
+    show_default=True, help="Output folder.")
+name_option = click.option("--name", default=None, help="Output file prefix (default: the tile's name).")
 
 
 def _tile_name(path: Path) -> str:
@@ -115,9 +119,8 @@ def _block_table(report: dict) -> str:
 @click.command("segment")
 @tile_argument
 @model_option
-@click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("maps"),
-              show_default=True, help="Output folder.")
-@click.option("--name", default=None, help="Output file prefix (default: the tile's name).")
+@output_dir_option
+@name_option
 @gsd_option
 @overwrite_option
 def segment(tile, model_path, out_dir, name, resolution, overwrite):
@@ -129,7 +132,7 @@ def segment(tile, model_path, out_dir, name, resolution, overwrite):
 
     \b
     $ vinemap segment tile.png -o out/
-    $ vinemap segment ortho.tif --model vineyard-4class.npz -o out/
+    $ vinemap segment ortho.tif --model vineyard-4class -o out/
     """
     from .pipeline import encode_pngs, segment_tile, segmentation_pictures
 
@@ -161,7 +164,7 @@ def evaluate(tile, mask, model_path, resolution, as_json):
 
     \b
     $ vinemap evaluate tile.png tile_mask.png
-    $ vinemap evaluate tile.png tile_mask.png --model vineyard-4class.npz --json
+    $ vinemap evaluate tile.png tile_mask.png --model vineyard-4class --json
     """
     from .evaluate import score_labels
     from .pipeline import segment_tile
@@ -194,9 +197,8 @@ def evaluate(tile, mask, model_path, resolution, as_json):
 @click.command("build")
 @tile_argument
 @model_option
-@click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("maps"),
-              show_default=True, help="Output folder.")
-@click.option("--name", default=None, help="Output file prefix (default: the tile's name).")
+@output_dir_option
+@name_option
 @click.option("--occupied-thresh", type=float, default=0.65, show_default=True,
               callback=finite_float("--occupied-thresh", min_value=0, max_value=1),
               help="Vineyard probability at or above which a cell is occupied (2-class model).")
@@ -206,9 +208,7 @@ def evaluate(tile, mask, model_path, resolution, as_json):
 @click.option("--min-area", type=float, default=1.0, show_default=True,
               callback=finite_float("--min-area", min_value=0),
               help="Remove obstacle specks and free holes smaller than this (m^2).")
-@click.option("--resolution", type=float, default=None,
-              callback=finite_float("--resolution", min_value=0, min_inclusive=False),
-              help="Tile resolution in m/px (overrides GeoTIFF / world file).")
+@gsd_option
 @click.option("--origin", type=float, nargs=2, default=None, callback=finite_float("--origin"),
               metavar="X Y", help="Map-frame position of the tile's lower-left corner (m).")
 @click.option("--map-resolution", type=float, default=None,
@@ -237,7 +237,7 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
     \b
     $ vinemap build tile.png                       # -> maps/tile.yaml, maps/tile.pgm, pictures
     $ vinemap build ortho.tif -o maps/ --map-resolution 0.5
-    $ vinemap build tile.png --model vineyard-4class.npz --occupied-classes vineyard,trees
+    $ vinemap build tile.png --model vineyard-4class --occupied-classes vineyard,trees
     """
     from .io.image import open_raster
     from .pipeline import MapOptions, build_map, write_build_outputs

@@ -103,6 +103,9 @@ def _fail(path, msg):
 def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> SegmentationModel:
     """Load and validate a model file (the shipped default when ``path`` is None).
 
+    A bare name of a shipped model (``vineyard-2class``, ``vineyard-4class``)
+    that is not a file in the current folder loads the shipped model.
+
     Raises
     ------
     ModelNotFoundError
@@ -113,7 +116,12 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
     """
     path = Path(path) if path is not None else default_model_path(n_classes)
     if not path.is_file():
-        raise ModelNotFoundError(f"{path}: no such model file")
+        shipped = {Path(v).stem: k for k, v in DEFAULT_MODELS.items()}
+        if path.parent == Path(".") and path.stem in shipped and path.suffix in ("", ".npz"):
+            path = default_model_path(shipped[path.stem])  # a shipped model by name: vineyard-4class
+        else:
+            raise ModelNotFoundError(f"{path}: no such model file (shipped models: "
+                                     f"{', '.join(sorted(shipped))})")
     try:
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())
