@@ -15,9 +15,9 @@ import argparse
 import json
 import os
 import time
-from pathlib import Path
-
 import warnings
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -25,8 +25,7 @@ from vinemap.descriptors import pixel_bins
 from vinemap.evaluate import score_labels
 from vinemap.io.image import read_mask, read_tile
 from vinemap.segment import decision_maps, probabilities_from_decisions
-from vinemap.training import TrainingTile, map_labels, train_model
-from dataclasses import replace
+from vinemap.training import TrainingTile, train_model
 
 THRESHOLDS = (0.3, 0.4, 0.5)
 DATA = Path(os.environ.get("VINEMAP_DATA", Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "pnoa"))
@@ -55,7 +54,6 @@ def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, p
         t1 = time.time()
         dec = decision_maps(images[held.name], model, bins=held.bins)
         t2 = time.time()
-        truth = map_labels(held.mask, n_classes) if n_classes == 2 else held.mask
         for s in smooths:
             prob = probabilities_from_decisions(dec, replace(model, smooth_sigma=float(s)))
             pred = prob.argmax(0).astype(np.uint8)

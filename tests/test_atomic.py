@@ -63,8 +63,8 @@ def test_build_twice_is_byte_identical(tmp_path):
     from vinemap.cli import main
 
     outs = []
-    for name in ("one", "two"):
-        r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / name)])
+    for _ in range(2):
+        r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--overwrite"])
         assert r.exit_code == 0, r.output
-        outs.append({p.name: p.read_bytes() for p in (tmp_path / name).iterdir() if p.suffix != ".yaml"})
-    assert outs[0] == outs[1] and len(outs[0]) == 5
+        outs.append({p.name: p.read_bytes() for p in tmp_path.iterdir()})
+    assert outs[0] == outs[1] and len(outs[0]) == 6  # YAML included

@@ -120,3 +120,24 @@ def test_train_command(tmp_path):
     assert out.is_file()
     r = run("train", f"{SAMPLE}", "-o", out)
     assert r.exit_code == 2 and "expected TILE:MASK" in r.output
+
+
+def test_resolution_override_keeps_the_files_corner(tmp_path, model_file, crop_tile):
+    """--resolution alone keeps the world file's upper-left corner; --origin alone keeps its resolution."""
+    r = run("build", crop_tile, "--model", model_file, "-o", tmp_path / "a", "--resolution", 0.25)
+    assert r.exit_code == 0, r.output
+    m = read_map(tmp_path / "a" / "crop.yaml")
+    assert m.metadata.origin == (1000.0, 2050.0 - 200 * 0.25, 0.0)
+    r = run("build", crop_tile, "--model", model_file, "-o", tmp_path / "b", "--origin", 5, 6)
+    assert r.exit_code == 0, r.output
+    m = read_map(tmp_path / "b" / "crop.yaml")
+    assert m.metadata.origin == (5.0, 6.0, 0.0) and m.metadata.resolution == 0.25
+    assert m.metadata.extras["transform"] == [0.25, 0.0, 5.0, 0.0, -0.25, 6.0 + 200 * 0.25]
+
+
+def test_output_name_keeps_dots(tmp_path, model_file, sample_image):
+    p = tmp_path / "2020.06.01_tile.png"
+    Image.fromarray(sample_image[:100, :100]).save(p)
+    r = run("build", p, "--model", model_file, "-o", tmp_path / "o")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "o" / "2020.06.01_tile.yaml").is_file()

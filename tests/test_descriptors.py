@@ -5,7 +5,6 @@ from skimage.feature import local_binary_pattern
 from vinemap import _dense
 from vinemap.descriptors import (
     DESCRIPTORS,
-    block_descriptors,
     block_histogram,
     colour_ranges,
     get_descriptor,
@@ -147,8 +146,6 @@ def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins):
         assert sq[r, c] == pytest.approx((h * h).sum(), rel=1e-12)
         expect = dual @ np.exp(-gamma * ((h - sv) ** 2).sum(1))
         np.testing.assert_allclose(out[:, r, c], expect, rtol=2e-5, atol=2e-6)
-        hb = block_descriptors(bins, np.array([[r, c]]), wins, d.n_bins)[0]
-        assert np.array_equal(hb, h)
 
 
 @pytest.mark.parametrize("x", [0.0, -1e-6, -0.3, -1.0, -7.7, -40.0, -86.0])

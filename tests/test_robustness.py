@@ -200,6 +200,41 @@ def map_outside_image(tmp):
     return p
 
 
+def transparent(tmp):
+    img = np.array(Image.open(SAMPLE))[:100, :100]
+    return _png(tmp, np.dstack([img, np.zeros((100, 100), np.uint8)]), name="clear.png")
+
+
+def rotated_tif(tmp):
+    import rasterio
+    from affine import Affine
+
+    p = tmp / "rot.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=100, height=100, count=3, dtype="uint8", crs="EPSG:25830",
+                       transform=Affine(0.25, 0.05, 1000.0, 0.05, -0.25, 2000.0)) as ds:
+        ds.write(_sample_bands(100))
+    return p
+
+
+def flipped_tif(tmp):
+    import rasterio
+    from affine import Affine
+
+    p = tmp / "flip.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=100, height=100, count=3, dtype="uint8", crs="EPSG:25830",
+                       transform=Affine(-0.25, 0.0, 1000.0, 0.0, -0.25, 2000.0)) as ds:
+        ds.write(_sample_bands(100))
+    return p
+
+
+def void_mask(tmp):
+    return _png(tmp, np.full((800, 800), 255, np.uint8), name="mask.png")
+
+
+def one_class_mask(tmp):
+    return _png(tmp, np.zeros((800, 800), np.uint8), name="mask.png")
+
+
 def a_file(tmp):
     p = tmp / "file"
     p.write_text("x")
@@ -253,6 +288,24 @@ CASES = [
     ("threshold-out-of-range", {"t": rgb}, ["build", "{t}", "-o", OUT, "--occupied-thresh", "1.5"], 2,
      "--occupied-thresh == 1.5, must be <= 1"),
     ("bad-mode-choice", {"t": rgb}, ["train", "{t}:x", "-o", "m.npz", "--classes", "3"], 2, "'3' is not one of"),
+    ("name-with-folder", {"t": rgb}, ["build", "{t}", "-o", OUT, "--name", "a/b"], 2, "--name == 'a/b'"),
+    ("all-transparent", {"t": transparent}, ["build", "{t}", "-o", OUT], 1, "clear.png: no valid pixels"),
+    ("rotated-geotiff", {"t": rotated_tif}, ["build", "{t}", "-o", OUT, "--origin", "1", "2"], 1,
+     "rot.tif: rotated rasters are not supported"),
+    ("east-to-west-geotiff", {"t": flipped_tif}, ["build", "{t}", "-o", OUT], 1,
+     "flip.tif: east-to-west raster"),
+    ("evaluate-all-void", {"m": void_mask}, ["evaluate", str(SAMPLE), "{m}"], 1, "no pixels to score"),
+    ("train-one-class", {"m": one_class_mask}, ["train", str(SAMPLE) + ":{m}", "-o", OUT + "/m.npz"], 2,
+     "cannot train"),
+    ("train-negative-C", {}, ["train", f"{SAMPLE}:{MASK}", "-o", OUT + "/m.npz", "--C", "-1"], 2, "--C == -1.0"),
+    ("train-infinite-smooth", {}, ["train", f"{SAMPLE}:{MASK}", "-o", OUT + "/m.npz", "--smooth", "inf"], 2,
+     "--smooth == inf"),
+    ("resolution-huge", {"t": rgb}, ["build", "{t}", "-o", OUT, "--resolution", "1000"], 1, "over the limit"),
+    ("map-resolution-not-multiple", {"t": rgb}, ["build", "{t}", "-o", OUT, "--map-resolution", "0.3"], 2,
+     "whole multiple"),
+    ("unknown-class-policy", {"t": rgb},
+     ["build", "{t}", "-o", OUT, "--model", "vineyard-4class", "--occupied-classes", "vines"], 2,
+     "unknown classes ['vines']"),
 ]
 
 

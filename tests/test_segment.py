@@ -89,3 +89,15 @@ def test_segment_image_progress_ends_at_total(sample_image, small_model):
     segment_image(sample_image[:300, :90], small_model, strip_rows=100, progress=lambda d, t: calls.append((d, t)))
     assert calls[-1][0] == calls[-1][1]
     assert all(d <= t for d, t in calls)
+
+
+@pytest.mark.parametrize("tile_cols", [7, 16, 33])
+def test_column_tiles_and_row_ranges_match_reference(sample_image, small_model, tile_cols, monkeypatch):
+    """Narrow column tiles (halo of half a window each side) and 3 threads still give the plain result."""
+    import vinemap.segment as segment
+
+    monkeypatch.setattr(segment, "TILE_COLS", tile_cols)
+    crop = sample_image[200:250, 300:371]
+    ref = decision_maps_reference(crop, small_model)
+    fast = decision_maps(crop, small_model, n_jobs=3, band_rows=5)
+    np.testing.assert_allclose(fast, ref, atol=5e-5)

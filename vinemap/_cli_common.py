@@ -36,7 +36,7 @@ class VinemapGroup(click.Group):
             click.echo("Error: interrupted", err=True)
             sys.exit(130)
         except MemoryError:
-            raise click.ClickException("out of memory; try a smaller tile or --strip-rows") from None
+            raise click.ClickException("out of memory; try a smaller tile, or a GeoTIFF (read in strips)") from None
         except OSError as exc:
             # Unexpected I/O failures (disk full, permission denied) still get one line.
             name = f" {exc.filename!s}:" if getattr(exc, "filename", None) else ""

@@ -3,20 +3,17 @@
 from __future__ import annotations
 
 import json
-import logging
 from pathlib import Path
 
 import click
 
 from ._cli_common import echo_path, finite_float, progress_bar
-from .errors import UsageError
+from .errors import OutputExistsError, UsageError, VinemapError
 from .io.atomic import check_writable_dir, write_files_atomically
 from .io.image import read_mask, read_tile
 from .io.model import load_model, save_model
 
 __all__ = ["COMMANDS"]
-
-log = logging.getLogger("vinemap")
 
 # ---------------------------------------------------------------- shared options
 model_option = click.option(
@@ -34,7 +31,25 @@ name_option = click.option("--name", default=None, help="Output file prefix (def
 
 
 def _tile_name(path: Path) -> str:
-    return path.name.split(".")[0] or "tile"
+    return path.stem or "tile"
+
+
+def _output_name(name: str | None, tile: Path) -> str:
+    """The output prefix: a plain file name (no folders), else a usage error."""
+    if name is None:
+        return _tile_name(tile)
+    if not name or "/" in name or "\\" in name or name in (".", "..") or name.startswith("."):
+        raise click.BadParameter(f"--name == {name!r}, must be a plain file name (no folders, not hidden); "
+                                 f"use -o for the folder", param_hint="--name")
+    return name
+
+
+def _refuse_existing(paths, overwrite: bool) -> None:
+    if overwrite:
+        return
+    for p in paths:
+        if Path(p).exists():
+            raise OutputExistsError(f"{p}: output exists; pass --overwrite to replace it")
 
 
 # ---------------------------------------------------------------- train
@@ -54,14 +69,19 @@ def _parse_pair(value: str) -> tuple[Path, Path]:
 @click.option("--window", "windows", type=click.IntRange(min=8, max=512), multiple=True,
               help="Descriptor window in px (repeat for several scales). Default: 48.")
 @click.option("--stride", type=click.IntRange(min=1), default=16, show_default=True, help="Block spacing (px).")
-@click.option("--purity", type=click.FloatRange(0.5, 1.0), default=0.75, show_default=True,
+@click.option("--purity", type=float, default=0.75, show_default=True,
+              callback=finite_float("--purity", min_value=0.5, max_value=1.0),
               help="Share of a block's labelled pixels that must have its class.")
 @click.option("--max-per-class", type=click.IntRange(min=10), default=600, show_default=True,
               help="Blocks per class and tile at most.")
-@click.option("--C", "C", type=float, default=None, help="SVM C (default: chosen by leave-one-tile-out).")
-@click.option("--gamma", type=float, default=None, help="RBF gamma (default: chosen by leave-one-tile-out).")
-@click.option("--smooth", type=click.FloatRange(min=0), default=0.0, show_default=True,
-              help="Gaussian smoothing of the decision maps (px).")
+@click.option("--C", "C", type=float, default=None, callback=finite_float("--C", min_value=0, min_inclusive=False),
+              help="SVM C (default: chosen by leave-one-tile-out).")
+@click.option("--gamma", type=float, default=None,
+              callback=finite_float("--gamma", min_value=0, min_inclusive=False),
+              help="RBF gamma (default: chosen by leave-one-tile-out).")
+@click.option("--smooth", type=float, default=16.0, show_default=True,
+              callback=finite_float("--smooth", min_value=0, max_value=64),
+              help="Gaussian smoothing of the decision maps (px, at most 64).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @overwrite_option
 def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per_class, C, gamma, smooth, seed,
@@ -94,9 +114,16 @@ def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per
     if len(gsds) > 1:
         raise UsageError(f"training tiles have different resolutions {sorted(gsds)} m/px; resample them first")
     gsd = gsds.pop() if gsds else 0.25
-    model, report = train_model(tiles, descriptor=descriptor, n_classes=int(n_classes),
-                                windows=tuple(windows) or (48,), gsd=gsd, stride=stride, purity=purity,
-                                max_per_class=max_per_class, C=C, gamma=gamma, smooth_sigma=smooth, seed=seed)
+    wins = tuple(windows) or (48,)
+    small = [t.name for t in tiles if min(t.mask.shape) < max(wins)]
+    if small:
+        raise UsageError(f"tiles {small} are smaller than the {max(wins)} px window")
+    try:
+        model, report = train_model(tiles, descriptor=descriptor, n_classes=int(n_classes), windows=wins, gsd=gsd,
+                                    stride=stride, purity=purity, max_per_class=max_per_class, C=C, gamma=gamma,
+                                    smooth_sigma=smooth, seed=seed)
+    except ValueError as exc:  # no blocks of a class, a single class, ...
+        raise UsageError(f"cannot train: {exc}") from None
     save_model(model, output, overwrite=overwrite)
     click.echo(_block_table(report), err=True)
     echo_path(output)
@@ -136,14 +163,18 @@ def segment(tile, model_path, out_dir, name, resolution, overwrite):
     """
     from .pipeline import encode_pngs, segment_tile, segmentation_pictures
 
+    name = _output_name(name, tile)
     model = load_model(model_path)
     t = read_tile(tile)
     out_dir = check_writable_dir(out_dir)
-    name = name or _tile_name(tile)
+    targets = {k: out_dir / f"{name}_{k}.png" for k in ("vineyard", "classes", "overlay")}
+    _refuse_existing(targets.values(), overwrite)
+    if not t.valid.any():
+        raise VinemapError(f"{tile}: no valid pixels (all no-data or fully transparent)")
     with progress_bar(f"segmenting {tile.name}") as progress:
         seg = segment_tile(t, model, gsd=resolution, progress=progress)
     pngs = encode_pngs(segmentation_pictures(t, seg))
-    files = [(out_dir / f"{name}_{k}.png", v) for k, v in pngs.items()]
+    files = [(targets[k], v) for k, v in pngs.items()]
     for p in write_files_atomically(files, overwrite=overwrite):
         echo_path(p)
 
@@ -175,6 +206,8 @@ def evaluate(tile, mask, model_path, resolution, as_json):
     with progress_bar(f"segmenting {tile.name}") as progress:
         seg = segment_tile(t, model, gsd=resolution, progress=progress)
     result = score_labels(truth, seg.labels, seg.classes)
+    if result["pixels"] == 0:
+        raise VinemapError(f"{mask}: no pixels to score (the mask is all void, or the tile all no-data)")
     if as_json:
         click.echo(json.dumps(result, indent=1))
         return
@@ -219,7 +252,8 @@ def evaluate(tile, mask, model_path, resolution, as_json):
               help="4-class model: classes that are obstacles.")
 @click.option("--free-classes", default="road,other", show_default=True,
               help="4-class model: classes that are traversable.")
-@click.option("--min-confidence", type=click.FloatRange(0, 1), default=0.5, show_default=True,
+@click.option("--min-confidence", type=float, default=0.5, show_default=True,
+              callback=finite_float("--min-confidence", min_value=0, max_value=1),
               help="4-class model: pixels whose top class probability is lower are unknown.")
 @overwrite_option
 def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
@@ -240,7 +274,7 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
     $ vinemap build tile.png --model vineyard-4class --occupied-classes vineyard,trees
     """
     from .io.image import open_raster
-    from .pipeline import MapOptions, build_map, write_build_outputs
+    from .pipeline import MapOptions, build_map, check_map_options, write_build_outputs
 
     if free_thresh >= occupied_thresh:
         raise click.BadParameter(f"--free-thresh == {free_thresh}, must be < --occupied-thresh ({occupied_thresh}).",
@@ -251,18 +285,15 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
                       occupied_classes=tuple(c.strip() for c in occupied_classes.split(",") if c.strip()),
                       free_classes=tuple(c.strip() for c in free_classes.split(",") if c.strip()),
                       min_confidence=min_confidence)
+    name = _output_name(name, tile)
     model = load_model(model_path)
     source = open_raster(tile)
     try:
         out_dir = check_writable_dir(out_dir)
-        name = name or _tile_name(tile)
-        if not overwrite:
-            from .errors import OutputExistsError
-
-            for suffix in (".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"):
-                if (out_dir / f"{name}{suffix}").exists():
-                    raise OutputExistsError(f"{out_dir / (name + suffix)}: output exists; pass --overwrite to "
-                                            f"replace it")
+        _refuse_existing([out_dir / f"{name}{suffix}" for suffix in
+                          (".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png")],
+                         overwrite)
+        check_map_options(source, model, opts)
         with progress_bar(f"segmenting {tile.name}") as progress:
             built = build_map(source, model, opts, gsd=resolution, progress=progress)
     finally:

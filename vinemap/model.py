@@ -133,12 +133,9 @@ class SegmentationModel:
             raise ValueError(f"gsd == {self.gsd}, must be > 0")
         if not (self.svm.gamma > 0):
             raise ValueError(f"gamma == {self.svm.gamma}, must be > 0")
+        if not (np.isfinite(self.smooth_sigma) and 0 <= self.smooth_sigma <= 64):
+            raise ValueError(f"smooth_sigma == {self.smooth_sigma}, must be in 0..64 px")
 
     @property
     def n_bins(self) -> int:
         return get_descriptor(self.descriptor).n_bins
-
-    @property
-    def halo(self) -> int:
-        """Rows of context a strip needs on each side (half the largest window)."""
-        return max(self.windows) // 2 + 1

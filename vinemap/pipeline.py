@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import UsageError, VinemapError
 from .io.atomic import check_writable_dir, write_files_atomically
-from .io.image import Tile, encode_png, read_tile
+from .io.image import MAX_PIXELS, Tile, encode_png
 from .io.mapfile import MapMetadata, encode_pgm, map_yaml_text
 from .model import SegmentationModel
 from .occupancy import downsample_occupancy, occupancy_from_classes, occupancy_from_probability, remove_specks
@@ -22,7 +22,7 @@ from .render import class_map_image, heatmap, occupancy_image, overlay
 from .segment import Segmentation, StripResult, segment_image, segment_strips
 
 __all__ = ["segment_tile", "segmentation_pictures", "encode_pngs", "MapOptions", "BuiltMap", "build_map",
-           "write_build_outputs"]
+           "check_map_options", "write_build_outputs"]
 
 log = logging.getLogger("vinemap")
 
@@ -44,6 +44,9 @@ def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = No
     scale = 1.0 if gsd is None else gsd / model.gsd
     if abs(scale - 1.0) > 0.01:
         shape = (max(1, round(H * scale)), max(1, round(W * scale)))
+        if shape[0] * shape[1] > MAX_PIXELS:
+            raise VinemapError(f"{tile.path}: resampling from {gsd:g} to the model's {model.gsd:g} m/px would give "
+                               f"{shape[1]}x{shape[0]} px, over the limit of {MAX_PIXELS} pixels; check --resolution")
         log.info("resampling %s from %.4g to %.4g m/px (%dx%d -> %dx%d px)", tile.path, gsd, model.gsd,
                  W, H, shape[1], shape[0])
         interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
@@ -51,8 +54,13 @@ def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = No
         small_valid = _resize(valid.astype(np.uint8), shape, cv2.INTER_NEAREST).astype(bool)
         _check_window(tile, small.shape, model)
         seg = segment_image(small, model, valid=small_valid, n_jobs=n_jobs, progress=progress)
-        prob = np.stack([_resize(np.nan_to_num(p), (H, W), cv2.INTER_LINEAR) for p in seg.probabilities])
-        prob[:, ~valid] = np.nan
+        # resize p * valid and valid, then divide: no-data does not pull neighbours towards 0
+        weight = _resize(small_valid.astype(np.float32), (H, W), cv2.INTER_LINEAR)
+        prob = np.stack([_resize(np.where(small_valid, p, 0).astype(np.float32), (H, W), cv2.INTER_LINEAR)
+                         for p in seg.probabilities])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            prob /= weight
+        prob[:, ~valid | (weight <= 0)] = np.nan
         return Segmentation(prob.astype(np.float32), seg.classes, valid)
     _check_window(tile, image.shape, model)
     return segment_image(image, model, valid=valid, n_jobs=n_jobs, progress=progress)
@@ -100,26 +108,66 @@ class MapOptions:
 
 
 def _georeference(source, opts: MapOptions, model: SegmentationModel):
-    """(resolution, origin_xy, crs, transform) of the raster's lower-left corner."""
+    """(resolution, origin_xy, crs, transform) of the raster's lower-left corner.
+
+    The file's transform (GeoTIFF or world file) gives both; ``--resolution``
+    overrides the pixel size and ``--origin`` the lower-left corner, each on its
+    own (with only ``--resolution``, the file's upper-left corner is kept).
+    """
     H = source.height
-    if opts.resolution is not None or opts.origin is not None:
-        res = opts.resolution if opts.resolution is not None else (source.gsd or model.gsd)
-        ox, oy = opts.origin if opts.origin is not None else (0.0, 0.0)
-        transform = (res, 0.0, ox, 0.0, -res, oy + H * res)
-        return res, (ox, oy), source.crs, transform
+    file_res, top_left = None, None
     if source.transform is not None:
         a, b, c, d, e, f = source.transform
         if b != 0 or d != 0:
             raise VinemapError(f"{source.path}: rotated rasters are not supported (map_server maps are north-up)")
-        if source.gsd is None:
+        if not math.isclose(abs(a), abs(e), rel_tol=1e-6):
             raise VinemapError(f"{source.path}: pixels are not square ({a} x {e}); resample the raster first")
         if e > 0:
             raise VinemapError(f"{source.path}: south-up raster (positive row spacing) is not supported")
-        return abs(a), (c, f + e * H), source.crs, source.transform
-    log.warning("%s has no georeference (no GeoTIFF transform or world file): assuming the model's %.4g m/px "
-                "and origin (0, 0); pass --resolution and --origin to set them", source.path, model.gsd)
-    res = model.gsd
-    return res, (0.0, 0.0), None, (res, 0.0, 0.0, 0.0, -res, H * res)
+        if a < 0:
+            raise VinemapError(f"{source.path}: east-to-west raster (negative column spacing) is not supported")
+        file_res, top_left = a, (c, f)
+    if source.transform is None and opts.resolution is None and opts.origin is None:
+        log.warning("%s has no georeference (no GeoTIFF transform or world file): assuming the model's %.4g m/px "
+                    "and origin (0, 0); pass --resolution and --origin to set them", source.path, model.gsd)
+    res = opts.resolution if opts.resolution is not None else (file_res or model.gsd)
+    if opts.origin is not None:
+        ox, oy = opts.origin
+    elif top_left is not None:
+        ox, oy = top_left[0], top_left[1] - H * res
+    else:
+        ox, oy = 0.0, 0.0
+    transform = (res, 0.0, ox, 0.0, -res, oy + H * res)
+    return float(res), (float(ox), float(oy)), source.crs, transform
+
+
+def _map_factor(opts: MapOptions, res: float) -> int:
+    """Whole factor from the tile's resolution to ``--map-resolution`` (1 when not given)."""
+    if opts.map_resolution is None or math.isclose(opts.map_resolution, res, rel_tol=1e-9):
+        return 1
+    factor = opts.map_resolution / res
+    if factor < 1 or not math.isclose(factor, round(factor), rel_tol=0, abs_tol=1e-6):
+        raise UsageError(f"--map-resolution == {opts.map_resolution}, must be a whole multiple of the "
+                         f"image resolution {res} m/px")
+    return int(round(factor))
+
+
+def check_map_options(source, model: SegmentationModel, opts: MapOptions) -> None:
+    """Everything about the options that can fail, checked before any segmentation."""
+    res, _, _, _ = _georeference(source, opts, model)
+    factor = _map_factor(opts, res)
+    rows, cols = -(-source.height // factor), -(-source.width // factor)
+    if rows > 32767 or cols > 32767:
+        raise UsageError(f"map of {cols}x{rows} cells exceeds nav2's 32767-cell limit; pass a coarser "
+                         f"--map-resolution (at least {res * math.ceil(max(rows, cols) * factor / 32767):g} m)")
+    if len(model.classes) > 2:
+        unknown = sorted(set(opts.occupied_classes + opts.free_classes) - set(model.classes))
+        if unknown:
+            raise UsageError(f"--occupied-classes/--free-classes name unknown classes {unknown}; the model's "
+                             f"classes are {list(model.classes)}")
+    elif opts.occupied_classes != MapOptions.occupied_classes or opts.free_classes != MapOptions.free_classes:
+        log.warning("--occupied-classes/--free-classes apply to 4-class models; this 2-class model maps its "
+                    "vineyard probability with --occupied-thresh/--free-thresh")
 
 
 def _occupancy(seg: Segmentation, opts: MapOptions, labels: np.ndarray, confidence: np.ndarray) -> np.ndarray:
@@ -159,6 +207,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     BuiltMap
         ``grid`` (H, W) int8 in image order, ``metadata`` and ``pictures``.
     """
+    check_map_options(source, model, opts)
     res, (ox, oy), crs, transform = _georeference(source, opts, model)
     H, W = source.height, source.width
     f = max(1, math.ceil(max(H, W) / PREVIEW_MAX))
@@ -175,27 +224,27 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     grid = np.empty((H, W), np.int8)
     ph, pw = -(-H // f), -(-W // f)
     pics = {k: np.empty((ph, pw, 3), np.uint8) for k in ("vineyard", "classes", "overlay")}
+    any_valid = False
     for st in strips:
         a, b = st.rows
+        any_valid = any_valid or bool(st.valid.any())
         seg = Segmentation(st.probabilities, model.classes, st.valid)
-        labels, confidence = seg._best()
+        labels, confidence = seg.labels_and_confidence()
         grid[a:b] = _occupancy(seg, opts, labels, confidence)
         rows = slice(a // f, a // f + -(-(b - a) // f))
         classes = class_map_image(labels[::f, ::f], seg.classes)
         pics["vineyard"][rows] = heatmap(seg.vineyard[::f, ::f])
         pics["classes"][rows] = classes
         pics["overlay"][rows] = overlay(st.image[::f, ::f], classes)
+    if not any_valid:
+        raise VinemapError(f"{source.path}: no valid pixels (all no-data or fully transparent)")
     min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
     grid = remove_specks(grid, min_cells)
     top = oy + H * res
-    if opts.map_resolution is not None and not math.isclose(opts.map_resolution, res, rel_tol=1e-9):
-        factor = opts.map_resolution / res
-        if factor < 1 or not math.isclose(factor, round(factor), rel_tol=0, abs_tol=1e-6):
-            raise UsageError(f"--map-resolution == {opts.map_resolution}, must be a whole multiple of the "
-                             f"image resolution {res} m/px")
-        factor = int(round(factor))
+    factor = _map_factor(opts, res)
+    if factor > 1:
         grid = downsample_occupancy(grid, factor)
-        res = res * factor
+        res = float(opts.map_resolution)
         oy = top - grid.shape[0] * res  # the top edge stays; a partial bottom row extends the map down
     if grid.shape[0] > 32767 or grid.shape[1] > 32767:
         raise VinemapError(f"map of {grid.shape[1]}x{grid.shape[0]} cells exceeds nav2's 32767-cell limit; "

@@ -35,7 +35,6 @@ from .model import SegmentationModel, sigmoid_probabilities
 
 __all__ = [
     "Segmentation",
-    "image_bins",
     "decision_maps",
     "decision_maps_reference",
     "segment_image",
@@ -73,15 +72,15 @@ class Segmentation:
     @property
     def labels(self) -> np.ndarray:
         """(M, N) uint8 most probable class index (255 where invalid; ties go to the lower index)."""
-        return self._best()[0]
+        return self.labels_and_confidence()[0]
 
     @property
     def confidence(self) -> np.ndarray:
         """(M, N) float32 probability of the most probable class (NaN where invalid)."""
-        return self._best()[1]
+        return self.labels_and_confidence()[1]
 
-    def _best(self):
-        # a running max over the few classes: much faster than argmax along axis 0
+    def labels_and_confidence(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both :attr:`labels` and :attr:`confidence` in one pass (a running max over the classes)."""
         p = self.probabilities
         lab = np.zeros(p.shape[1:], np.uint8)
         best = p[0].copy()
@@ -92,16 +91,6 @@ class Segmentation:
         lab[~self.valid] = 255
         best[~self.valid] = np.nan
         return lab, best
-
-
-def image_bins(image: np.ndarray, descriptor: str) -> np.ndarray:
-    """:func:`~vinemap.descriptors.pixel_bins` of the whole tile.
-
-    scikit-image's LBP is not translation-exact (its bilinear weights are
-    computed from absolute pixel coordinates, so near-ties can flip with the
-    position of a crop), so codes are computed on the whole tile at once.
-    """
-    return pixel_bins(image, descriptor)
 
 
 def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, band_rows, out, out_row0,
@@ -120,11 +109,15 @@ def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, ban
     lo = int(wins.max()) // 2
     hi = int(wins.max()) - lo - 1
     n_rows = r_stop - r_start
+    # only the rows this range's windows read: the cut edges are never reached by a window, so
+    # clipping at the array edges still happens only at the image's own edges
+    s0, s1 = max(0, r_start - lo), min(bins.shape[1], r_stop + hi)
+    r_start, r_stop, out_row0 = r_start - s0, r_stop - s0, out_row0 - s0
     for c0 in range(0, W, TILE_COLS):
         c1 = min(W, c0 + TILE_COLS)
         h0, h1 = max(0, c0 - lo), min(W, c1 + hi)
-        tile = np.ascontiguousarray(bins[:, :, h0:h1])
-        tile_t = bins_t[:, h0:h1, :]
+        tile = np.ascontiguousarray(bins[:, s0:s1, h0:h1])
+        tile_t = np.ascontiguousarray(bins_t[:, h0:h1, s0:s1])
         Wt = h1 - h0
         # -gamma ||h||^2 of every window, exact
         nh2 = np.zeros((n_rows, Wt), np.float64)
@@ -170,7 +163,7 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
         Rows per kernel call (progress granularity); the working memory per
         thread is a few rows of running sums, whatever the image size.
     bins : (n_maps, M, N) array, optional
-        Precomputed :func:`image_bins`.
+        Precomputed :func:`~vinemap.descriptors.pixel_bins`.
     rows : (start, stop), optional
         Only these rows of ``bins`` (the others serve as context: a strip with
         its halo).
@@ -185,7 +178,7 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
         ``stop - start`` with ``rows``.
     """
     if bins is None:
-        bins = image_bins(image, model.descriptor)
+        bins = pixel_bins(image, model.descriptor)
     _, H, W = bins.shape
     start, stop = (0, H) if rows is None else rows
     n_rows = stop - start
@@ -249,7 +242,7 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
     Each strip of ``strip_rows`` rows is processed with the halo its results
     depend on (the smoothing radius, the window, the LBP radius), so results
     equal whole-tile processing (LBP codes exactly; probabilities to float32
-    rounding, ~1e-6, as running sums restart at each strip) while the working
+    rounding, a few 1e-5 at most, as running sums restart at each strip) while the working
     memory (rows read, bin maps, running sums, decision maps) is bounded by the
     strip size: a raster larger than memory streams through.
 

@@ -1,20 +1,39 @@
 """Atomic, all-or-nothing writing of a set of output files.
 
-Each file is first written to a temporary name in its target folder, then all
-are renamed into place in the order given (put the map YAML last).  A failure
-or an interrupt while the temporaries are written leaves the old files
-untouched; the renames themselves are atomic per file on POSIX.
+Each file is first written (and fsynced) to a temporary name in its target
+folder, then all are renamed into place in the order given (put the map YAML
+last).  A failure or an interrupt while the temporaries are written leaves the
+old files untouched; SIGINT and SIGTERM are held while the renames run, so
+Ctrl-C cannot leave new pictures beside an old map.  (A power cut between two
+renames still could: each rename is atomic on its own.)
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 from ..errors import OutputExistsError, VinemapError
 
 __all__ = ["write_files_atomically", "check_writable_dir"]
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT/SIGTERM while the renames run, so Ctrl-C cannot split a set of files."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def check_writable_dir(folder: str | os.PathLike, *, create: bool = True) -> Path:
@@ -66,8 +85,9 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
                 fh.flush()
                 os.fsync(fh.fileno())
             os.chmod(tmp, 0o644)
-        for tmp, target in zip(temps, targets):
-            os.replace(tmp, target)
+        with _signals_deferred():
+            for tmp, target in zip(temps, targets):
+                os.replace(tmp, target)
     except BaseException:
         for tmp in temps:
             try:

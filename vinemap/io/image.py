@@ -7,9 +7,10 @@ Supported tiles
   Georeference from a world file beside the image (``.pgw`` / ``.jgw`` /
   ``.wld``, six lines ``a, d, b, e, c, f`` for the *centre* of the upper-left
   pixel) and its CRS from a ``.prj`` file (WKT or ``EPSG:code``), if present.
-* GeoTIFF (rasterio): 3 or 4 bands of 8 bits; the CRS and affine transform
-  come from the file; pixels that are no-data (``nodata`` value, internal
-  mask, NaN) in any band are masked, not classified.
+* GeoTIFF (rasterio): 3 or 4 bands of 8 bits (a 4th band is alpha); the CRS
+  and affine transform come from the file; pixels that GDAL's dataset mask
+  marks as no-data (internal mask, alpha 0, or the ``nodata`` value in all
+  bands) are masked, not classified.
 
 Grayscale, 2-channel and 16-bit images are refused with a message saying how
 to convert them.  Declared sizes above :data:`MAX_PIXELS` are refused before
@@ -31,8 +32,23 @@ from ..errors import ImageReadError, MaskError
 __all__ = ["Tile", "GeoTiffRaster", "read_tile", "open_raster", "read_mask", "MAX_PIXELS", "encode_png",
            "read_world_file", "read_prj_file"]
 
+def _max_pixels() -> int:
+    value = os.environ.get("VINEMAP_MAX_PIXELS", "400000000")
+    try:
+        n = int(float(value))
+    except ValueError:
+        n = 0
+    if n <= 0:
+        import logging
+
+        logging.getLogger("vinemap").warning("VINEMAP_MAX_PIXELS=%r is not a positive number; using 400000000",
+                                             value)
+        n = 400_000_000
+    return n
+
+
 #: largest raster accepted (pixels); 400 MP is a 20000 x 20000 orthophoto
-MAX_PIXELS = int(os.environ.get("VINEMAP_MAX_PIXELS", 400_000_000))
+MAX_PIXELS = _max_pixels()
 MASK_LABELS = (0, 1, 2, 3, 255)
 _TIFF = {".tif", ".tiff", ".gtiff"}
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
 import os
 import zipfile
 from importlib import resources
@@ -163,6 +164,13 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
             _fail(path, f"array '{n}' holds non-finite values")
     if _checksum(arrays) != meta["sha256"]:
         _fail(path, "checksum mismatch: the model file has been edited or corrupted")
+    if not all(isinstance(w, int) and not isinstance(w, bool) and 3 <= w <= 1024 for w in meta["windows"]) \
+            or not meta["windows"]:
+        _fail(path, f"model windows {meta['windows']!r} must be whole numbers of pixels in 3..1024")
+    if not (math.isfinite(meta["smooth_sigma"]) and 0 <= meta["smooth_sigma"] <= 64):
+        _fail(path, f"model smooth_sigma {meta['smooth_sigma']!r} must be in 0..64 px")
+    if not (math.isfinite(meta["gsd"]) and meta["gsd"] > 0) or not (math.isfinite(meta["gamma"]) and meta["gamma"] > 0):
+        _fail(path, "model gsd and gamma must be finite and > 0")
     if tuple(meta["classes"]) not in CLASS_SETS.values():
         _fail(path, f"unknown class names {meta['classes']}")
     if arrays["support_vectors"].ndim != 2 or arrays["support_vectors"].shape[1] != meta["n_features"]:
