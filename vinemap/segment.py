@@ -43,7 +43,7 @@ __all__ = [
     "probabilities_from_decisions",
 ]
 
-SV_BLOCK = 256  # support vectors per kernel pass
+SV_BLOCK = 256  # support vectors per kernel pass (a multiple of 16)
 TILE_COLS = 512  # columns per tile: the running sums of a tile stay in cache
 
 
@@ -130,13 +130,18 @@ def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, ban
         for j0 in range(0, sv.shape[0], SV_BLOCK):
             block = sv[j0:j0 + SV_BLOCK]
             k = block.shape[0]
+            # pad to whole SIMD vectors with zero-weight support vectors (no scalar loop tails)
+            kp = -(-k // 16) * 16
             # tables[w][bin, j] = s_j's entry for that bin in window w's histogram
-            tables = np.ascontiguousarray(block.reshape(k, len(wins), n_bins).transpose(1, 2, 0), dtype=np.float32)
-            V = np.zeros((len(wins), Wt, k), np.float32)
+            tables = np.zeros((len(wins), n_bins, kp), np.float32)
+            tables[:, :, :k] = block.reshape(k, len(wins), n_bins).transpose(1, 2, 0)
+            V = np.zeros((len(wins), Wt, kp), np.float32)
             for i, w in enumerate(wins):
                 _dense.init_vertical(tile, tables[i], r_start, int(w), V[i])
-            offset = (-gamma * (block * block).sum(1)).astype(np.float32)
-            dual = np.ascontiguousarray(svm.dual_coef[:, j0:j0 + k], dtype=np.float32)
+            offset = np.zeros(kp, np.float32)
+            offset[:k] = -gamma * (block * block).sum(1)
+            dual = np.zeros((svm.dual_coef.shape[0], kp), np.float32)
+            dual[:, :k] = svm.dual_coef[:, j0:j0 + k]
             for r0 in range(r_start, r_stop, band_rows):
                 r1 = min(r_stop, r0 + band_rows)
                 a = acc[:, :r1 - r0]
