@@ -130,7 +130,7 @@ def build_5mp(tmp: Path) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default=None, help="model file (default: shipped 2-class)")
-    ap.add_argument("--crop", type=int, default=320, help="side of the crop for the plain-vs-fast comparison")
+    ap.add_argument("--crop", type=int, default=512, help="side of the crop for the plain-vs-fast comparison")
     ap.add_argument("--sizes", type=float, nargs="+", default=[1, 4, 16], help="megapixels for the fast path")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     ap.add_argument("--_one", type=float, default=None, help=argparse.SUPPRESS)
