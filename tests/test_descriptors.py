@@ -159,3 +159,13 @@ def test_kernel_exp_accuracy(x):
     _dense.rbf_band(bins, tables, np.array([3], np.int64), 0, H, 0.0, V, np.zeros((H, W), np.float32),
                     np.array([x], np.float32), np.ones((1, 1), np.float32), out)
     assert out[0, 0, 0] == pytest.approx(np.exp(np.float64(np.float32(x))), rel=3e-7)
+
+
+@pytest.mark.parametrize("cut", [(0, 37), (37, 101), (101, 160), (13, 150)])
+def test_lbp_strips_with_row_offset_equal_whole_image(sample_image, cut):
+    """A strip computed with its absolute row offset equals the whole image's codes (2 rows from a cut)."""
+    g = rgb_to_gray(sample_image[:160, :90])
+    whole = lbp_codes(g)
+    a, b = cut
+    a0, b0 = max(0, a - 2), min(160, b + 2)
+    assert np.array_equal(lbp_codes(g[a0:b0], row0=a0)[a - a0:b - a0], whole[a:b])
