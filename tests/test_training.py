@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from vinemap.training import THIN_CLASS_PURITY, map_labels, sample_blocks
 
