@@ -75,7 +75,7 @@ def _overlay_picture(base: np.ndarray, paths: dict, to_px, *, min_size: int = 51
     h, w = base.shape[:2]
     scale = int(min(8, max(1, min_size // max(h, w))))
     rgb = np.repeat(np.repeat(base, scale, axis=0), scale, axis=1) if scale > 1 else base.copy()
-    width = max(1, round(max(h, w) * scale / 400))
+    width = max(1, round(max(h, w) * scale / 200))
     for name, xy in paths.items():
         _draw_polyline(rgb, to_px(xy) * scale, PATH_COLOURS.get(name, (255, 0, 255)), width)
     first = next(iter(paths.values()))
