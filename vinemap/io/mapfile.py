@@ -348,10 +348,10 @@ class OccupancyMap:
         x, y : float or array of float
             ``x = ox + (col + 0.5) * res``, ``y = oy + (H - row - 0.5) * res``.
         """
-        ox, oy, _ = self.metadata.origin
-        res = self.metadata.resolution
-        x = ox + (np.asarray(col, dtype=np.float64) + 0.5) * res
-        y = oy + (self.height - np.asarray(row, dtype=np.float64) - 0.5) * res
+        from ..plan import cell_to_xy  # the one place the row flip is written
+
+        x, y = cell_to_xy(row, col, resolution=self.metadata.resolution, origin=self.metadata.origin,
+                          shape=self.shape)
         if x.ndim == 0 and y.ndim == 0:
             return float(x), float(y)
         return x, y
@@ -376,14 +376,14 @@ class OccupancyMap:
         MapFormatError
             A coordinate is not finite.
         """
-        ox, oy, _ = self.metadata.origin
-        res = self.metadata.resolution
+        from ..plan import xy_to_cell
+
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         if not (np.isfinite(x).all() and np.isfinite(y).all()):
             raise MapFormatError("x, y: coordinates must be finite numbers")
-        col = np.floor((x - ox) / res).astype(np.int64)
-        row = (self.height - 1 - np.floor((y - oy) / res)).astype(np.int64)
+        row, col = xy_to_cell(x, y, resolution=self.metadata.resolution, origin=self.metadata.origin,
+                              shape=self.shape)
         if row.ndim == 0 and col.ndim == 0:
             return int(row), int(col)
         return row, col
