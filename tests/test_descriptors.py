@@ -129,7 +129,7 @@ def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins):
     sq = np.zeros((H, W))
     for w in wins:
         tmp = np.empty((H, W))
-        _dense.window_sqnorms(np.ascontiguousarray(bins.transpose(0, 2, 1)), d.n_bins, 0, H, w, tmp)
+        _dense.window_sqnorms(bins, d.n_bins, 0, H, w, tmp, *_dense.sqnorm_work(W, d.n_bins, w))
         sq += tmp
     out = np.zeros((2, H, W), np.float32)
     _dense.rbf_band(bins, tables, np.array(wins, np.int64), 0, H, 2 * gamma, V, (-gamma * sq).astype(np.float32),
@@ -146,6 +146,30 @@ def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins):
         assert sq[r, c] == pytest.approx((h * h).sum(), rel=1e-12)
         expect = dual @ np.exp(-gamma * ((h - sv) ** 2).sum(1))
         np.testing.assert_allclose(out[:, r, c], expect, rtol=2e-5, atol=2e-6)
+
+
+@pytest.mark.parametrize("descriptor", ["by-colour", "plus-colour"])
+@pytest.mark.parametrize("win, dtype", [(5, np.float32), (48, np.float32), (203, np.float32), (204, np.float64)])
+def test_window_sqnorms_exact(sample_image, descriptor, win, dtype):
+    """||h||^2 of every clipped window equals the explicit histogram's, to the last bit, for a row range."""
+    d = get_descriptor(descriptor)
+    img = sample_image[:230, :240] if win > 48 else sample_image[:60, :70]
+    bins = pixel_bins(img, descriptor)
+    H, W = img.shape[:2]
+    col, counts = _dense.sqnorm_work(W, d.n_bins, win)
+    assert col.dtype == dtype and counts.dtype == dtype
+    r0, r1 = H // 3, H - 2
+    got = np.empty((r1 - r0, W))
+    _dense.window_sqnorms(bins, d.n_bins, r0, r1, win, got, col, counts)
+    rs, re_ = window_bounds(np.arange(H), H, win)
+    cs, ce = window_bounds(np.arange(W), W, win)
+    rng = np.random.default_rng(win)
+    pts = [(r0, 0), (r0, W - 1), (r1 - 1, 0), (r1 - 1, W - 1)] + [tuple(p) for p in rng.integers((r0, 0), (r1, W), (12, 2))]
+    for r, c in pts:
+        block = bins[:, rs[r]:re_[r], cs[c]:ce[c]]
+        n = block.shape[1] * block.shape[2]
+        cnt = np.bincount(block.ravel(), minlength=d.n_bins).astype(np.int64)
+        assert got[r - r0, c] == (cnt * cnt).sum() / (n * n), (r, c)
 
 
 @pytest.mark.parametrize("x", [0.0, -1e-6, -0.3, -1.0, -7.7, -40.0, -86.0])

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["init_vertical", "rbf_band", "window_sqnorms", "lbp_8_2"]
+__all__ = ["init_vertical", "rbf_band", "sqnorm_work", "window_sqnorms", "lbp_8_2"]
 
 
 @njit(nogil=True, cache=True)
@@ -149,51 +149,93 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out):
                             vx[j] -= td[j]
 
 
-@njit(nogil=True, cache=True)
-def window_sqnorms(bins_t, n_bins, r0, r1, win, out):
+def sqnorm_work(width, n_bins, win):
+    """Work arrays ``(col, C)`` for :func:`window_sqnorms` on rows ``width`` pixels wide.
+
+    float32 where every sum the kernel forms is an integer below ``2**24``
+    (so exact): partial sums of one slide step are bounded by ``2 win**3``;
+    float64 for larger windows.
+    """
+    dtype = np.float32 if 2 * win ** 3 < 2 ** 24 else np.float64
+    return np.empty((width, n_bins), dtype), np.empty(n_bins, dtype)
+
+
+@njit(nogil=True, cache=True, fastmath=True)
+def window_sqnorms(bins, n_bins, r0, r1, win, out, col, C):
     """``out[r - r0, x] = ||h||^2`` of the normalised window histogram, exactly.
 
-    ``bins_t`` is the bin image transposed to ``(n_maps, W, H)`` so that a
-    window column is contiguous.  Counts are kept per bin while the window
-    slides right; the sum of squared counts changes by ``2 c + 1`` when a count
-    ``c`` grows by one.
+    ``col[x, b]`` counts bin ``b`` in column ``x`` over the window rows of the
+    current row (updated by two scattered increments per column when the
+    window moves down) and ``C`` the counts of the current window, which moves
+    right by ``C += col[x_in] - col[x_out]``; the sum of squared counts then
+    changes by ``sum_b diff_b (C_b + C'_b)``.  These dense loops over the bins
+    vectorise; every value they form is a small integer, exact in ``col``'s
+    dtype (see :func:`sqnorm_work`), so the result is exact whatever the
+    order of summation.
     """
-    n_maps, W, H = bins_t.shape
+    n_maps, H, W = bins.shape
     lo = win // 2
-    counts = np.zeros(n_bins, np.int64)
+    zero = col.dtype.type(0.0)
+    col[:, :] = zero
+    ra = max(0, r0 - lo)
+    rb = min(H, r0 - lo + win)
+    for m in range(n_maps):
+        for rr in range(ra, rb):
+            for x in range(W):
+                col[x, bins[m, rr, x]] += 1
     for r in range(r0, r1):
-        ra = max(0, r - lo)
-        rb = min(H, r - lo + win)
-        nr = rb - ra
-        counts[:] = 0
-        ss = 0
+        nr = min(H, r - lo + win) - max(0, r - lo)
+        C[:] = zero
         for x in range(0, min(W, win - lo)):
-            for m in range(n_maps):
-                col = bins_t[m, x]
-                for rr in range(ra, rb):
-                    b = col[rr]
-                    ss += 2 * counts[b] + 1
-                    counts[b] += 1
+            cx = col[x]
+            for b in range(n_bins):
+                C[b] += cx[b]
+        ss = 0.0
+        for b in range(n_bins):
+            ss += np.float64(C[b]) * np.float64(C[b])
         for x in range(W):
             nc = min(W, x - lo + win) - max(0, x - lo)
             n = nr * nc
             out[r - r0, x] = ss / (n * n)
             xa = x - lo + win
             xd = x - lo
-            if xa < W:
-                for m in range(n_maps):
-                    col = bins_t[m, xa]
-                    for rr in range(ra, rb):
-                        b = col[rr]
-                        ss += 2 * counts[b] + 1
-                        counts[b] += 1
-            if xd >= 0:
-                for m in range(n_maps):
-                    col = bins_t[m, xd]
-                    for rr in range(ra, rb):
-                        b = col[rr]
-                        counts[b] -= 1
-                        ss -= 2 * counts[b] + 1
+            acc = zero
+            if xa < W and xd >= 0:
+                a = col[xa]
+                d = col[xd]
+                for b in range(n_bins):
+                    diff = a[b] - d[b]
+                    c = C[b]
+                    cn = c + diff
+                    acc += diff * (c + cn)
+                    C[b] = cn
+            elif xa < W:
+                a = col[xa]
+                for b in range(n_bins):
+                    diff = a[b]
+                    c = C[b]
+                    cn = c + diff
+                    acc += diff * (c + cn)
+                    C[b] = cn
+            elif xd >= 0:
+                d = col[xd]
+                for b in range(n_bins):
+                    diff = -d[b]
+                    c = C[b]
+                    cn = c + diff
+                    acc += diff * (c + cn)
+                    C[b] = cn
+            ss += acc
+        # move the column counts down to the window rows of row r + 1
+        rA = r - lo + win
+        rD = r - lo
+        for m in range(n_maps):
+            if rA < H:
+                for x in range(W):
+                    col[x, bins[m, rA, x]] += 1
+            if rD >= 0:
+                for x in range(W):
+                    col[x, bins[m, rD, x]] -= 1
 
 
 @njit(nogil=True, cache=True, parallel=True)

@@ -93,7 +93,7 @@ class Segmentation:
         return lab, best
 
 
-def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, band_rows, out, out_row0,
+def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, band_rows, out, out_row0,
                     progress=None):
     """Decision values of bins rows [r_start, r_stop) added into out rows [r_start - out_row0, ...).
 
@@ -117,13 +117,13 @@ def _rows_decisions(bins, bins_t, model: SegmentationModel, r_start, r_stop, ban
         c1 = min(W, c0 + TILE_COLS)
         h0, h1 = max(0, c0 - lo), min(W, c1 + hi)
         tile = np.ascontiguousarray(bins[:, s0:s1, h0:h1])
-        tile_t = np.ascontiguousarray(bins_t[:, h0:h1, s0:s1])
         Wt = h1 - h0
         # -gamma ||h||^2 of every window, exact
         nh2 = np.zeros((n_rows, Wt), np.float64)
         tmp = np.empty_like(nh2)
         for w in model.windows:
-            _dense.window_sqnorms(tile_t, n_bins, r_start, r_stop, int(w), tmp)
+            col, counts = _dense.sqnorm_work(Wt, n_bins, int(w))
+            _dense.window_sqnorms(tile, n_bins, r_start, r_stop, int(w), tmp, col, counts)
             nh2 += tmp
         base = (-gamma * nh2).astype(np.float32)
         acc = np.zeros((out.shape[0], min(band_rows, n_rows), Wt), np.float32)
@@ -191,7 +191,6 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
     out += model.svm.intercept.astype(np.float32)[:, None, None]
     n_jobs = max(1, min(n_jobs, n_rows // 16 or 1))
     cuts = np.linspace(start, stop, n_jobs + 1).astype(int)
-    bins_t = np.ascontiguousarray(bins.transpose(0, 2, 1))
     tick = None
     if progress is not None:
         total = n_rows * W * -(-model.svm.support_vectors.shape[0] // SV_BLOCK)
@@ -203,10 +202,10 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
                 done[0] += n
                 progress(done[0], total)
     if n_jobs == 1:
-        _rows_decisions(bins, bins_t, model, start, stop, band_rows, out, start, tick)
+        _rows_decisions(bins, model, start, stop, band_rows, out, start, tick)
     else:
         with ThreadPoolExecutor(n_jobs) as ex:
-            futures = [ex.submit(_rows_decisions, bins, bins_t, model, cuts[i], cuts[i + 1], band_rows, out, start,
+            futures = [ex.submit(_rows_decisions, bins, model, cuts[i], cuts[i + 1], band_rows, out, start,
                                  tick) for i in range(n_jobs)]
             for f in futures:
                 f.result()
