@@ -193,3 +193,12 @@ def test_lbp_strips_with_row_offset_equal_whole_image(sample_image, cut):
     a, b = cut
     a0, b0 = max(0, a - 2), min(160, b + 2)
     assert np.array_equal(lbp_codes(g[a0:b0], row0=a0)[a - a0:b - a0], whole[a:b])
+
+
+def test_lbp_code_lut():
+    """nri_uniform: the 58 patterns with <= 2 transitions get codes 0..57 once each, the other 198 get 58."""
+    uni = _dense.lbp_code_lut(True)
+    counts = np.bincount(uni, minlength=59)
+    assert counts[:58].tolist() == [1] * 58 and counts[58] == 198
+    assert uni[0] == 0 and uni[255] == 57 and uni[0b01010101] == 58
+    assert _dense.lbp_code_lut(False).tolist() == list(range(256))

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["init_vertical", "rbf_band", "sqnorm_work", "window_sqnorms", "lbp_8_2"]
+__all__ = ["init_vertical", "rbf_band", "sqnorm_work", "window_sqnorms", "lbp_code_lut", "lbp_8_2"]
 
 
 @njit(nogil=True, cache=True)
@@ -238,74 +238,100 @@ def window_sqnorms(bins, n_bins, r0, r1, win, out, col, C):
                     col[x, bins[m, rD, x]] -= 1
 
 
+def lbp_code_lut(uniform):
+    """(256,) uint8: LBP code of each 8-bit pattern ``sum_i bit_i << i``.
+
+    ``'default'`` coding is the pattern itself; ``'nri_uniform'`` follows
+    scikit-image: the 58 patterns with at most 2 transitions (read without
+    wrapping) get ``1 + (n_ones - 1) * 8 + rotation`` (0 for none set, 57 for
+    all set), every other pattern 58.
+    """
+    P = 8
+    lut = np.empty(256, np.uint8)
+    for pat in range(256):
+        bits = [(pat >> i) & 1 for i in range(P)]
+        if not uniform:
+            lut[pat] = pat
+            continue
+        changes = sum(abs(bits[i] - bits[i + 1]) for i in range(P - 1))
+        if changes > 2:
+            lut[pat] = P * (P - 1) + 2
+            continue
+        n_ones = sum(bits)
+        if n_ones == 0:
+            lut[pat] = 0
+        elif n_ones == P:
+            lut[pat] = P * (P - 1) + 1
+        else:
+            first_one = bits.index(1)
+            first_zero = bits.index(0)
+            rot = n_ones - first_zero if first_one == 0 else P - first_one
+            lut[pat] = 1 + (n_ones - 1) * P + rot
+    return lut
+
+
 @njit(nogil=True, cache=True, parallel=True)
-def lbp_8_2(gray, rp, cp, uniform, row0, out):
+def lbp_8_2(gray, rp, cp, lut, row0, out):
     """LBP(8, 2) codes, bit-identical to ``skimage.feature.local_binary_pattern``.
 
     Follows scikit-image's arithmetic exactly (same double-precision sample
     positions ``r + rp[i]``, bilinear weights and expression order, neighbours
-    outside the array read as 0), so near-ties fall the same way.  ``uniform``
-    selects the ``'nri_uniform'`` coding (59 codes), else ``'default'`` (256).
-    ``gray`` may be a strip of a larger image starting at row ``row0``: sample
-    positions use absolute rows, so the codes of every strip row at least 2
-    rows from a cut equal those of the whole image.  Rows run in parallel.
+    outside the array read as 0), so near-ties fall the same way.  Sample
+    positions depend on the row alone for rows and on the column alone for
+    columns, so their floors, ceilings and weights are computed once per row
+    and once per column; the image is read from a zero-padded float64 copy, so
+    no pixel needs a bounds test.  ``lut`` maps the 8-bit pattern to the code
+    (:func:`lbp_code_lut`).  ``gray`` may be a strip of a larger image starting
+    at row ``row0``: sample positions use absolute rows, so the codes of every
+    strip row at least 2 rows from a cut equal those of the whole image.  Rows
+    run in parallel.
     """
     H, W = gray.shape
     P = 8
+    pad = 3  # the samples lie within 2 pixels (radius 2): padding reads as 0
+    G = np.zeros((H + 2 * pad, W + 2 * pad), np.float64)
     for r in prange(H):
-        tex = np.empty(P, np.float64)
-        bits = np.empty(P, np.int64)
         for c in range(W):
+            G[r + pad, c + pad] = gray[r, c]
+    c_lo = np.empty((P, W), np.int64)
+    c_hi = np.empty((P, W), np.int64)
+    c_w1 = np.empty((P, W), np.float64)
+    c_w0 = np.empty((P, W), np.float64)
+    for i in range(P):
+        for c in range(W):
+            cc = c + cp[i]
+            minc = int(np.floor(cc))
+            maxc = int(np.ceil(cc))
+            dc = cc - minc
+            c_lo[i, c] = min(max(minc, -pad), W + pad - 1) + pad
+            c_hi[i, c] = min(max(maxc, -pad), W + pad - 1) + pad
+            c_w1[i, c] = dc
+            c_w0[i, c] = 1 - dc
+    for r in prange(H):
+        r_lo = np.empty(P, np.int64)
+        r_hi = np.empty(P, np.int64)
+        r_w1 = np.empty(P, np.float64)
+        r_w0 = np.empty(P, np.float64)
+        for i in range(P):
+            rr = (r + row0) + rp[i]
+            minr = int(np.floor(rr))
+            maxr = int(np.ceil(rr))
+            dr = rr - minr
+            r_lo[i] = min(max(minr - row0, -pad), H + pad - 1) + pad
+            r_hi[i] = min(max(maxr - row0, -pad), H + pad - 1) + pad
+            r_w1[i] = dr
+            r_w0[i] = 1 - dr
+        for c in range(W):
+            centre = G[r + pad, c + pad]
+            pat = 0
             for i in range(P):
-                rr = (r + row0) + rp[i]
-                cc = c + cp[i]
-                minr_abs = int(np.floor(rr))
-                minc = int(np.floor(cc))
-                maxr_abs = int(np.ceil(rr))
-                maxc = int(np.ceil(cc))
-                dr = rr - minr_abs
-                dc = cc - minc
-                minr = minr_abs - row0
-                maxr = maxr_abs - row0
-                v00 = float(gray[minr, minc]) if 0 <= minr < H and 0 <= minc < W else 0.0
-                v01 = float(gray[minr, maxc]) if 0 <= minr < H and 0 <= maxc < W else 0.0
-                v10 = float(gray[maxr, minc]) if 0 <= maxr < H and 0 <= minc < W else 0.0
-                v11 = float(gray[maxr, maxc]) if 0 <= maxr < H and 0 <= maxc < W else 0.0
-                top = (1 - dc) * v00 + dc * v01
-                bottom = (1 - dc) * v10 + dc * v11
-                tex[i] = (1 - dr) * top + dr * bottom
-            centre = float(gray[r, c])
-            for i in range(P):
-                bits[i] = 1 if tex[i] - centre >= 0 else 0
-            if uniform:
-                changes = 0
-                for i in range(P - 1):
-                    changes += abs(bits[i] - bits[i + 1])
-                if changes <= 2:
-                    n_ones = 0
-                    first_one = -1
-                    first_zero = -1
-                    for i in range(P):
-                        if bits[i]:
-                            n_ones += 1
-                            if first_one == -1:
-                                first_one = i
-                        elif first_zero == -1:
-                            first_zero = i
-                    if n_ones == 0:
-                        code = 0
-                    elif n_ones == P:
-                        code = P * (P - 1) + 1
-                    else:
-                        if first_one == 0:
-                            rot = n_ones - first_zero
-                        else:
-                            rot = P - first_one
-                        code = 1 + (n_ones - 1) * P + rot
-                else:
-                    code = P * (P - 1) + 2
-            else:
-                code = 0
-                for i in range(P):
-                    code += bits[i] << i
-            out[r, c] = code
+                a = c_lo[i, c]
+                b = c_hi[i, c]
+                w0 = c_w0[i, c]
+                w1 = c_w1[i, c]
+                top = w0 * G[r_lo[i], a] + w1 * G[r_lo[i], b]
+                bottom = w0 * G[r_hi[i], a] + w1 * G[r_hi[i], b]
+                tex = r_w0[i] * top + r_w1[i] * bottom
+                if tex - centre >= 0:
+                    pat |= 1 << i
+            out[r, c] = lut[pat]

@@ -134,6 +134,7 @@ def colour_ranges(image: np.ndarray) -> np.ndarray:
 
 _RP = np.round(-LBP_RADIUS * np.sin(2 * np.pi * np.arange(LBP_POINTS, dtype=np.double) / LBP_POINTS), 5)
 _CP = np.round(LBP_RADIUS * np.cos(2 * np.pi * np.arange(LBP_POINTS, dtype=np.double) / LBP_POINTS), 5)
+_LUT = {"nri_uniform": _dense.lbp_code_lut(True), "default": _dense.lbp_code_lut(False)}
 
 
 def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0) -> np.ndarray:
@@ -157,7 +158,7 @@ def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0) -
     if gray.ndim != 2:
         raise ValueError(f"expected a 2-D grey image, got shape {gray.shape}")
     out = np.empty(gray.shape, np.uint8)
-    _dense.lbp_8_2(gray, _RP, _CP, method == "nri_uniform", int(row0), out)
+    _dense.lbp_8_2(gray, _RP, _CP, _LUT[method], int(row0), out)
     return out
 
 
@@ -190,17 +191,23 @@ def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: b
         (LBP code in 0..255, then 256 + colour range).
     """
     d = get_descriptor(descriptor)
-    colour = colour_ranges(image).astype(np.int16)
+    colour = colour_ranges(image)
     gray = rgb_to_gray(image)
     if reference:
         if row0:
             raise ValueError("the scikit-image reference works on whole tiles only (row0 must be 0)")
-        codes = lbp_codes_reference(gray, d.lbp_method).astype(np.int16)
+        codes = lbp_codes_reference(gray, d.lbp_method)
     else:
-        codes = lbp_codes(gray, d.lbp_method, row0=row0).astype(np.int16)
+        codes = lbp_codes(gray, d.lbp_method, row0=row0)
     if d.name == "by-colour":
-        return (colour * d.n_codes + codes)[None]
-    return np.stack([codes, 256 + colour])
+        bins = np.empty((1,) + codes.shape, np.int16)
+        np.multiply(colour, d.n_codes, out=bins[0], dtype=np.int16)
+        bins[0] += codes
+        return bins
+    bins = np.empty((2,) + codes.shape, np.int16)
+    bins[0] = codes
+    np.add(colour, 256, out=bins[1], dtype=np.int16)
+    return bins
 
 
 def block_histogram(bins: np.ndarray, n_bins: int) -> np.ndarray:
