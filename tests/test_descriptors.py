@@ -112,8 +112,13 @@ def test_window_bounds_clipped():
 
 @pytest.mark.parametrize("descriptor", ["by-colour", "plus-colour"])
 @pytest.mark.parametrize("wins", [(7,), (8,), (24,), (8, 21)])
-def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins):
-    """The box-sum kernels equal explicit histograms of the clipped windows, borders included."""
+@pytest.mark.parametrize("n_problems, clip", [(2, True), (2, False), (1, True), (1, False)])
+def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins, n_problems, clip):
+    """The box-sum kernels equal explicit histograms of the clipped windows, borders included.
+
+    Every branch of the RBF kernel: one window or two, one binary problem or
+    several, exponent clipped or not.
+    """
     img = sample_image[:45, :52]
     bins = pixel_bins(img, descriptor)
     d = get_descriptor(descriptor)
@@ -121,7 +126,7 @@ def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins):
     rng = np.random.default_rng(0)
     k, gamma = 5, 3.0
     sv = rng.random((k, d.n_bins * len(wins))) / d.n_bins * 4
-    dual = rng.standard_normal((2, k))
+    dual = rng.standard_normal((n_problems, k))
     tables = np.ascontiguousarray(sv.reshape(k, len(wins), d.n_bins).transpose(1, 2, 0), dtype=np.float32)
     V = np.zeros((len(wins), W, k), np.float32)
     for i, w in enumerate(wins):
@@ -131,9 +136,9 @@ def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins):
         tmp = np.empty((H, W))
         _dense.window_sqnorms(bins, d.n_bins, 0, H, w, tmp, *_dense.sqnorm_work(W, d.n_bins, w))
         sq += tmp
-    out = np.zeros((2, H, W), np.float32)
+    out = np.zeros((n_problems, H, W), np.float32)
     _dense.rbf_band(bins, tables, np.array(wins, np.int64), 0, H, 2 * gamma, V, (-gamma * sq).astype(np.float32),
-                    (-gamma * (sv * sv).sum(1)).astype(np.float32), dual.astype(np.float32), out)
+                    (-gamma * (sv * sv).sum(1)).astype(np.float32), dual.astype(np.float32), out, clip)
     pts = [(0, 0), (0, W - 1), (H - 1, 0), (H - 1, W - 1), (1, 2), (H // 2, W // 2), (3, W - 2)]
     pts += [tuple(p) for p in rng.integers(0, (H, W), (10, 2))]
     for r, c in pts:
@@ -172,8 +177,9 @@ def test_window_sqnorms_exact(sample_image, descriptor, win, dtype):
         assert got[r - r0, c] == (cnt * cnt).sum() / (n * n), (r, c)
 
 
+@pytest.mark.parametrize("clip", [True, False])
 @pytest.mark.parametrize("x", [0.0, -1e-6, -0.3, -1.0, -7.7, -40.0, -86.0])
-def test_kernel_exp_accuracy(x):
+def test_kernel_exp_accuracy(x, clip):
     """The float32 exp inside the kernel: relative error ~1e-7 over the useful range."""
     H = W = 1
     bins = np.zeros((1, H, W), np.int16)
@@ -181,8 +187,19 @@ def test_kernel_exp_accuracy(x):
     V = np.zeros((1, W, 1), np.float32)
     out = np.zeros((1, H, W), np.float32)
     _dense.rbf_band(bins, tables, np.array([3], np.int64), 0, H, 0.0, V, np.zeros((H, W), np.float32),
-                    np.array([x], np.float32), np.ones((1, 1), np.float32), out)
+                    np.array([x], np.float32), np.ones((1, 1), np.float32), out, clip)
     assert out[0, 0, 0] == pytest.approx(np.exp(np.float64(np.float32(x))), rel=3e-7)
+
+
+@pytest.mark.parametrize("x, expect", [(5.0, 1.0), (-200.0, np.exp(np.float32(-87.0)))])
+def test_kernel_exp_clipped(x, expect):
+    """With ``clip``, an exponent above 0 counts as 0 and one below -87 as -87."""
+    bins = np.zeros((1, 1, 1), np.int16)
+    out = np.zeros((1, 1, 1), np.float32)
+    _dense.rbf_band(bins, np.zeros((1, 1, 1), np.float32), np.array([3], np.int64), 0, 1, 0.0,
+                    np.zeros((1, 1, 1), np.float32), np.zeros((1, 1), np.float32), np.array([x], np.float32),
+                    np.ones((1, 1), np.float32), out, True)
+    assert out[0, 0, 0] == pytest.approx(expect, rel=3e-7)
 
 
 @pytest.mark.parametrize("cut", [(0, 37), (37, 101), (101, 160), (13, 150)])

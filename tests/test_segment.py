@@ -101,3 +101,26 @@ def test_column_tiles_and_row_ranges_match_reference(sample_image, small_model, 
     ref = decision_maps_reference(crop, small_model)
     fast = decision_maps(crop, small_model, n_jobs=3, band_rows=5)
     np.testing.assert_allclose(fast, ref, atol=5e-5)
+
+
+@pytest.mark.parametrize("gamma, clipped", [(20.0, False), (600.0, True)])
+def test_exponent_clipping_only_where_needed(sample_image, small_model, gamma, clipped, monkeypatch):
+    """A large gamma can push gamma ||h - s||^2 past the float32 exp's range: the kernel then clips
+    (and still matches the plain path); a small one gives the shorter loop."""
+    from dataclasses import replace
+
+    import vinemap._dense as dense
+
+    model = replace(small_model, svm=replace(small_model.svm, gamma=gamma))
+    flags = []
+    kernel = dense.rbf_band
+
+    def spy(*args):
+        flags.append(args[-1])
+        return kernel(*args)
+
+    monkeypatch.setattr(dense, "rbf_band", spy)
+    crop = sample_image[100:150, 200:260]
+    fast = decision_maps(crop, model, n_jobs=1)
+    assert set(flags) == {clipped}
+    np.testing.assert_allclose(fast, decision_maps_reference(crop, model), atol=5e-5)

@@ -12,7 +12,9 @@ No histogram is ever formed.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 __all__ = ["init_vertical", "rbf_band", "sqnorm_work", "window_sqnorms", "lbp_code_lut", "lbp_8_2"]
 
@@ -37,10 +39,39 @@ def init_vertical(bins, table, row, win, V):
 _LOG2E = np.float32(1.4426950408889634)
 _LN2_HI = np.float32(0.693359375)
 _LN2_LO = np.float32(-2.12194440e-4)
+EXP_MIN = -87.0  # smallest exponent _exp_f32 takes: 2**n stays a normal float32
+
+
+@intrinsic
+def _bits_to_f32(typingctx, x):
+    """Reinterpret int32 bits as a float32 (a no-op instruction, vectorisable)."""
+    sig = types.float32(types.int32)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.FloatType())
+
+    return sig, codegen
+
+
+@njit(inline="always", fastmath=True)
+def _exp_f32(t):
+    """``exp(t)`` in float32 for ``EXP_MIN <= t <= 88``, relative error about 1e-7.
+
+    Range reduction ``t = n ln2 + q``, ``|q| <= ln2 / 2`` (Cody-Waite: ``ln2``
+    in two parts), a degree-6 Taylor polynomial in ``q`` and ``2**n`` built
+    from its IEEE bits: only multiplies, adds and bit operations, so loops
+    over it vectorise.
+    """
+    n = np.floor(t * _LOG2E + np.float32(0.5))
+    q = t - n * _LN2_HI - n * _LN2_LO
+    p = np.float32(1.0) + q * (np.float32(1.0) + q * (np.float32(0.5) + q * (
+        np.float32(1.0 / 6.0) + q * (np.float32(1.0 / 24.0) + q * (
+            np.float32(1.0 / 120.0) + q * np.float32(1.0 / 720.0))))))
+    return p * _bits_to_f32((np.int32(n) + np.int32(127)) << np.int32(23))
 
 
 @njit(nogil=True, cache=True, fastmath=True)
-def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out):
+def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip):
     """Add ``sum_j dual[b, j] * exp(-gamma ||h - s_j||^2)`` to ``out[b, r - r0, x]``.
 
     For rows ``r0 <= r < r1`` and every column, with ``h`` the concatenated
@@ -51,10 +82,12 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out):
       horizontal running sum of ``V`` while the window slides right;
     * the exponent is ``base[r - r0, x] + offset[j] + scale * sum_w h_w . s_j``
       with ``base = -gamma ||h||^2``, ``offset = -gamma ||s_j||^2``,
-      ``scale = 2 gamma``, clipped to <= 0 (a squared distance is >= 0);
-    * ``exp`` is evaluated in float32 by range reduction ``x = n ln2 + r``,
-      ``|r| <= ln2 / 2``, a degree-6 polynomial and ``2**n`` built from its
-      IEEE bits (relative error about 1e-7), which vectorises.
+      ``scale = 2 gamma``;
+    * ``exp`` is :func:`_exp_f32`.  With ``clip`` the exponent is first
+      clipped to ``[EXP_MIN, 0]`` (a squared distance is >= 0); without, the
+      caller guarantees ``gamma ||h - s_j||^2 < -EXP_MIN`` and the loop is
+      shorter.  With one window (all shipped models) the exponent, ``exp`` and
+      the weighted sum are one loop over the support vectors.
 
     ``V`` must hold the vertical window sums of row ``r0`` (:func:`init_vertical`
     for each window) and holds those of row ``r1`` on return.
@@ -63,10 +96,10 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out):
     n_win = tables.shape[0]
     k = tables.shape[2]
     B = dual.shape[0]
+    lo_clip = np.float32(EXP_MIN)
+    hi_clip = np.float32(0.0)
     run = np.empty((n_win, k), np.float32)
     z = np.empty(k, np.float32)
-    scale_f = np.empty(k, np.float32)
-    scale_bits = scale_f.view(np.int32)
     for r in range(r0, r1):
         for w in range(n_win):
             win = wins[w]
@@ -77,33 +110,57 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out):
                     run[w, j] += V[w, x, j]
         for x in range(W):
             bv = base[r - r0, x]
-            for j in range(k):
-                z[j] = bv + offset[j]
-            for w in range(n_win):
-                win = wins[w]
+            if n_win == 1:
+                win = wins[0]
                 lo = win // 2
                 nr = min(H, r - lo + win) - max(0, r - lo)
                 nc = min(W, x - lo + win) - max(0, x - lo)
                 f = np.float32(scale / (nr * nc))
-                rw = run[w]
+                rw = run[0]
+                if B == 1:
+                    db = dual[0]
+                    acc = np.float32(0.0)
+                    if clip:
+                        for j in range(k):
+                            t = min(max(bv + offset[j] + f * rw[j], lo_clip), hi_clip)
+                            acc += db[j] * _exp_f32(t)
+                    else:
+                        for j in range(k):
+                            acc += db[j] * _exp_f32(bv + offset[j] + f * rw[j])
+                    out[0, r - r0, x] += acc
+                else:
+                    if clip:
+                        for j in range(k):
+                            z[j] = _exp_f32(min(max(bv + offset[j] + f * rw[j], lo_clip), hi_clip))
+                    else:
+                        for j in range(k):
+                            z[j] = _exp_f32(bv + offset[j] + f * rw[j])
+                    for b in range(B):
+                        acc = np.float32(0.0)
+                        db = dual[b]
+                        for j in range(k):
+                            acc += db[j] * z[j]
+                        out[b, r - r0, x] += acc
+            else:
                 for j in range(k):
-                    z[j] += f * rw[j]
-            for j in range(k):
-                t = min(z[j], np.float32(0.0))
-                t = max(t, np.float32(-87.0))
-                n = np.floor(t * _LOG2E + np.float32(0.5))
-                q = t - n * _LN2_HI - n * _LN2_LO
-                p = np.float32(1.0) + q * (np.float32(1.0) + q * (np.float32(0.5) + q * (
-                    np.float32(1.0 / 6.0) + q * (np.float32(1.0 / 24.0) + q * (
-                        np.float32(1.0 / 120.0) + q * np.float32(1.0 / 720.0))))))
-                z[j] = p
-                scale_bits[j] = (np.int32(n) + np.int32(127)) << np.int32(23)  # 2**n as float32 bits
-            for b in range(B):
-                acc = np.float32(0.0)
-                db = dual[b]
+                    z[j] = bv + offset[j]
+                for w in range(n_win):
+                    win = wins[w]
+                    lo = win // 2
+                    nr = min(H, r - lo + win) - max(0, r - lo)
+                    nc = min(W, x - lo + win) - max(0, x - lo)
+                    f = np.float32(scale / (nr * nc))
+                    rw = run[w]
+                    for j in range(k):
+                        z[j] += f * rw[j]
                 for j in range(k):
-                    acc += db[j] * (z[j] * scale_f[j])
-                out[b, r - r0, x] += acc
+                    z[j] = _exp_f32(min(max(z[j], lo_clip), hi_clip))
+                for b in range(B):
+                    acc = np.float32(0.0)
+                    db = dual[b]
+                    for j in range(k):
+                        acc += db[j] * z[j]
+                    out[b, r - r0, x] += acc
             # slide right: add column x - lo + win, drop column x - lo
             for w in range(n_win):
                 win = wins[w]

@@ -106,6 +106,7 @@ def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, band_rows, 
     sv = svm.support_vectors
     gamma = svm.gamma
     wins = np.asarray(model.windows, np.int64)
+    sv_norm_max = float(np.sqrt((sv * sv).sum(1).max()))
     lo = int(wins.max()) // 2
     hi = int(wins.max()) - lo - 1
     n_rows = r_stop - r_start
@@ -126,6 +127,9 @@ def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, band_rows, 
             _dense.window_sqnorms(tile, n_bins, r_start, r_stop, int(w), tmp, col, counts)
             nh2 += tmp
         base = (-gamma * nh2).astype(np.float32)
+        # gamma ||h - s||^2 <= gamma (||h|| + ||s||)^2: when that stays within the exp's range for every
+        # window of this tile and every support vector, the kernel needs no clipping
+        clip = bool(gamma * (np.sqrt(nh2.max()) + sv_norm_max) ** 2 >= -_dense.EXP_MIN)
         acc = np.zeros((out.shape[0], min(band_rows, n_rows), Wt), np.float32)
         for j0 in range(0, sv.shape[0], SV_BLOCK):
             block = sv[j0:j0 + SV_BLOCK]
@@ -147,7 +151,7 @@ def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, band_rows, 
                 a = acc[:, :r1 - r0]
                 a[...] = 0.0
                 _dense.rbf_band(tile, tables, wins, r0, r1, 2.0 * gamma, V, base[r0 - r_start:r1 - r_start],
-                                offset, dual, a)
+                                offset, dual, a, clip)
                 out[:, r0 - out_row0:r1 - out_row0, c0:c1] += a[:, :, c0 - h0:c1 - h0]
                 if progress is not None:
                     progress((r1 - r0) * (c1 - c0))
