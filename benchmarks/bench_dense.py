@@ -3,11 +3,12 @@
     python benchmarks/bench_dense.py                       # shipped 2-class model, table + JSON
     python benchmarks/bench_dense.py --json results/bench.json --sizes 1 4 16
 
-1. On the same real crop (the shipped sample tile, PNOA 2020 © IGN España /
-   ITACyL), the plain implementation -- scikit-image LBP, one explicit
+1. On the same real crop (by default the whole 800x800 shipped sample tile,
+   PNOA 2020 © IGN España / ITACyL), the plain implementation -- scikit-image LBP, one explicit
    histogram per pixel, scikit-learn ``rbf_kernel`` with the support vectors --
    and the fast path (:func:`vinemap.segment.decision_maps`) are both run;
-   printed: max |dp|, label agreement, s/MP of each, their ratio.
+   printed: max |dp|, label agreement, s/MP of each (the fast path best of 5),
+   their ratio.
 2. The fast path alone on 1, 4 and 16 MP rasters made by mirroring the real
    sample tile, each in a fresh process, with its peak memory (max RSS); best
    and median of 3 runs (this VM's speed varies from minute to minute).
@@ -64,7 +65,7 @@ def compare(model_path, crop_size: int) -> dict:
     ref = probabilities_from_decisions(decision_maps_reference(crop, model), model)
     t_ref = time.perf_counter() - t
     times = []
-    for _ in range(3):
+    for _ in range(5):
         t = time.perf_counter()
         fast = probabilities_from_decisions(decision_maps(crop, model), model)
         times.append(time.perf_counter() - t)
@@ -130,7 +131,8 @@ def build_5mp(tmp: Path) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default=None, help="model file (default: shipped 2-class)")
-    ap.add_argument("--crop", type=int, default=512, help="side of the crop for the plain-vs-fast comparison")
+    ap.add_argument("--crop", type=int, default=800,
+                    help="side of the crop for the plain-vs-fast comparison (800: the whole sample tile)")
     ap.add_argument("--sizes", type=float, nargs="+", default=[1, 4, 16], help="megapixels for the fast path")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     ap.add_argument("--_one", type=float, default=None, help=argparse.SUPPRESS)

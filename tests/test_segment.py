@@ -23,6 +23,19 @@ def test_fast_path_matches_plain_reference_on_real_crop(sample_image, small_mode
     assert 0.05 < (p_ref[1] > 0.5).mean() < 0.95
 
 
+def test_plain_reference_bands_equal_one_pass(sample_image, small_model):
+    """The plain path's row bands (bounded memory) give what one pass over all pixels gives."""
+    from vinemap.descriptors import dense_histograms, pixel_bins
+    from sklearn.metrics.pairwise import rbf_kernel
+
+    crop = sample_image[10:50, 20:65]
+    svm = small_model.svm
+    X = dense_histograms(pixel_bins(crop, "by-colour", reference=True), small_model.windows, small_model.n_bins)
+    one = rbf_kernel(X.reshape(-1, X.shape[-1]), svm.support_vectors, gamma=svm.gamma) @ svm.dual_coef.T
+    one = (one + svm.intercept).T.reshape(1, 40, 45)
+    np.testing.assert_allclose(decision_maps_reference(crop, small_model, chunk_rows=7), one, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("n_jobs,band_rows", [(1, 1000), (2, 1), (3, 7)])
 def test_threads_and_bands_do_not_change_results(sample_image, small_model, n_jobs, band_rows):
     crop = sample_image[:90, :120]

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from . import _dense
-from .descriptors import LBP_HALO, dense_histograms, pixel_bins
+from .descriptors import LBP_HALO, block_descriptors, pixel_bins
 from .model import SegmentationModel, sigmoid_probabilities
 
 __all__ = [
@@ -216,20 +216,30 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
     return out
 
 
-def decision_maps_reference(image: np.ndarray, model: SegmentationModel) -> np.ndarray:
+def decision_maps_reference(image: np.ndarray, model: SegmentationModel, *, chunk_rows: int = 64) -> np.ndarray:
     """Plain reference: histogram per pixel, then scikit-learn's ``rbf_kernel``.
 
-    Memory and time grow as ``M * N * n_features``: use small crops only.
+    scikit-image's LBP, one explicit histogram per pixel
+    (:func:`~vinemap.descriptors.block_descriptors`), the kernel matrix with
+    the support vectors and its product with the dual coefficients, a band of
+    ``chunk_rows`` rows at a time (memory ``chunk_rows * N * n_features``);
+    time grows as ``M * N * n_features * n_support_vectors``.
     """
     from sklearn.metrics.pairwise import rbf_kernel
 
     bins = pixel_bins(image, model.descriptor, reference=True)
-    X = dense_histograms(bins, model.windows, model.n_bins)
-    H, W, D = X.shape
+    _, H, W = bins.shape
     svm = model.svm
-    K = rbf_kernel(X.reshape(-1, D), svm.support_vectors, gamma=svm.gamma)
-    dec = K @ svm.dual_coef.T + svm.intercept
-    return dec.T.reshape(-1, H, W)
+    dec = np.empty((svm.dual_coef.shape[0], H, W))
+    cc = np.arange(W)
+    for r0 in range(0, H, chunk_rows):
+        r1 = min(H, r0 + chunk_rows)
+        rr = np.repeat(np.arange(r0, r1), W)
+        centres = np.stack([rr, np.tile(cc, r1 - r0)], axis=1)
+        X = block_descriptors(bins, centres, model.windows, model.n_bins)
+        K = rbf_kernel(X, svm.support_vectors, gamma=svm.gamma)
+        dec[:, r0:r1] = (K @ svm.dual_coef.T + svm.intercept).T.reshape(-1, r1 - r0, W)
+    return dec
 
 
 def probabilities_from_decisions(decision: np.ndarray, model: SegmentationModel) -> np.ndarray:
