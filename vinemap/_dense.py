@@ -70,6 +70,15 @@ def _exp_f32(t):
     return p * _bits_to_f32((np.int32(n) + np.int32(127)) << np.int32(23))
 
 
+@njit(inline="always")
+def _window_scale(H, W, r, x, win, scale):
+    """``scale / n`` as float32, ``n`` the pixel count of the (clipped) window of ``(r, x)``."""
+    lo = win // 2
+    nr = min(H, r - lo + win) - max(0, r - lo)
+    nc = min(W, x - lo + win) - max(0, x - lo)
+    return np.float32(scale / (nr * nc))
+
+
 @njit(nogil=True, cache=True, fastmath=True)
 def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip):
     """Add ``sum_j dual[b, j] * exp(-gamma ||h - s_j||^2)`` to ``out[b, r - r0, x]``.
@@ -111,13 +120,9 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip
         for x in range(W):
             bv = base[r - r0, x]
             if n_win == 1:
-                win = wins[0]
-                lo = win // 2
-                nr = min(H, r - lo + win) - max(0, r - lo)
-                nc = min(W, x - lo + win) - max(0, x - lo)
-                f = np.float32(scale / (nr * nc))
+                f = _window_scale(H, W, r, x, wins[0], scale)
                 rw = run[0]
-                if B == 1:
+                if B == 1:  # the shipped 2-class models: one fused loop, nothing stored
                     db = dual[0]
                     acc = np.float32(0.0)
                     if clip:
@@ -128,33 +133,27 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip
                         for j in range(k):
                             acc += db[j] * _exp_f32(bv + offset[j] + f * rw[j])
                     out[0, r - r0, x] += acc
+                    shared = False
+                elif clip:
+                    for j in range(k):
+                        z[j] = _exp_f32(min(max(bv + offset[j] + f * rw[j], lo_clip), hi_clip))
+                    shared = True
                 else:
-                    if clip:
-                        for j in range(k):
-                            z[j] = _exp_f32(min(max(bv + offset[j] + f * rw[j], lo_clip), hi_clip))
-                    else:
-                        for j in range(k):
-                            z[j] = _exp_f32(bv + offset[j] + f * rw[j])
-                    for b in range(B):
-                        acc = np.float32(0.0)
-                        db = dual[b]
-                        for j in range(k):
-                            acc += db[j] * z[j]
-                        out[b, r - r0, x] += acc
+                    for j in range(k):
+                        z[j] = _exp_f32(bv + offset[j] + f * rw[j])
+                    shared = True
             else:
                 for j in range(k):
                     z[j] = bv + offset[j]
                 for w in range(n_win):
-                    win = wins[w]
-                    lo = win // 2
-                    nr = min(H, r - lo + win) - max(0, r - lo)
-                    nc = min(W, x - lo + win) - max(0, x - lo)
-                    f = np.float32(scale / (nr * nc))
+                    f = _window_scale(H, W, r, x, wins[w], scale)
                     rw = run[w]
                     for j in range(k):
                         z[j] += f * rw[j]
                 for j in range(k):
                     z[j] = _exp_f32(min(max(z[j], lo_clip), hi_clip))
+                shared = True
+            if shared:  # several binary problems share the kernel values z
                 for b in range(B):
                     acc = np.float32(0.0)
                     db = dual[b]
