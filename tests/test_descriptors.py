@@ -112,7 +112,7 @@ def test_window_bounds_clipped():
 
 @pytest.mark.parametrize("descriptor", ["by-colour", "plus-colour"])
 @pytest.mark.parametrize("wins", [(7,), (8,), (24,), (8, 21)])
-@pytest.mark.parametrize("n_problems, clip", [(2, True), (2, False), (1, True), (1, False)])
+@pytest.mark.parametrize("n_problems, clip", [(1, True), (1, False), (2, True), (2, False), (4, True), (4, False)])
 def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins, n_problems, clip):
     """The box-sum kernels equal explicit histograms of the clipped windows, borders included.
 

@@ -134,6 +134,23 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip
                             acc += db[j] * _exp_f32(bv + offset[j] + f * rw[j])
                     out[0, r - r0, x] += acc
                     shared = False
+                elif B == 4 and not clip:  # the 4-class models: four sums in the same loop
+                    d0, d1, d2, d3 = dual[0], dual[1], dual[2], dual[3]
+                    a0 = np.float32(0.0)
+                    a1 = np.float32(0.0)
+                    a2 = np.float32(0.0)
+                    a3 = np.float32(0.0)
+                    for j in range(k):
+                        e = _exp_f32(bv + offset[j] + f * rw[j])
+                        a0 += d0[j] * e
+                        a1 += d1[j] * e
+                        a2 += d2[j] * e
+                        a3 += d3[j] * e
+                    out[0, r - r0, x] += a0
+                    out[1, r - r0, x] += a1
+                    out[2, r - r0, x] += a2
+                    out[3, r - r0, x] += a3
+                    shared = False
                 elif clip:
                     for j in range(k):
                         z[j] = _exp_f32(min(max(bv + offset[j] + f * rw[j], lo_clip), hi_clip))
