@@ -153,28 +153,63 @@ def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins, n_
         np.testing.assert_allclose(out[:, r, c], expect, rtol=2e-5, atol=2e-6)
 
 
-@pytest.mark.parametrize("descriptor", ["by-colour", "plus-colour"])
-@pytest.mark.parametrize("win, dtype", [(5, np.float32), (48, np.float32), (203, np.float32), (204, np.float64)])
+_SQNORM_CASES = [("by-colour", 5, np.float32), ("by-colour", 48, np.float32), ("by-colour", 203, np.float32),
+                 ("by-colour", 204, np.float64), ("plus-colour", 5, np.float32), ("plus-colour", 48, np.float32),
+                 ("plus-colour", 161, np.float32), ("plus-colour", 162, np.float64), ("plus-colour", 203, np.float64)]
+
+
+def _explicit_sqnorms(bins, n_bins, win, r, cols):
+    H, W = bins.shape[1:]
+    rs, re_ = window_bounds(np.array([r]), H, win)
+    cs, ce = window_bounds(np.asarray(cols), W, win)
+    res = []
+    for c0, c1 in zip(cs, ce):
+        block = bins[:, rs[0]:re_[0], c0:c1]
+        n = block.shape[1] * block.shape[2]
+        cnt = np.bincount(block.ravel(), minlength=n_bins).astype(np.int64)
+        res.append((cnt * cnt).sum() / (n * n))
+    return np.array(res)
+
+
+@pytest.mark.parametrize("descriptor, win, dtype", _SQNORM_CASES)
 def test_window_sqnorms_exact(sample_image, descriptor, win, dtype):
     """||h||^2 of every clipped window equals the explicit histogram's, to the last bit, for a row range."""
     d = get_descriptor(descriptor)
     img = sample_image[:230, :240] if win > 48 else sample_image[:60, :70]
     bins = pixel_bins(img, descriptor)
     H, W = img.shape[:2]
-    col, counts = _dense.sqnorm_work(W, d.n_bins, win)
+    col, counts = _dense.sqnorm_work(W, d.n_bins, win, bins.shape[0])
     assert col.dtype == dtype and counts.dtype == dtype
     r0, r1 = H // 3, H - 2
     got = np.empty((r1 - r0, W))
     _dense.window_sqnorms(bins, d.n_bins, r0, r1, win, got, col, counts)
-    rs, re_ = window_bounds(np.arange(H), H, win)
-    cs, ce = window_bounds(np.arange(W), W, win)
     rng = np.random.default_rng(win)
-    pts = [(r0, 0), (r0, W - 1), (r1 - 1, 0), (r1 - 1, W - 1)] + [tuple(p) for p in rng.integers((r0, 0), (r1, W), (12, 2))]
-    for r, c in pts:
-        block = bins[:, rs[r]:re_[r], cs[c]:ce[c]]
-        n = block.shape[1] * block.shape[2]
-        cnt = np.bincount(block.ravel(), minlength=d.n_bins).astype(np.int64)
-        assert got[r - r0, c] == (cnt * cnt).sum() / (n * n), (r, c)
+    for r in [r0, r1 - 1] + list(rng.integers(r0, r1, 3)):
+        cols = [0, W - 1] + list(rng.integers(0, W, 6))
+        assert np.array_equal(got[r - r0, cols], _explicit_sqnorms(bins, d.n_bins, win, r, cols)), r
+
+
+@pytest.mark.parametrize("descriptor, win, dtype", _SQNORM_CASES)
+def test_window_sqnorms_exact_worst_case(sample_image, descriptor, win, dtype):
+    """The largest sums: texture next to a flat no-data area, where one bin (per map) fills the
+    window, so the counts and the slide steps reach their bounds.  Every column is checked."""
+    d = get_descriptor(descriptor)
+    H, W = win + 4, win + 40
+    img = np.zeros((H, W, 3), np.uint8)
+    img[:, :12] = sample_image[:H, :12]
+    bins = pixel_bins(img, descriptor)
+    col, counts = _dense.sqnorm_work(W, d.n_bins, win, bins.shape[0])
+    r = H // 2
+    got = np.empty((1, W))
+    _dense.window_sqnorms(bins, d.n_bins, r, r + 1, win, got, col, counts)
+    assert np.array_equal(got[0], _explicit_sqnorms(bins, d.n_bins, win, r, np.arange(W)))
+
+
+def test_window_sqnorms_checks_work_arrays():
+    bins = np.zeros((1, 10, 12), np.int16)
+    col, counts = _dense.sqnorm_work(11, 472, 5)
+    with pytest.raises(ValueError, match="do not match the bins"):
+        _dense.window_sqnorms(bins, 472, 0, 10, 5, np.empty((10, 12)), col, counts)
 
 
 @pytest.mark.parametrize("clip", [True, False])

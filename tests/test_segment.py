@@ -116,10 +116,12 @@ def test_column_tiles_and_row_ranges_match_reference(sample_image, small_model, 
     np.testing.assert_allclose(fast, ref, atol=5e-5)
 
 
-@pytest.mark.parametrize("gamma, clipped", [(20.0, False), (600.0, True)])
-def test_exponent_clipping_only_where_needed(sample_image, small_model, gamma, clipped, monkeypatch):
-    """A large gamma can push gamma ||h - s||^2 past the float32 exp's range: the kernel then clips
-    (and still matches the plain path); a small one gives the shorter loop."""
+@pytest.mark.parametrize("gamma, image, clipped", [(20.0, "texture", False), (600.0, "texture", True),
+                                                   (80.0, "texture", False), (80.0, "flat", True)])
+def test_exponent_clipping_only_where_needed(sample_image, small_model, gamma, image, clipped, monkeypatch):
+    """A large gamma or a large ||h|| (a flat area: one bin holds the whole window) can push
+    gamma ||h - s||^2 past the float32 exp's range: the kernel then clips (and still matches the
+    plain path); otherwise it takes the shorter loop."""
     from dataclasses import replace
 
     import vinemap._dense as dense
@@ -133,7 +135,7 @@ def test_exponent_clipping_only_where_needed(sample_image, small_model, gamma, c
         return kernel(*args)
 
     monkeypatch.setattr(dense, "rbf_band", spy)
-    crop = sample_image[100:150, 200:260]
+    crop = sample_image[100:150, 200:260] if image == "texture" else np.full((50, 60, 3), 90, np.uint8)
     fast = decision_maps(crop, model, n_jobs=1)
     assert set(flags) == {clipped}
     np.testing.assert_allclose(fast, decision_maps_reference(crop, model), atol=5e-5)

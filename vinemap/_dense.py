@@ -44,11 +44,17 @@ EXP_MIN = -87.0  # smallest exponent _exp_f32 takes: 2**n stays a normal float32
 
 @intrinsic
 def _bits_to_f32(typingctx, x):
-    """Reinterpret int32 bits as a float32 (a no-op instruction, vectorisable)."""
-    sig = types.float32(types.int32)
+    """The low 32 bits of an integer reinterpreted as a float32 (one bitcast, vectorisable)."""
+    if not isinstance(x, types.Integer):
+        return None
+    sig = types.float32(x)
 
     def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.FloatType())
+        v = args[0]
+        if signature.args[0].bitwidth != 32:
+            v = builder.trunc(v, ir.IntType(32)) if signature.args[0].bitwidth > 32 \
+                else builder.zext(v, ir.IntType(32))
+        return builder.bitcast(v, ir.FloatType())
 
     return sig, codegen
 
@@ -60,7 +66,8 @@ def _exp_f32(t):
     Range reduction ``t = n ln2 + q``, ``|q| <= ln2 / 2`` (Cody-Waite: ``ln2``
     in two parts), a degree-6 Taylor polynomial in ``q`` and ``2**n`` built
     from its IEEE bits: only multiplies, adds and bit operations, so loops
-    over it vectorise.
+    over it vectorise.  Outside that range the result is meaningless (2**n
+    wraps to 0, inf or NaN bits): callers clip ``t`` or guarantee the range.
     """
     n = np.floor(t * _LOG2E + np.float32(0.5))
     q = t - n * _LN2_HI - n * _LN2_LO
@@ -222,18 +229,24 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip
                             vx[j] -= td[j]
 
 
-def sqnorm_work(width, n_bins, win):
+def sqnorm_work(width, n_bins, win, n_maps=1):
     """Work arrays ``(col, C)`` for :func:`window_sqnorms` on rows ``width`` pixels wide.
 
     float32 where every sum the kernel forms is an integer below ``2**24``
-    (so exact): partial sums of one slide step are bounded by ``2 win**3``;
-    float64 for larger windows.
+    (so exact): a slide step's terms ``diff_b (C_b + C'_b)`` have
+    ``sum |diff_b| <= 2 n_maps win`` (the column that enters and the one that
+    leaves, one entry per map and row) and ``C_b + C'_b <= 2 win**2``, so any
+    partial sum is below ``2 n_maps win**3``; float64 for larger windows.
     """
-    dtype = np.float32 if 2 * win ** 3 < 2 ** 24 else np.float64
+    dtype = np.float32 if 2 * n_maps * win ** 3 < 2 ** 24 else np.float64
     return np.empty((width, n_bins), dtype), np.empty(n_bins, dtype)
 
 
-@njit(nogil=True, cache=True, fastmath=True)
+# fastmath without 'arcp': sums may be reordered (they are exact), divisions stay divisions
+_EXACT_FASTMATH = {"reassoc", "nsz", "nnan", "ninf", "contract"}
+
+
+@njit(nogil=True, cache=True, fastmath=_EXACT_FASTMATH)
 def window_sqnorms(bins, n_bins, r0, r1, win, out, col, C):
     """``out[r - r0, x] = ||h||^2`` of the normalised window histogram, exactly.
 
@@ -247,6 +260,9 @@ def window_sqnorms(bins, n_bins, r0, r1, win, out, col, C):
     order of summation.
     """
     n_maps, H, W = bins.shape
+    if col.shape[0] != W or col.shape[1] != n_bins or C.shape[0] != n_bins or out.shape[0] < r1 - r0 \
+            or out.shape[1] != W:
+        raise ValueError("window_sqnorms: work or output arrays do not match the bins")
     lo = win // 2
     zero = col.dtype.type(0.0)
     col[:, :] = zero
@@ -362,7 +378,7 @@ def lbp_8_2(gray, rp, cp, lut, row0, out):
     H, W = gray.shape
     P = 8
     pad = 3  # the samples lie within 2 pixels (radius 2): padding reads as 0
-    G = np.zeros((H + 2 * pad, W + 2 * pad), np.float64)
+    G = np.zeros((H + 2 * pad, W + 2 * pad), np.float64)  # float64 reads: 2.5x faster than uint8 here
     for r in prange(H):
         for c in range(W):
             G[r + pad, c + pad] = gray[r, c]

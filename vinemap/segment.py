@@ -123,7 +123,7 @@ def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, band_rows, 
         nh2 = np.zeros((n_rows, Wt), np.float64)
         tmp = np.empty_like(nh2)
         for w in model.windows:
-            col, counts = _dense.sqnorm_work(Wt, n_bins, int(w))
+            col, counts = _dense.sqnorm_work(Wt, n_bins, int(w), tile.shape[0])
             _dense.window_sqnorms(tile, n_bins, r_start, r_stop, int(w), tmp, col, counts)
             nh2 += tmp
         base = (-gamma * nh2).astype(np.float32)
