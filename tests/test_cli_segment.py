@@ -110,6 +110,17 @@ def test_evaluate_json(tmp_path, model_file):
     assert 0 <= res["accuracy"] <= 1 and res["pixels"] > 600_000
     r = run("evaluate", SAMPLE, SAMPLE.with_name("sample_tile_mask.png"), "--model", model_file)
     assert r.exit_code == 0 and "vineyard vs rest" in r.output
+    r = run("evaluate", SAMPLE, SAMPLE.with_name("sample_tile_mask.png"), "--model", model_file, "--json", "-j", "1")
+    assert r.exit_code == 0 and json.loads(r.output) == res
+
+
+def test_segment_jobs_give_the_same_pictures(tmp_path, model_file, crop_tile):
+    for jobs in ("1", "2", "5"):
+        r = run("segment", crop_tile, "--model", model_file, "-o", tmp_path / jobs, "--jobs", jobs)
+        assert r.exit_code == 0, r.output
+    for name in ("crop_vineyard.png", "crop_classes.png", "crop_overlay.png"):
+        assert (tmp_path / "1" / name).read_bytes() == (tmp_path / "2" / name).read_bytes() \
+            == (tmp_path / "5" / name).read_bytes(), name
 
 
 def test_train_command(tmp_path):

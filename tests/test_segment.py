@@ -36,12 +36,33 @@ def test_plain_reference_bands_equal_one_pass(sample_image, small_model):
     np.testing.assert_allclose(decision_maps_reference(crop, small_model, chunk_rows=7), one, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("n_jobs,band_rows", [(1, 1000), (2, 1), (3, 7)])
-def test_threads_and_bands_do_not_change_results(sample_image, small_model, n_jobs, band_rows):
-    crop = sample_image[:90, :120]
-    base = decision_maps(crop, small_model, n_jobs=1, band_rows=1000)
-    other = decision_maps(crop, small_model, n_jobs=n_jobs, band_rows=band_rows)
-    np.testing.assert_allclose(other, base, atol=2e-5)
+@pytest.mark.parametrize("n_jobs,band_rows", [(1, 1000), (2, 1), (3, 7), (8, 16)])
+def test_threads_and_bands_do_not_change_results(sample_image, n_jobs, band_rows):
+    """Work units start at fixed image rows: any thread count or band height gives the same bits."""
+    from vinemap.io.model import load_model
+
+    model = load_model(None)
+    crop = sample_image[:600, :120]
+    base = decision_maps(crop, model, n_jobs=1, band_rows=1000)
+    other = decision_maps(crop, model, n_jobs=n_jobs, band_rows=band_rows)
+    assert np.array_equal(other, base)
+
+
+def test_work_units_break_at_absolute_rows(monkeypatch):
+    import vinemap.segment as segment
+
+    monkeypatch.setattr(segment, "UNIT_ROWS", 100)
+    assert segment._work_units(0, 250, 0) == [(0, 100), (100, 200), (200, 250)]
+    assert segment._work_units(30, 250, 40) == [(30, 60), (60, 160), (160, 250)]
+    assert segment._work_units(60, 100, 40) == [(60, 100)]
+    # phase: boundaries where (row + phase) % 100 == 0, e.g. a 2000-row strip cut at 2000 with a
+    # smoothing halo of 17 rows starts its decisions at 1983, a boundary
+    assert segment._work_units(0, 250, 0, 17) == [(0, 83), (83, 183), (183, 250)]
+    assert segment._work_units(0, 300, 1983, 17) == [(0, 100), (100, 200), (200, 300)]
+    assert segment._unit_floor(1983, 17) == 1983 and segment._unit_floor(1990, 17) == 1983
+    assert segment._unit_floor(50, 17) == 0
+    with pytest.raises(ValueError, match="n_jobs == 0"):
+        segment.decision_maps(np.zeros((40, 40, 3), np.uint8), None, n_jobs=0)
 
 
 def test_segment_image_probabilities_and_nodata(sample_image, small_model):
@@ -85,16 +106,22 @@ def test_progress_reports_all_rows(sample_image, small_model):
     assert [d for d, _ in calls] == sorted(d for d, _ in calls)
 
 
-@pytest.mark.parametrize("strip_rows", [64, 100, 333])
-def test_strips_equal_whole_tile(sample_image, small_model, strip_rows):
-    """Strip-wise processing (with halos for LBP, windows and smoothing) equals the whole tile."""
+@pytest.mark.parametrize("strip_rows", [64, 100, 333, 512])
+@pytest.mark.parametrize("which", ["small", "shipped"])
+def test_strips_equal_whole_tile(sample_image, small_model, strip_rows, which):
+    """Strip-wise processing (with halos for LBP, windows and smoothing) equals the whole tile, to the bit.
+
+    (With the shipped model, restarting the float32 running sums anywhere else than at the
+    whole tile's work-unit boundaries changes decisions by up to ~1e-3.)"""
     from dataclasses import replace
 
-    model = replace(small_model, smooth_sigma=6.0)
-    img = sample_image[:400, :300]
+    from vinemap.io.model import load_model
+
+    model = replace(small_model, smooth_sigma=6.0) if which == "small" else load_model(None)
+    img = sample_image[:800, :300]
     whole = probabilities_from_decisions(decision_maps(img, model), model)
-    strips = segment_image(img, model, strip_rows=strip_rows).probabilities
-    np.testing.assert_allclose(strips, whole, atol=2e-6)
+    strips = segment_image(img, model, strip_rows=strip_rows, n_jobs=2).probabilities
+    assert np.array_equal(strips, whole)
 
 
 def test_segment_image_progress_ends_at_total(sample_image, small_model):

@@ -28,6 +28,17 @@ output_dir_option = click.option(
     "-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("maps"),
     show_default=True, help="Output folder.")
 name_option = click.option("--name", default=None, help="Output file prefix (default: the tile's name).")
+jobs_option = click.option(
+    "-j", "--jobs", type=click.IntRange(min=1), default=None,
+    help="Threads (default: every CPU this process may use). The results do not depend on it.")
+
+
+def _use_jobs(jobs: int | None) -> None:
+    """Cap OpenCV's own threads (smoothing, PNG encoding) too when --jobs is given."""
+    if jobs is not None:
+        import cv2
+
+        cv2.setNumThreads(jobs)
 
 
 def _tile_name(path: Path) -> str:
@@ -149,8 +160,9 @@ def _block_table(report: dict) -> str:
 @output_dir_option
 @name_option
 @gsd_option
+@jobs_option
 @overwrite_option
-def segment(tile, model_path, out_dir, name, resolution, overwrite):
+def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
     """Per-pixel vineyard probability and class maps of a tile, as PNG pictures.
 
     Writes NAME_vineyard.png (heatmap, blue low -> yellow -> red high),
@@ -171,9 +183,10 @@ def segment(tile, model_path, out_dir, name, resolution, overwrite):
     _refuse_existing(targets.values(), overwrite)
     if not t.valid.any():
         raise VinemapError(f"{tile}: no valid pixels (all no-data or fully transparent)")
+    _use_jobs(jobs)
     with progress_bar(f"segmenting {tile.name}") as progress:
-        seg = segment_tile(t, model, gsd=resolution, progress=progress)
-    pngs = encode_pngs(segmentation_pictures(t, seg))
+        seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)
+    pngs = encode_pngs(segmentation_pictures(t, seg), n_jobs=jobs)
     files = [(targets[k], v) for k, v in pngs.items()]
     for p in write_files_atomically(files, overwrite=overwrite):
         echo_path(p)
@@ -185,8 +198,9 @@ def segment(tile, model_path, out_dir, name, resolution, overwrite):
 @click.argument("mask", type=click.Path(path_type=Path))
 @model_option
 @gsd_option
+@jobs_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def evaluate(tile, mask, model_path, resolution, as_json):
+def evaluate(tile, mask, model_path, resolution, jobs, as_json):
     """Score a model on a tile with a label mask (every non-void pixel).
 
     Prints the confusion matrix, overall pixel accuracy, per-class TP / FP /
@@ -203,8 +217,9 @@ def evaluate(tile, mask, model_path, resolution, as_json):
     model = load_model(model_path)
     t = read_tile(tile)
     truth = read_mask(mask, t.image.shape[:2])
+    _use_jobs(jobs)
     with progress_bar(f"segmenting {tile.name}") as progress:
-        seg = segment_tile(t, model, gsd=resolution, progress=progress)
+        seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)
     result = score_labels(truth, seg.labels, seg.classes)
     if result["pixels"] == 0:
         raise VinemapError(f"{mask}: no pixels to score (the mask is all void, or the tile all no-data)")
@@ -255,9 +270,10 @@ def evaluate(tile, mask, model_path, resolution, as_json):
 @click.option("--min-confidence", type=float, default=0.5, show_default=True,
               callback=finite_float("--min-confidence", min_value=0, max_value=1),
               help="4-class model: pixels whose top class probability is lower are unknown.")
+@jobs_option
 @overwrite_option
 def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
-          map_resolution, occupied_classes, free_classes, min_confidence, overwrite):
+          map_resolution, occupied_classes, free_classes, min_confidence, jobs, overwrite):
     """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.pgm) and pictures.
 
     The vineyard probability of a cell is its occupancy probability (vine rows
@@ -294,12 +310,13 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
                           (".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png")],
                          overwrite)
         check_map_options(source, model, opts)
+        _use_jobs(jobs)
         with progress_bar(f"segmenting {tile.name}") as progress:
-            built = build_map(source, model, opts, gsd=resolution, progress=progress)
+            built = build_map(source, model, opts, gsd=resolution, n_jobs=jobs, progress=progress)
     finally:
         if hasattr(source, "close"):
             source.close()
-    for p in write_build_outputs(out_dir, name, built, overwrite=overwrite):
+    for p in write_build_outputs(out_dir, name, built, overwrite=overwrite, n_jobs=jobs):
         echo_path(p)
 
 

@@ -137,7 +137,8 @@ _CP = np.round(LBP_RADIUS * np.cos(2 * np.pi * np.arange(LBP_POINTS, dtype=np.do
 _LUT = {"nri_uniform": _dense.lbp_code_lut(True), "default": _dense.lbp_code_lut(False)}
 
 
-def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0) -> np.ndarray:
+def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0,
+              n_jobs: int | None = None) -> np.ndarray:
     """LBP(8, 2) codes of a grey image, bit-identical to scikit-image's, as uint8.
 
     A parallel numba kernel (:func:`vinemap._dense.lbp_8_2`) that repeats
@@ -151,6 +152,9 @@ def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0) -
     row0 : int
         Row of the whole image where ``gray`` starts, when ``gray`` is a strip:
         codes at least 2 rows from a cut then equal the whole image's.
+    n_jobs : int, optional
+        Threads (at most numba's ``NUMBA_NUM_THREADS``); default: numba's
+        setting, every CPU unless set otherwise.
     """
     if method not in ("nri_uniform", "default"):
         raise ValueError(f"method == {method!r}, must be 'nri_uniform' or 'default'.")
@@ -158,7 +162,17 @@ def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0) -
     if gray.ndim != 2:
         raise ValueError(f"expected a 2-D grey image, got shape {gray.shape}")
     out = np.empty(gray.shape, np.uint8)
-    _dense.lbp_8_2(gray, _RP, _CP, _LUT[method], int(row0), out)
+    if n_jobs is None:
+        _dense.lbp_8_2(gray, _RP, _CP, _LUT[method], int(row0), out)
+        return out
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(int(n_jobs), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        _dense.lbp_8_2(gray, _RP, _CP, _LUT[method], int(row0), out)
+    finally:
+        numba.set_num_threads(before)
     return out
 
 
@@ -171,7 +185,7 @@ def lbp_codes_reference(gray: np.ndarray, method: str = "nri_uniform") -> np.nda
 
 
 def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: bool = False,
-               row0: int = 0) -> np.ndarray:
+               row0: int = 0, n_jobs: int | None = None) -> np.ndarray:
     """The histogram bins every pixel contributes to.
 
     Parameters
@@ -183,6 +197,8 @@ def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: b
         Use scikit-image's LBP instead of the (identical) fast kernel.
     row0 : int
         First row of ``image`` in the whole tile (strips); see :func:`lbp_codes`.
+    n_jobs : int, optional
+        Threads for the LBP kernel; see :func:`lbp_codes`.
 
     Returns
     -------
@@ -198,7 +214,7 @@ def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: b
             raise ValueError("the scikit-image reference works on whole tiles only (row0 must be 0)")
         codes = lbp_codes_reference(gray, d.lbp_method)
     else:
-        codes = lbp_codes(gray, d.lbp_method, row0=row0)
+        codes = lbp_codes(gray, d.lbp_method, row0=row0, n_jobs=n_jobs)
     if d.name == "by-colour":
         bins = np.empty((1,) + codes.shape, np.int16)
         np.multiply(colour, d.n_codes, out=bins[0], dtype=np.int16)

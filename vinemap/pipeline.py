@@ -19,7 +19,7 @@ from .io.mapfile import MapMetadata, encode_pgm, map_yaml_text
 from .model import SegmentationModel
 from .occupancy import downsample_occupancy, occupancy_from_classes, occupancy_from_probability, remove_specks
 from .render import class_map_image, heatmap, occupancy_image, overlay
-from .segment import Segmentation, StripResult, segment_image, segment_strips
+from .segment import Segmentation, StripResult, default_jobs, segment_image, segment_strips
 
 __all__ = ["segment_tile", "segmentation_pictures", "encode_pngs", "MapOptions", "BuiltMap", "build_map",
            "check_map_options", "write_build_outputs"]
@@ -31,7 +31,7 @@ def _resize(a: np.ndarray, shape: tuple[int, int], interpolation) -> np.ndarray:
     return cv2.resize(a, (shape[1], shape[0]), interpolation=interpolation)
 
 
-def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = None, n_jobs: int = 2,
+def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = None, n_jobs: int | None = None,
                  progress=None) -> Segmentation:
     """Segment a tile, resampling it to the model's GSD when its own is known and differs.
 
@@ -75,9 +75,10 @@ def _check_window(tile, shape, model: SegmentationModel) -> None:
         )
 
 
-def encode_pngs(pictures: dict[str, np.ndarray], n_jobs: int = 2) -> dict[str, bytes]:
-    """PNG-encode several pictures on threads (OpenCV releases the GIL)."""
-    with ThreadPoolExecutor(max(1, n_jobs)) as ex:
+def encode_pngs(pictures: dict[str, np.ndarray], n_jobs: int | None = None) -> dict[str, bytes]:
+    """PNG-encode several pictures on threads (OpenCV releases the GIL); default: one per CPU."""
+    n = default_jobs() if n_jobs is None else int(n_jobs)
+    with ThreadPoolExecutor(max(1, min(n, len(pictures)))) as ex:
         futures = {k: ex.submit(encode_png, v) for k, v in pictures.items()}
         return {k: f.result() for k, f in futures.items()}
 
@@ -192,8 +193,8 @@ class BuiltMap:
     pictures: dict
 
 
-def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None, n_jobs: int = 2,
-              progress=None, strip_rows: int = 2048) -> BuiltMap:
+def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None,
+              n_jobs: int | None = None, progress=None, strip_rows: int = 2048) -> BuiltMap:
     """Segment a raster strip by strip and turn it into an occupancy grid and pictures.
 
     ``source`` is a :class:`~vinemap.io.image.Tile` or an open
@@ -261,10 +262,10 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
 
 
 def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, *,
-                        overwrite: bool = False) -> list[Path]:
+                        overwrite: bool = False, n_jobs: int | None = None) -> list[Path]:
     """Write the pictures, the PGM and the YAML (last), all-or-nothing."""
     out_dir = check_writable_dir(out_dir)
-    pngs = encode_pngs(built.pictures)
+    pngs = encode_pngs(built.pictures, n_jobs=n_jobs)
     pgm_name = f"{name}.pgm"
     meta = built.metadata
     extras = dict(meta.extras)

@@ -12,7 +12,9 @@ per block of support vectors keeps the running sums, evaluates ``exp`` (a
 vectorised float32 range reduction + polynomial, relative error ~1e-7) and the
 weighted sum over support vectors pixel by pixel, so no per-pixel histogram or
 kernel matrix is ever stored: memory is the image, its bin map and the output.
-The image is split between ``n_jobs`` threads (the kernels release the GIL).
+Work units of ``UNIT_ROWS`` rows are shared out between ``n_jobs`` threads
+(the kernels release the GIL); where the units start is fixed by the image
+rows alone, so the result does not depend on the thread count or on strips.
 
 :func:`decision_maps_reference` is the plain implementation (explicit
 histograms per pixel, scikit-learn's ``rbf_kernel``) used by the tests and the
@@ -21,6 +23,7 @@ benchmark.
 
 from __future__ import annotations
 
+import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Iterator
@@ -45,6 +48,47 @@ __all__ = [
 
 SV_BLOCK = 256  # support vectors per kernel pass (a multiple of 16)
 TILE_COLS = 512  # columns per tile: the running sums of a tile stay in cache
+#: rows per work unit.  The float32 running sums restart at the first row of a unit, and units
+#: start at fixed image rows (see :func:`_work_units`), so results do not depend on the number
+#: of threads or on the strips a raster is read in.
+UNIT_ROWS = 256
+
+
+def default_jobs() -> int:
+    """Threads to use by default: the CPUs this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _jobs(n_jobs: int | None) -> int:
+    if n_jobs is None:
+        return default_jobs()
+    if int(n_jobs) < 1:
+        raise ValueError(f"n_jobs == {n_jobs}, must be >= 1")
+    return int(n_jobs)
+
+
+def _unit_floor(row: int, phase: int) -> int:
+    """The last work-unit boundary at or before image row ``row`` (boundaries: ``(r + phase) % UNIT_ROWS == 0``)."""
+    return max(0, (row + phase) // UNIT_ROWS * UNIT_ROWS - phase)
+
+
+def _work_units(start: int, stop: int, row0: int, phase: int = 0) -> list[tuple[int, int]]:
+    """Row ranges covering [start, stop) that break at the work-unit boundaries.
+
+    Boundaries are the image rows ``r = row0 + i`` with ``(r + phase) % UNIT_ROWS == 0``.  The
+    phase is the model's smoothing radius, so that a strip's decision rows, which start that many
+    rows above a strip cut (a multiple of UNIT_ROWS), start at a boundary.
+    """
+    edges = [start]
+    nxt = (start + row0 + phase) // UNIT_ROWS * UNIT_ROWS + UNIT_ROWS - phase - row0
+    while nxt < stop:
+        edges.append(nxt)
+        nxt += UNIT_ROWS
+    edges.append(stop)
+    return list(zip(edges[:-1], edges[1:]))
 
 
 @dataclass(frozen=True)
@@ -157,17 +201,19 @@ def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, band_rows, 
                     progress((r1 - r0) * (c1 - c0))
 
 
-def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 2,
+def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int | None = None,
                   band_rows: int = 16, bins: np.ndarray | None = None, rows: tuple[int, int] | None = None,
-                  progress: Callable[[int, int], None] | None = None) -> np.ndarray:
+                  row0: int = 0, progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """Exact SVM decision values at every pixel (fast path).
 
     Parameters
     ----------
     image : (M, N, 3) uint8 array
     model : SegmentationModel
-    n_jobs : int
-        Threads (row ranges processed in parallel).
+    n_jobs : int, optional
+        Threads (work units of ``UNIT_ROWS`` rows processed in parallel);
+        default: every CPU this process may use.  The result does not depend
+        on it.
     band_rows : int
         Rows per kernel call (progress granularity); the working memory per
         thread is a few rows of running sums, whatever the image size.
@@ -176,6 +222,11 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
     rows : (start, stop), optional
         Only these rows of ``bins`` (the others serve as context: a strip with
         its halo).
+    row0 : int
+        Row of the whole image where ``bins`` starts.  Work units start at
+        fixed image rows (and at ``start``), so rows computed from a strip
+        whose ``start`` is such a row (or the image's first) equal the whole
+        image's, to the bit (see :func:`segment_strips`).
     progress : callable, optional
         ``progress(done, total)`` is called (from worker threads) as pixels are
         finished, ``total`` counting pixels times support-vector blocks.
@@ -186,15 +237,16 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
         One map per binary problem (B = 1 for a 2-class model); ``M`` is
         ``stop - start`` with ``rows``.
     """
+    n_jobs = _jobs(n_jobs)
     if bins is None:
-        bins = pixel_bins(image, model.descriptor)
+        bins = pixel_bins(image, model.descriptor, n_jobs=n_jobs)
     _, H, W = bins.shape
     start, stop = (0, H) if rows is None else rows
     n_rows = stop - start
     out = np.zeros((model.svm.dual_coef.shape[0], n_rows, W), np.float32)
     out += model.svm.intercept.astype(np.float32)[:, None, None]
-    n_jobs = max(1, min(n_jobs, n_rows // 16 or 1))
-    cuts = np.linspace(start, stop, n_jobs + 1).astype(int)
+    units = _work_units(start, stop, int(row0), _smoothing_radius(model) % UNIT_ROWS)
+    n_jobs = min(n_jobs, len(units))
     tick = None
     if progress is not None:
         total = n_rows * W * -(-model.svm.support_vectors.shape[0] // SV_BLOCK)
@@ -206,11 +258,12 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int = 
                 done[0] += n
                 progress(done[0], total)
     if n_jobs == 1:
-        _rows_decisions(bins, model, start, stop, band_rows, out, start, tick)
+        for u0, u1 in units:
+            _rows_decisions(bins, model, u0, u1, band_rows, out, start, tick)
     else:
         with ThreadPoolExecutor(n_jobs) as ex:
-            futures = [ex.submit(_rows_decisions, bins, model, cuts[i], cuts[i + 1], band_rows, out, start,
-                                 tick) for i in range(n_jobs)]
+            futures = [ex.submit(_rows_decisions, bins, model, u0, u1, band_rows, out, start, tick)
+                       for u0, u1 in units]
             for f in futures:
                 f.result()
     return out
@@ -253,16 +306,16 @@ def probabilities_from_decisions(decision: np.ndarray, model: SegmentationModel)
 
 
 def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]], shape: tuple[int, int],
-                   model: SegmentationModel, *, n_jobs: int = 2, strip_rows: int = 2048,
+                   model: SegmentationModel, *, n_jobs: int | None = None, strip_rows: int = 2048,
                    progress: Callable[[int, int], None] | None = None) -> Iterator[StripResult]:
     """Dense segmentation of a raster read strip by strip.
 
     Each strip of ``strip_rows`` rows is processed with the halo its results
-    depend on (the smoothing radius, the window, the LBP radius), so results
-    equal whole-tile processing (LBP codes exactly; probabilities to float32
-    rounding, a few 1e-5 at most, as running sums restart at each strip) while the working
-    memory (rows read, bin maps, running sums, decision maps) is bounded by the
-    strip size: a raster larger than memory streams through.
+    depend on (the smoothing radius, the window, the LBP radius; the decision
+    rows start at a work-unit boundary), so results equal whole-tile
+    processing to the bit while the working memory (rows read, bin maps,
+    running sums, decision maps) is bounded by the strip size: a raster larger
+    than memory streams through.
 
     Parameters
     ----------
@@ -281,6 +334,7 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
         ``rows`` (start, stop), ``image`` and ``valid`` of the strip, and its
         ``probabilities`` (K, rows, N) float32 (NaN where not valid).
     """
+    n_jobs = _jobs(n_jobs)
     H, W = shape
     w = min(model.windows)
     if H < w or W < w:
@@ -294,6 +348,7 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
     for a in range(0, H, strip_rows):
         b = min(H, a + strip_rows)
         d0, d1 = max(0, a - halo_dec), min(H, b + halo_dec)  # decision rows the smoothing needs
+        d0 = _unit_floor(d0, halo_dec % UNIT_ROWS)  # ... from a work-unit boundary, as for the whole tile
         strips.append((a, b, d0, d1))
     total = sum(d1 - d0 for _, _, d0, d1 in strips) * W * n_blocks
     done_before = 0
@@ -301,12 +356,13 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
         b0, b1 = max(0, d0 - lo), min(H, d1 + hi)  # bin rows their windows need
         i0, i1 = max(0, b0 - LBP_HALO), min(H, b1 + LBP_HALO)  # image rows their LBP codes need
         rgb, valid = read_rows(i0, i1)
-        bins = pixel_bins(rgb, model.descriptor, row0=i0)[:, b0 - i0:b1 - i0]
+        bins = pixel_bins(rgb, model.descriptor, row0=i0, n_jobs=n_jobs)[:, b0 - i0:b1 - i0]
         report = None
         if progress is not None:
             def report(done, _total, before=done_before):
                 progress(before + done, total)
-        dec = decision_maps(None, model, bins=bins, rows=(d0 - b0, d1 - b0), n_jobs=n_jobs, progress=report)
+        dec = decision_maps(None, model, bins=bins, rows=(d0 - b0, d1 - b0), row0=b0, n_jobs=n_jobs,
+                            progress=report)
         prob = probabilities_from_decisions(dec, model)[:, a - d0:b - d0]
         strip_valid = np.asarray(valid[a - i0:b - i0], bool)
         if not strip_valid.all():
@@ -326,7 +382,7 @@ class StripResult:
 
 
 def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndarray | None = None,
-                  n_jobs: int = 2, progress: Callable[[int, int], None] | None = None,
+                  n_jobs: int | None = None, progress: Callable[[int, int], None] | None = None,
                   strip_rows: int = 2048) -> Segmentation:
     """Dense segmentation of an RGB tile in memory (strip by strip, see :func:`segment_strips`).
 
@@ -336,11 +392,11 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
     model : SegmentationModel
     valid : (M, N) bool array, optional
         False marks no-data pixels: they get NaN probabilities.
-    n_jobs : int
+    n_jobs : int, optional
     progress : callable, optional
         See :func:`decision_maps`.
     strip_rows : int
-        Rows per strip.
+        Rows per strip (the result does not depend on it).
 
     Returns
     -------
