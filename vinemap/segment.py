@@ -137,12 +137,13 @@ class Segmentation:
         return lab, best
 
 
-def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, band_rows, out, out_row0,
+def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, c0, c1, band_rows, out, out_row0,
                     progress=None):
-    """Decision values of bins rows [r_start, r_stop) added into out rows [r_start - out_row0, ...).
+    """Decision values of bins rows [r_start, r_stop), columns [c0, c1), added into out rows
+    [r_start - out_row0, ...): one work unit.
 
-    Columns are processed in tiles of ``TILE_COLS`` (plus half a window of
-    context on each side) so the running sums of a tile stay in cache.
+    The column range is a tile of at most ``TILE_COLS`` columns (read with
+    half a window of context on each side), so its running sums stay in cache.
     """
     svm = model.svm
     n_bins = model.n_bins
@@ -158,47 +159,45 @@ def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, band_rows, 
     # clipping at the array edges still happens only at the image's own edges
     s0, s1 = max(0, r_start - lo), min(bins.shape[1], r_stop + hi)
     r_start, r_stop, out_row0 = r_start - s0, r_stop - s0, out_row0 - s0
-    for c0 in range(0, W, TILE_COLS):
-        c1 = min(W, c0 + TILE_COLS)
-        h0, h1 = max(0, c0 - lo), min(W, c1 + hi)
-        tile = np.ascontiguousarray(bins[:, s0:s1, h0:h1])
-        Wt = h1 - h0
-        # -gamma ||h||^2 of every window, exact
-        nh2 = np.zeros((n_rows, Wt), np.float64)
-        tmp = np.empty_like(nh2)
-        for w in model.windows:
-            col, counts = _dense.sqnorm_work(Wt, n_bins, int(w), tile.shape[0])
-            _dense.window_sqnorms(tile, n_bins, r_start, r_stop, int(w), tmp, col, counts)
-            nh2 += tmp
-        base = (-gamma * nh2).astype(np.float32)
-        # gamma ||h - s||^2 <= gamma (||h|| + ||s||)^2: when that stays within the exp's range for every
-        # window of this tile and every support vector, the kernel needs no clipping
-        clip = bool(gamma * (np.sqrt(nh2.max()) + sv_norm_max) ** 2 >= -_dense.EXP_MIN)
-        acc = np.zeros((out.shape[0], min(band_rows, n_rows), Wt), np.float32)
-        for j0 in range(0, sv.shape[0], SV_BLOCK):
-            block = sv[j0:j0 + SV_BLOCK]
-            k = block.shape[0]
-            # pad to whole SIMD vectors with zero-weight support vectors (no scalar loop tails)
-            kp = -(-k // 16) * 16
-            # tables[w][bin, j] = s_j's entry for that bin in window w's histogram
-            tables = np.zeros((len(wins), n_bins, kp), np.float32)
-            tables[:, :, :k] = block.reshape(k, len(wins), n_bins).transpose(1, 2, 0)
-            V = np.zeros((len(wins), Wt, kp), np.float32)
-            for i, w in enumerate(wins):
-                _dense.init_vertical(tile, tables[i], r_start, int(w), V[i])
-            offset = np.zeros(kp, np.float32)
-            offset[:k] = -gamma * (block * block).sum(1)
-            dual = np.zeros((svm.dual_coef.shape[0], kp), np.float32)
-            dual[:, :k] = svm.dual_coef[:, j0:j0 + k]
-            for r0 in range(r_start, r_stop, band_rows):
-                r1 = min(r_stop, r0 + band_rows)
-                a = acc[:, :r1 - r0]
-                a[...] = 0.0
-                _dense.rbf_band(tile, tables, wins, r0, r1, 2.0 * gamma, V, base[r0 - r_start:r1 - r_start],
-                                offset, dual, a, clip)
-                out[:, r0 - out_row0:r1 - out_row0, c0:c1] += a[:, :, c0 - h0:c1 - h0]
-                if progress is not None:
-                    progress((r1 - r0) * (c1 - c0))
+    h0, h1 = max(0, c0 - lo), min(W, c1 + hi)
+    tile = np.ascontiguousarray(bins[:, s0:s1, h0:h1])
+    Wt = h1 - h0
+    # -gamma ||h||^2 of every window, exact
+    nh2 = np.zeros((n_rows, Wt), np.float64)
+    tmp = np.empty_like(nh2)
+    for w in model.windows:
+        col, counts = _dense.sqnorm_work(Wt, n_bins, int(w), tile.shape[0])
+        _dense.window_sqnorms(tile, n_bins, r_start, r_stop, int(w), tmp, col, counts)
+        nh2 += tmp
+    base = (-gamma * nh2).astype(np.float32)
+    # gamma ||h - s||^2 <= gamma (||h|| + ||s||)^2: when that stays within the exp's range for every
+    # window of this tile and every support vector, the kernel needs no clipping
+    clip = bool(gamma * (np.sqrt(nh2.max()) + sv_norm_max) ** 2 >= -_dense.EXP_MIN)
+    acc = np.zeros((out.shape[0], min(band_rows, n_rows), Wt), np.float32)
+    for j0 in range(0, sv.shape[0], SV_BLOCK):
+        block = sv[j0:j0 + SV_BLOCK]
+        k = block.shape[0]
+        # pad to whole SIMD vectors with zero-weight support vectors (no scalar loop tails)
+        kp = -(-k // 16) * 16
+        # tables[w][bin, j] = s_j's entry for that bin in window w's histogram
+        tables = np.zeros((len(wins), n_bins, kp), np.float32)
+        tables[:, :, :k] = block.reshape(k, len(wins), n_bins).transpose(1, 2, 0)
+        V = np.zeros((len(wins), Wt, kp), np.float32)
+        for i, w in enumerate(wins):
+            _dense.init_vertical(tile, tables[i], r_start, int(w), V[i])
+        offset = np.zeros(kp, np.float32)
+        offset[:k] = -gamma * (block * block).sum(1)
+        dual = np.zeros((svm.dual_coef.shape[0], kp), np.float32)
+        dual[:, :k] = svm.dual_coef[:, j0:j0 + k]
+        for r0 in range(r_start, r_stop, band_rows):
+            r1 = min(r_stop, r0 + band_rows)
+            a = acc[:, :r1 - r0]
+            a[...] = 0.0
+            _dense.rbf_band(tile, tables, wins, r0, r1, 2.0 * gamma, V, base[r0 - r_start:r1 - r_start],
+                            offset, dual, a, clip)
+            out[:, r0 - out_row0:r1 - out_row0, c0:c1] += a[:, :, c0 - h0:c1 - h0]
+            if progress is not None:
+                progress((r1 - r0) * (c1 - c0))
 
 
 def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int | None = None,
@@ -245,7 +244,9 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int | 
     n_rows = stop - start
     out = np.zeros((model.svm.dual_coef.shape[0], n_rows, W), np.float32)
     out += model.svm.intercept.astype(np.float32)[:, None, None]
-    units = _work_units(start, stop, int(row0), _smoothing_radius(model) % UNIT_ROWS)
+    units = [(u0, u1, c0, min(W, c0 + TILE_COLS))
+             for u0, u1 in _work_units(start, stop, int(row0), _smoothing_radius(model) % UNIT_ROWS)
+             for c0 in range(0, W, TILE_COLS)]
     n_jobs = min(n_jobs, len(units))
     tick = None
     if progress is not None:
@@ -258,12 +259,12 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int | 
                 done[0] += n
                 progress(done[0], total)
     if n_jobs == 1:
-        for u0, u1 in units:
-            _rows_decisions(bins, model, u0, u1, band_rows, out, start, tick)
+        for u0, u1, c0, c1 in units:
+            _rows_decisions(bins, model, u0, u1, c0, c1, band_rows, out, start, tick)
     else:
         with ThreadPoolExecutor(n_jobs) as ex:
-            futures = [ex.submit(_rows_decisions, bins, model, u0, u1, band_rows, out, start, tick)
-                       for u0, u1 in units]
+            futures = [ex.submit(_rows_decisions, bins, model, u0, u1, c0, c1, band_rows, out, start, tick)
+                       for u0, u1, c0, c1 in units]
             for f in futures:
                 f.result()
     return out
