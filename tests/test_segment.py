@@ -65,6 +65,13 @@ def test_work_units_break_at_absolute_rows(monkeypatch):
         segment.decision_maps(np.zeros((40, 40, 3), np.uint8), None, n_jobs=0)
 
 
+def test_empty_row_range_gives_empty_map(small_model):
+    bins = np.zeros((1, 40, 0), np.int16)
+    assert decision_maps(None, small_model, bins=bins).shape == (1, 40, 0)
+    bins = np.zeros((1, 40, 50), np.int16)
+    assert decision_maps(None, small_model, bins=bins, rows=(10, 10)).shape == (1, 0, 50)
+
+
 def test_segment_image_probabilities_and_nodata(sample_image, small_model):
     img = sample_image[:64, :80]
     valid = np.ones(img.shape[:2], bool)
@@ -107,18 +114,25 @@ def test_progress_reports_all_rows(sample_image, small_model):
 
 
 @pytest.mark.parametrize("strip_rows", [64, 100, 333, 512])
-@pytest.mark.parametrize("which", ["small", "shipped"])
+@pytest.mark.parametrize("which", ["small", "shipped", "shipped-4class", "clipped"])
 def test_strips_equal_whole_tile(sample_image, small_model, strip_rows, which):
     """Strip-wise processing (with halos for LBP, windows and smoothing) equals the whole tile, to the bit.
 
     (With the shipped model, restarting the float32 running sums anywhere else than at the
-    whole tile's work-unit boundaries changes decisions by up to ~1e-3.)"""
+    whole tile's work-unit boundaries changes decisions by up to ~1e-3.)  The lower half of the
+    image is flat, so the strips see different ||h|| ranges."""
     from dataclasses import replace
 
     from vinemap.io.model import load_model
 
-    model = replace(small_model, smooth_sigma=6.0) if which == "small" else load_model(None)
-    img = sample_image[:800, :300]
+    if which == "small":
+        model = replace(small_model, smooth_sigma=6.0)
+    elif which == "clipped":
+        model = replace(small_model, svm=replace(small_model.svm, gamma=300.0), smooth_sigma=0.0)
+    else:
+        model = load_model(None, n_classes=4 if which == "shipped-4class" else 2)
+    img = sample_image[:800, :300].copy()
+    img[560:] = (90, 110, 70)
     whole = probabilities_from_decisions(decision_maps(img, model), model)
     strips = segment_image(img, model, strip_rows=strip_rows, n_jobs=2).probabilities
     assert np.array_equal(strips, whole)
@@ -143,12 +157,14 @@ def test_column_tiles_and_row_ranges_match_reference(sample_image, small_model, 
     np.testing.assert_allclose(fast, ref, atol=5e-5)
 
 
-@pytest.mark.parametrize("gamma, image, clipped", [(20.0, "texture", False), (600.0, "texture", True),
-                                                   (80.0, "texture", False), (80.0, "flat", True)])
+@pytest.mark.parametrize("gamma, image, clipped", [(20.0, "texture", False), (50.0, "texture", False),
+                                                   (50.0, "flat", False), (60.0, "texture", True),
+                                                   (600.0, "texture", True)])
 def test_exponent_clipping_only_where_needed(sample_image, small_model, gamma, image, clipped, monkeypatch):
-    """A large gamma or a large ||h|| (a flat area: one bin holds the whole window) can push
-    gamma ||h - s||^2 past the float32 exp's range: the kernel then clips (and still matches the
-    plain path); otherwise it takes the shorter loop."""
+    """gamma (||h|| + ||s||)^2 with ||h|| <= 1 (one map, one window) bounds the exponent for any image:
+    where it may leave the float32 exp's range (here ||s|| <= 0.27: gamma >= 54) the kernel clips,
+    and still matches the plain path; otherwise it takes the shorter loop, even on a flat area where
+    ||h|| = 1."""
     from dataclasses import replace
 
     import vinemap._dense as dense

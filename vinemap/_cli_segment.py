@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 
@@ -33,12 +34,20 @@ jobs_option = click.option(
     help="Threads (default: every CPU this process may use). The results do not depend on it.")
 
 
-def _use_jobs(jobs: int | None) -> None:
-    """Cap OpenCV's own threads (smoothing, PNG encoding) too when --jobs is given."""
-    if jobs is not None:
-        import cv2
+@contextlib.contextmanager
+def _use_jobs(jobs: int | None):
+    """Cap OpenCV's own threads (smoothing, PNG encoding) too while a command runs with --jobs."""
+    if jobs is None:
+        yield
+        return
+    import cv2
 
-        cv2.setNumThreads(jobs)
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(jobs)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
 
 
 def _tile_name(path: Path) -> str:
@@ -183,10 +192,9 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
     _refuse_existing(targets.values(), overwrite)
     if not t.valid.any():
         raise VinemapError(f"{tile}: no valid pixels (all no-data or fully transparent)")
-    _use_jobs(jobs)
-    with progress_bar(f"segmenting {tile.name}") as progress:
+    with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
         seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)
-    pngs = encode_pngs(segmentation_pictures(t, seg), n_jobs=jobs)
+        pngs = encode_pngs(segmentation_pictures(t, seg), n_jobs=jobs)
     files = [(targets[k], v) for k, v in pngs.items()]
     for p in write_files_atomically(files, overwrite=overwrite):
         echo_path(p)
@@ -217,8 +225,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, as_json):
     model = load_model(model_path)
     t = read_tile(tile)
     truth = read_mask(mask, t.image.shape[:2])
-    _use_jobs(jobs)
-    with progress_bar(f"segmenting {tile.name}") as progress:
+    with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
         seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)
     result = score_labels(truth, seg.labels, seg.classes)
     if result["pixels"] == 0:
@@ -310,13 +317,14 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
                           (".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png")],
                          overwrite)
         check_map_options(source, model, opts)
-        _use_jobs(jobs)
-        with progress_bar(f"segmenting {tile.name}") as progress:
+        with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
             built = build_map(source, model, opts, gsd=resolution, n_jobs=jobs, progress=progress)
     finally:
         if hasattr(source, "close"):
             source.close()
-    for p in write_build_outputs(out_dir, name, built, overwrite=overwrite, n_jobs=jobs):
+    with _use_jobs(jobs):
+        written = write_build_outputs(out_dir, name, built, overwrite=overwrite, n_jobs=jobs)
+    for p in written:
         echo_path(p)
 
 

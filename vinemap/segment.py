@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from . import _dense
-from .descriptors import LBP_HALO, block_descriptors, pixel_bins
+from .descriptors import LBP_HALO, block_descriptors, get_descriptor, pixel_bins
 from .model import SegmentationModel, sigmoid_probabilities
 
 __all__ = [
@@ -137,6 +137,19 @@ class Segmentation:
         return lab, best
 
 
+def _needs_clipping(model: SegmentationModel) -> bool:
+    """Whether the kernel's exponent must be clipped to the float32 exp's range, for some image.
+
+    ``gamma ||h - s||^2 <= gamma (||h|| + ||s||)^2``, and ``||h||^2 <= n_maps * n_windows`` (each
+    map of a window histogram sums to 1).  Decided per model, not per image, so that the result
+    of a pixel never depends on which other pixels are processed with it.
+    """
+    sv = model.svm.support_vectors
+    h_max = np.sqrt(get_descriptor(model.descriptor).n_maps * len(model.windows))
+    s_max = float(np.sqrt((sv * sv).sum(1).max())) if sv.size else 0.0
+    return bool(model.svm.gamma * (h_max + s_max) ** 2 >= -_dense.EXP_MIN)
+
+
 def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, c0, c1, band_rows, out, out_row0,
                     progress=None):
     """Decision values of bins rows [r_start, r_stop), columns [c0, c1), added into out rows
@@ -151,7 +164,6 @@ def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, c0, c1, ban
     sv = svm.support_vectors
     gamma = svm.gamma
     wins = np.asarray(model.windows, np.int64)
-    sv_norm_max = float(np.sqrt((sv * sv).sum(1).max()))
     lo = int(wins.max()) // 2
     hi = int(wins.max()) - lo - 1
     n_rows = r_stop - r_start
@@ -170,9 +182,7 @@ def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, c0, c1, ban
         _dense.window_sqnorms(tile, n_bins, r_start, r_stop, int(w), tmp, col, counts)
         nh2 += tmp
     base = (-gamma * nh2).astype(np.float32)
-    # gamma ||h - s||^2 <= gamma (||h|| + ||s||)^2: when that stays within the exp's range for every
-    # window of this tile and every support vector, the kernel needs no clipping
-    clip = bool(gamma * (np.sqrt(nh2.max()) + sv_norm_max) ** 2 >= -_dense.EXP_MIN)
+    clip = _needs_clipping(model)
     acc = np.zeros((out.shape[0], min(band_rows, n_rows), Wt), np.float32)
     for j0 in range(0, sv.shape[0], SV_BLOCK):
         block = sv[j0:j0 + SV_BLOCK]
@@ -244,6 +254,8 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int | 
     n_rows = stop - start
     out = np.zeros((model.svm.dual_coef.shape[0], n_rows, W), np.float32)
     out += model.svm.intercept.astype(np.float32)[:, None, None]
+    if n_rows <= 0 or W == 0:
+        return out
     units = [(u0, u1, c0, min(W, c0 + TILE_COLS))
              for u0, u1 in _work_units(start, stop, int(row0), _smoothing_radius(model) % UNIT_ROWS)
              for c0 in range(0, W, TILE_COLS)]
