@@ -150,19 +150,44 @@ def _needs_clipping(model: SegmentationModel) -> bool:
     return bool(model.svm.gamma * (h_max + s_max) ** 2 >= -_dense.EXP_MIN)
 
 
-def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, c0, c1, band_rows, out, out_row0,
-                    progress=None):
+@dataclass(frozen=True)
+class _SVBlock:
+    """One kernel pass's support vectors, padded to whole SIMD vectors with zero-weight ones."""
+
+    tables: np.ndarray  # (n_windows, n_bins, kp) float32: tables[w][bin, j] = s_j's entry in window w
+    offset: np.ndarray  # (kp,) float32: -gamma ||s_j||^2
+    dual: np.ndarray  # (B, kp) float32
+
+
+def _sv_blocks(model: SegmentationModel) -> list[_SVBlock]:
+    svm = model.svm
+    sv, n_bins, n_win = svm.support_vectors, model.n_bins, len(model.windows)
+    blocks = []
+    for j0 in range(0, sv.shape[0], SV_BLOCK):
+        block = sv[j0:j0 + SV_BLOCK]
+        k = block.shape[0]
+        kp = -(-k // 16) * 16  # no scalar loop tails
+        tables = np.zeros((n_win, n_bins, kp), np.float32)
+        tables[:, :, :k] = block.reshape(k, n_win, n_bins).transpose(1, 2, 0)
+        offset = np.zeros(kp, np.float32)
+        offset[:k] = -svm.gamma * (block * block).sum(1)
+        dual = np.zeros((svm.dual_coef.shape[0], kp), np.float32)
+        dual[:, :k] = svm.dual_coef[:, j0:j0 + k]
+        blocks.append(_SVBlock(tables, offset, dual))
+    return blocks
+
+
+def _rows_decisions(bins, model: SegmentationModel, blocks: list[_SVBlock], clip: bool, r_start, r_stop, c0, c1,
+                    band_rows, out, out_row0, progress=None):
     """Decision values of bins rows [r_start, r_stop), columns [c0, c1), added into out rows
     [r_start - out_row0, ...): one work unit.
 
     The column range is a tile of at most ``TILE_COLS`` columns (read with
     half a window of context on each side), so its running sums stay in cache.
     """
-    svm = model.svm
     n_bins = model.n_bins
     W = bins.shape[2]
-    sv = svm.support_vectors
-    gamma = svm.gamma
+    gamma = model.svm.gamma
     wins = np.asarray(model.windows, np.int64)
     lo = int(wins.max()) // 2
     hi = int(wins.max()) - lo - 1
@@ -182,29 +207,17 @@ def _rows_decisions(bins, model: SegmentationModel, r_start, r_stop, c0, c1, ban
         _dense.window_sqnorms(tile, n_bins, r_start, r_stop, int(w), tmp, col, counts)
         nh2 += tmp
     base = (-gamma * nh2).astype(np.float32)
-    clip = _needs_clipping(model)
     acc = np.zeros((out.shape[0], min(band_rows, n_rows), Wt), np.float32)
-    for j0 in range(0, sv.shape[0], SV_BLOCK):
-        block = sv[j0:j0 + SV_BLOCK]
-        k = block.shape[0]
-        # pad to whole SIMD vectors with zero-weight support vectors (no scalar loop tails)
-        kp = -(-k // 16) * 16
-        # tables[w][bin, j] = s_j's entry for that bin in window w's histogram
-        tables = np.zeros((len(wins), n_bins, kp), np.float32)
-        tables[:, :, :k] = block.reshape(k, len(wins), n_bins).transpose(1, 2, 0)
-        V = np.zeros((len(wins), Wt, kp), np.float32)
+    for blk in blocks:
+        V = np.zeros((len(wins), Wt, blk.tables.shape[2]), np.float32)
         for i, w in enumerate(wins):
-            _dense.init_vertical(tile, tables[i], r_start, int(w), V[i])
-        offset = np.zeros(kp, np.float32)
-        offset[:k] = -gamma * (block * block).sum(1)
-        dual = np.zeros((svm.dual_coef.shape[0], kp), np.float32)
-        dual[:, :k] = svm.dual_coef[:, j0:j0 + k]
+            _dense.init_vertical(tile, blk.tables[i], r_start, int(w), V[i])
         for r0 in range(r_start, r_stop, band_rows):
             r1 = min(r_stop, r0 + band_rows)
             a = acc[:, :r1 - r0]
             a[...] = 0.0
-            _dense.rbf_band(tile, tables, wins, r0, r1, 2.0 * gamma, V, base[r0 - r_start:r1 - r_start],
-                            offset, dual, a, clip)
+            _dense.rbf_band(tile, blk.tables, wins, r0, r1, 2.0 * gamma, V, base[r0 - r_start:r1 - r_start],
+                            blk.offset, blk.dual, a, clip)
             out[:, r0 - out_row0:r1 - out_row0, c0:c1] += a[:, :, c0 - h0:c1 - h0]
             if progress is not None:
                 progress((r1 - r0) * (c1 - c0))
@@ -270,13 +283,14 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int | 
             with lock:
                 done[0] += n
                 progress(done[0], total)
+    blocks, clip = _sv_blocks(model), _needs_clipping(model)
     if n_jobs == 1:
         for u0, u1, c0, c1 in units:
-            _rows_decisions(bins, model, u0, u1, c0, c1, band_rows, out, start, tick)
+            _rows_decisions(bins, model, blocks, clip, u0, u1, c0, c1, band_rows, out, start, tick)
     else:
         with ThreadPoolExecutor(n_jobs) as ex:
-            futures = [ex.submit(_rows_decisions, bins, model, u0, u1, c0, c1, band_rows, out, start, tick)
-                       for u0, u1, c0, c1 in units]
+            futures = [ex.submit(_rows_decisions, bins, model, blocks, clip, u0, u1, c0, c1, band_rows, out, start,
+                                 tick) for u0, u1, c0, c1 in units]
             for f in futures:
                 f.result()
     return out
