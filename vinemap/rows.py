@@ -1,0 +1,917 @@
+"""Vine rows and inter-row corridors: the paper's stage 2 (row-level maps).
+
+Inside each vineyard parcel of a segmentation, the row stage measures the
+planting pattern from the image and turns the solid vineyard obstacle into
+vine rows (occupied) and the corridors between them (free):
+
+1. **Parcel frequency.**  A 2-D FFT of the grey image over the whole parcel
+   (mean removed, tapered over 2 m at the parcel edge) has a peak at the row
+   frequency.  Peaks are searched for in the annulus of periods
+   ``min_spacing``..``max_spacing`` (2.2-4.4 m by default); a peak must stand
+   ``min_prominence`` times above the annulus median.  Up to three peaks are
+   kept: a second row direction (a patch that merges blocks) or the second
+   axis of a goblet grid.
+2. **Local phase.**  Each peak's band-pass (a Gaussian around the peak in the
+   frequency domain, one-sided, so the response is complex) gives per pixel
+   an amplitude and a phase.  The phase follows the rows where they bend
+   (the band-pass accepts directions within about 15 degrees), and its
+   gradient is the *local* row frequency.  Vine rows are dark: a row
+   centre is where the phase is pi.
+3. **Which pattern where.**  Per pixel, the peaks whose smoothed amplitude
+   reaches half the strongest one's are present: one present peak is a
+   ``"rows"`` block, two present peaks 60-95 degrees apart a ``"grid"``
+   (goblet bushes).  Blocks of one signature are sub-parcels, each reported
+   with its own azimuth and spacing (measured from the local phase gradient).
+4. **Amplitude check.**  The pattern is used only where its local amplitude
+   is at least ``min_amplitude`` of the block's typical (80th percentile)
+   amplitude: rows are never extrapolated into gaps, overgrown or shadowed
+   ground.  Where the pattern is not measured the map keeps the
+   segmentation's cell (occupied), except bare ground, as bright as the
+   block's inter-rows, which is free (headlands, missing vines).
+5. **Map.**  Where measured, a cell is occupied within ``row_width / 2`` of
+   a row centre (in grids: within it in both directions, the bushes) and
+   free otherwise.  The row width is measured from the image: the width of
+   the dark dip of the mean grey profile across the rows, clamped to
+   20-60 % of the spacing, unless given.  A parcel whose pattern cannot be
+   measured is ``"unclear"`` and stays a whole obstacle.
+6. **Vectors.**  Row centrelines are traced through the row bands, each
+   band pixel voting for its centreline point along the local phase
+   gradient, binned every 1 m along the row; corridors are the mid-lines of
+   adjacent rows, ending where the shorter row ends.
+
+Example
+-------
+>>> import numpy as np
+>>> from vinemap.rows import detect_rows, RowOptions
+>>> rr, cc = np.mgrid[0:200, 0:200]
+>>> grey = 150 - 80 * (np.cos(2 * np.pi * cc / 12.0) > 0.6)   # dark rows every 3 m, running north
+>>> rgb = np.repeat(grey[..., None], 3, axis=2).astype(np.uint8)
+>>> vineyard = np.zeros((200, 200), bool); vineyard[20:180, 20:180] = True
+>>> grid = np.where(vineyard, 100, 0).astype(np.int8)
+>>> res = detect_rows(rgb, vineyard, grid, resolution=0.25)
+>>> p = res.parcels[0]
+>>> p.pattern, round(p.azimuth_deg) % 180, round(p.spacing_m, 2)
+('rows', 0, 3.0)
+>>> int(res.grid[100, 96]), int(res.grid[100, 102])   # a row centre (column 96) and the corridor beside it
+(100, 0)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy import fft as sfft
+from scipy import ndimage
+
+from .errors import UsageError
+
+__all__ = ["RowOptions", "Parcel", "RowLine", "RowResult", "detect_rows", "azimuth_deg", "FREE", "OCCUPIED"]
+
+FREE, OCCUPIED, UNKNOWN = 0, 100, -1
+_DEBUG = False
+
+
+@dataclass(frozen=True)
+class RowOptions:
+    """Settings of the row stage (metres unless said otherwise)."""
+
+    min_spacing: float = 2.2
+    max_spacing: float = 4.4
+    row_width: float | None = None  # None: measured from the image
+    width_level: float = 0.4  # the measured row is where the grey profile is in the darkest 40 % of its range
+    min_parcel_area: float = 400.0  # m^2: smaller vineyard components are left as they are
+    min_prominence: float = 8.0  # parcel spectrum peak / annulus median
+    min_periodicity: float = 0.3  # band amplitude / local contrast (1: a pure sinusoid) below which rows are not measured
+    grid_partner: float = 0.2  # a second axis this periodic (relative to the first) may make a grid
+    grid_gaps: float = 0.5  # ... if the grey contrast along the rows reaches this share of that across them
+    min_measured: float = 0.3  # a block measured on less of its area is "unclear"
+    angular_sigma_deg: float = 15.0  # band-pass width across directions
+    radial_sigma: float = 0.2  # band-pass width in frequency, relative to the row frequency
+    bare_ground: bool = True  # unmeasured but bare (bright) vineyard ground is free
+
+    def __post_init__(self):
+        for name in ("min_spacing", "max_spacing", "min_prominence", "min_periodicity", "radial_sigma",
+                     "angular_sigma_deg"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise UsageError(f"RowOptions.{name} == {v!r}, must be a finite number > 0")
+        if self.min_spacing >= self.max_spacing:
+            raise UsageError(f"RowOptions.min_spacing ({self.min_spacing}) must be < max_spacing "
+                             f"({self.max_spacing})")
+        if self.row_width is not None and not (math.isfinite(self.row_width) and self.row_width > 0):
+            raise UsageError(f"--row-width == {self.row_width!r}, must be a finite number > 0")
+        if not (0 <= self.min_measured <= 1 and 0 < self.grid_partner <= 1):
+            raise UsageError("RowOptions.min_measured and grid_partner must lie in [0, 1]")
+
+
+@dataclass
+class Parcel:
+    """A vineyard block and its measured planting pattern.
+
+    ``pattern`` is ``"rows"``, ``"grid"`` or ``"unclear"``.  Azimuths are the
+    row direction in degrees clockwise from grid north (image up), in
+    [0, 180); ``azimuth2_deg``/``spacing2_m`` are the second axis of a grid.
+    ``mask`` is the block's boolean mask over ``bbox`` (r0, c0, r1, c1).
+    """
+
+    id: int
+    segment: int  # the vineyard component it belongs to
+    pattern: str
+    bbox: tuple[int, int, int, int]
+    mask: np.ndarray = field(repr=False)
+    azimuth_deg: float | None = None
+    spacing_m: float | None = None
+    azimuth2_deg: float | None = None
+    spacing2_m: float | None = None
+    row_width_m: float | None = None
+    confidence: float = 0.0
+    measured_share: float = 0.0
+
+    @property
+    def area_px(self) -> int:
+        return int(self.mask.sum())
+
+
+@dataclass
+class RowLine:
+    """A row centreline or a corridor mid-line: (K, 2) float (row, col) pixel positions (centres at integers)."""
+
+    kind: str  # "row" or "corridor"
+    parcel: int
+    index: int
+    points: np.ndarray
+    direction: int = 1  # 1: the block's main direction, 2: a grid's second axis
+
+    def length_px(self) -> float:
+        d = np.diff(self.points, axis=0)
+        return float(np.hypot(d[:, 0], d[:, 1]).sum())
+
+
+@dataclass
+class RowResult:
+    """The row-level grid and what was measured.
+
+    ``parcel_labels`` is an (H, W) int32 image of block ids (0 outside any
+    block); ``measured`` is True where the row pattern set the cell.
+    """
+
+    grid: np.ndarray
+    parcels: list[Parcel]
+    lines: list[RowLine]
+    parcel_labels: np.ndarray
+    measured: np.ndarray
+
+    @property
+    def rows(self) -> list[RowLine]:
+        return [ln for ln in self.lines if ln.kind == "row"]
+
+    @property
+    def corridors(self) -> list[RowLine]:
+        return [ln for ln in self.lines if ln.kind == "corridor"]
+
+    def parcel(self, pid: int) -> Parcel:
+        for p in self.parcels:
+            if p.id == pid:
+                return p
+        raise KeyError(pid)
+
+
+def azimuth_deg(k_row: float, k_col: float) -> float:
+    """Row azimuth (degrees clockwise from image up, in [0, 180)) of rows whose normal frequency is (k_row, k_col).
+
+    >>> azimuth_deg(0.0, 1.0), azimuth_deg(1.0, 0.0), round(azimuth_deg(1.0, 1.0), 6)
+    (0.0, 90.0, 45.0)
+    """
+    # row direction is perpendicular to k: (dr, dc) = (-k_col, k_row); east = dc, north = -dr
+    east, north = k_row, k_col
+    return float(math.degrees(math.atan2(east, north)) % 180.0)
+
+
+# --------------------------------------------------------------------------- spectrum
+@dataclass
+class _Peak:
+    k: np.ndarray  # (k_row, k_col) cycles/px, in the half plane k_col >= 0
+    power: float
+    prominence: float
+
+    @property
+    def freq(self) -> float:
+        return float(np.hypot(*self.k))
+
+    @property
+    def angle(self) -> float:  # direction of k modulo pi
+        return float(math.atan2(self.k[0], self.k[1]) % math.pi)
+
+
+def _angle_diff(a: float, b: float) -> float:
+    """Smallest difference of two directions modulo pi (radians, in [0, pi/2])."""
+    d = abs(a - b) % math.pi
+    return min(d, math.pi - d)
+
+
+def _find_peaks(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, fmin: float, fmax: float,
+                opts: RowOptions, max_peaks: int = 3) -> list[_Peak]:
+    """Local maxima of the power spectrum in the annulus, strongest first (sub-bin refined)."""
+    f = np.hypot(fr[:, None], fc[None, :])
+    ring = (f >= fmin) & (f <= fmax) & (fc[None, :] >= 0)
+    if not ring.any():
+        return []
+    bg = float(np.median(spec_power[ring]))
+    if not bg > 0:
+        return []
+    mx = ndimage.maximum_filter(spec_power, size=3, mode="wrap")
+    cand = ring & (spec_power >= mx) & (spec_power >= opts.min_prominence * bg)
+    idx = np.flatnonzero(cand)
+    order = idx[np.argsort(spec_power.ravel()[idx])[::-1]][:50]
+    H, W = spec_power.shape
+    peaks: list[_Peak] = []
+    for flat in order:
+        i, j = divmod(int(flat), W)
+        p = float(spec_power[i, j])
+        if peaks and p < 0.02 * peaks[0].power:
+            break
+        # parabolic refinement of the log power along both axes
+        def offset(a, b, c):
+            a, b, c = (math.log(max(v, 1e-30)) for v in (a, b, c))
+            den = a - 2 * b + c
+            return 0.0 if den >= 0 else max(-0.5, min(0.5, 0.5 * (a - c) / den))
+        di = offset(spec_power[(i - 1) % H, j], p, spec_power[(i + 1) % H, j])
+        dj = offset(spec_power[i, (j - 1) % W], p, spec_power[i, (j + 1) % W]) if 0 < j < W - 1 else 0.0
+        step_r = fr[1] - fr[0] if H > 1 else 1.0
+        step_c = fc[1] - fc[0] if W > 1 else 1.0
+        k = np.array([fr[i] + di * step_r, fc[j] + dj * step_c])
+        if k[1] < 0 or (k[1] == 0 and k[0] < 0):
+            k = -k
+        pk = _Peak(k, p, p / bg)
+        if any(_angle_diff(pk.angle, q.angle) < math.radians(10) and abs(pk.freq / q.freq - 1) < 0.3
+               for q in peaks):
+            continue
+        peaks.append(pk)
+        if len(peaks) == max_peaks:
+            break
+    return peaks
+
+
+class _Band:
+    """A peak's band-pass, demodulated and decimated: R(r, c) = carrier(r, c) * B(r * m_r / h, c * m_c / w)."""
+
+    def __init__(self, F: np.ndarray, k: np.ndarray, m: tuple[int, int], opts: RowOptions, n_jobs: int):
+        h, w = F.shape
+        m_r, m_c = m
+        self.br, self.bc = int(round(k[0] * h)), int(round(k[1] * w))
+        dr = np.arange(m_r) - m_r // 2
+        dc = np.arange(m_c) - m_c // 2
+        ri, ci = (self.br + dr) % h, (self.bc + dc) % w
+        fr = (self.br + dr) / h
+        fc = (self.bc + dc) / w
+        f0 = float(np.hypot(*k))
+        f = np.hypot(fr[:, None], fc[None, :])
+        dth = np.angle(np.exp(1j * (np.arctan2(fr[:, None], fc[None, :]) - math.atan2(k[0], k[1]))))
+        G = np.exp(-0.5 * ((f - f0) / (opts.radial_sigma * f0)) ** 2
+                   - 0.5 * (dth / math.radians(opts.angular_sigma_deg)) ** 2).astype(np.float32)
+        small = np.zeros((m_r, m_c), np.complex64)
+        small[np.ix_(dr % m_r, dc % m_c)] = F[np.ix_(ri, ci)] * G
+        self.low = (sfft.ifft2(small, workers=n_jobs) * np.float32(m_r * m_c / (h * w))).astype(np.complex64)
+        self.shape = (h, w)
+
+    def local_frequency(self, maps) -> tuple[np.ndarray, np.ndarray]:
+        """Local frequency (k_row, k_col) in cycles/px over the crop: the carrier plus B's phase gradient."""
+        h, w = self.shape
+        m_r, m_c = self.low.shape
+        b = self.low
+        dr = np.angle(np.roll(b, -1, 0) * np.conj(np.roll(b, 1, 0))) / 2
+        dc = np.angle(np.roll(b, -1, 1) * np.conj(np.roll(b, 1, 1))) / 2
+        kr = (self.br / h + dr * (m_r / (2 * np.pi * h))).astype(np.float32)
+        kc = (self.bc / w + dc * (m_c / (2 * np.pi * w))).astype(np.float32)
+        return tuple(cv2.remap(a, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP) for a in (kr, kc))
+
+    def full(self, maps) -> np.ndarray:
+        """R at full resolution over the crop (complex64)."""
+        h, w = self.shape
+        two = np.dstack([self.low.real, self.low.imag]).astype(np.float32)
+        up = cv2.remap(two, maps[0], maps[1], cv2.INTER_CUBIC, borderMode=cv2.BORDER_WRAP)
+        cr = np.exp(2j * np.pi * self.br * np.arange(h) / h).astype(np.complex64)
+        cc = np.exp(2j * np.pi * self.bc * np.arange(w) / w).astype(np.complex64)
+        R = up[..., 0] + 1j * up[..., 1]
+        R = R.astype(np.complex64)
+        R *= cr[:, None]
+        R *= cc[None, :]
+        return R
+
+
+def _row_width_frac(phase: np.ndarray, grey: np.ndarray, level: float, nbins: int = 32) -> float:
+    """Share of the period over which the mean grey profile across the rows lies below
+    ``min + level * (max - min)``."""
+    b = ((phase + np.pi) / (2 * np.pi) * nbins).astype(np.int64) % nbins
+    s = np.bincount(b, weights=grey, minlength=nbins)
+    n = np.bincount(b, minlength=nbins)
+    if (n == 0).any():
+        return 0.45
+    prof = s / n
+    prof = (np.roll(prof, 1) + 2 * prof + np.roll(prof, -1)) / 4
+    lo, hi = prof.min(), prof.max()
+    if not hi > lo:
+        return 0.45
+    return float(np.count_nonzero(prof < lo + level * (hi - lo)) / nbins)
+
+
+def _trace_rows(R: np.ndarray, kfield: tuple[np.ndarray, np.ndarray], region: np.ndarray, k: np.ndarray,
+                offset: tuple[int, int], min_len_px: float, bin_px: float) -> list[tuple[int, np.ndarray]]:
+    """Row centrelines (index, (K, 2) row/col points) through the dark half-period bands of one direction.
+
+    Every band pixel votes for its centreline point, a step along the local
+    phase gradient (the local row normal) by the phase distance from pi; the
+    votes of one band are averaged in bins of ``bin_px`` along the row.  A bin
+    whose votes spread across the row (a fork where two rows meet) is dropped.
+    """
+    band = region & (R.real < 0)
+    n, lab = cv2.connectedComponents(band.astype(np.uint8), connectivity=4)
+    if n <= 1:
+        return []
+    f0 = float(np.hypot(*k))
+    nrm = k / f0  # unit normal to the rows (row, col)
+    along = np.array([-nrm[1], nrm[0]])
+    rr, cc = np.nonzero(band)
+    kr, kc = kfield[0][rr, cc], kfield[1][rr, cc]
+    kk = kr * kr + kc * kc
+    ok = (kk > (0.5 * f0) ** 2) & (kk < (2.0 * f0) ** 2)
+    rr, cc, kr, kc, kk = rr[ok], cc[ok], kr[ok], kc[ok], kk[ok]
+    delta = np.angle(-R[rr, cc])  # radians from the row centre (phase pi)
+    step = delta / (2 * np.pi) / kk
+    pr = rr - step * kr
+    pc = cc - step * kc
+    t = pr * along[0] + pc * along[1]
+    u = pr * nrm[0] + pc * nrm[1]
+    tb = np.floor(t / bin_px).astype(np.int64)
+    tb -= tb.min() if len(tb) else 0
+    nb = int(tb.max()) + 1 if len(tb) else 1
+    key = lab[rr, cc].astype(np.int64) * nb + tb
+    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    sr = np.bincount(inv, pr) / counts
+    sc = np.bincount(inv, pc) / counts
+    su = np.bincount(inv, u) / counts
+    su2 = np.bincount(inv, u * u) / counts
+    spread = np.sqrt(np.maximum(su2 - su * su, 0))
+    good = (spread < 0.2 / f0) & (counts >= 2)
+    comp, tbin = uniq // nb, uniq % nb
+    comp, tbin, sr, sc = comp[good], tbin[good], sr[good], sc[good]
+    if len(comp) < 2:
+        return []
+    # a run of bins of one band with no gap over 3 bins is one polyline piece
+    cut = np.flatnonzero((np.diff(comp) != 0) | (np.diff(tbin) > 3)) + 1
+    pieces = []
+    for run in np.split(np.arange(len(comp)), cut):
+        if len(run) < 2:
+            continue
+        p = np.column_stack([sr[run], sc[run]])
+        if float(np.hypot(*np.diff(p, axis=0).T).sum()) >= min_len_px:
+            pieces.append(p)
+    if not pieces:
+        return []
+    # number rows across the block: one period apart
+    us = [float((p @ nrm).mean()) for p in pieces]
+    u0 = min(us)
+    out = [(int(round((ui - u0) * f0)), p + np.array(offset, float)) for ui, p in zip(us, pieces)]
+    out.sort(key=lambda x: (x[0], float(x[1][0] @ along)))
+    return out
+
+
+def _corridors(rows: list[tuple[int, np.ndarray]], k: np.ndarray, bin_px: float) -> list[tuple[int, np.ndarray]]:
+    """Mid-lines between rows of adjacent index, over the stretch where both exist."""
+    f0 = float(np.hypot(*k))
+    nrm = k / f0
+    along = np.array([-nrm[1], nrm[0]])
+    by_index: dict[int, list[np.ndarray]] = {}
+    for i, p in rows:
+        by_index.setdefault(i, []).append(p)
+    def curve(idx):
+        p = np.vstack(by_index[idx])
+        t = p @ along
+        o = np.argsort(t)
+        return t[o], p[o]
+    out = []
+    for i in sorted(by_index):
+        if i + 1 not in by_index:
+            continue
+        ta, pa = curve(i)
+        tb, pb = curve(i + 1)
+        lo, hi = max(ta[0], tb[0]), min(ta[-1], tb[-1])
+        if hi - lo < 2 * bin_px:
+            continue
+        ts = np.arange(lo, hi, bin_px)
+        ts = np.append(ts, hi)
+        a = np.column_stack([np.interp(ts, ta, pa[:, 0]), np.interp(ts, ta, pa[:, 1])])
+        b = np.column_stack([np.interp(ts, tb, pb[:, 0]), np.interp(ts, tb, pb[:, 1])])
+        # the two rows must stay about one period apart (no corridor across a gap of several rows)
+        gap = np.abs((b - a) @ nrm) * f0
+        if np.median(gap) > 1.5 or np.median(gap) < 0.5:
+            continue
+        out.append((i, 0.5 * (a + b)))
+    return out
+
+
+@dataclass
+class _Block:
+    peaks: tuple[int, ...]
+    low_mask: np.ndarray  # on the decimated grid
+
+
+def _low_grid(h: int, w: int, peaks: list[_Peak], opts: RowOptions) -> tuple[int, int]:
+    """Size of the decimated grid that holds every peak's band-pass window (at least 3 sigma each side)."""
+    f0 = max(p.freq for p in peaks)
+    half = 3.0 * f0 * max(opts.radial_sigma, math.radians(opts.angular_sigma_deg)) + 1.0 / min(h, w)
+    m_r = min(h, sfft.next_fast_len(int(math.ceil(2 * half * h)) + 2))
+    m_c = min(w, sfft.next_fast_len(int(math.ceil(2 * half * w)) + 2))
+    return m_r, m_c
+
+
+def _resample_maps(h: int, w: int, m: tuple[int, int]):
+    """cv2.remap maps from crop pixels to decimated-grid positions (sample i sits at crop pixel i * h / m_r)."""
+    mx = np.broadcast_to((np.arange(w, dtype=np.float32) * np.float32(m[1] / w))[None, :], (h, w))
+    my = np.broadcast_to((np.arange(h, dtype=np.float32) * np.float32(m[0] / h))[:, None], (h, w))
+    return np.ascontiguousarray(mx), np.ascontiguousarray(my)
+
+
+def _measure_segment(grey: np.ndarray, mask: np.ndarray, res: float, opts: RowOptions, n_jobs: int):
+    """Spectrum peaks, decimated band-passes and per-pixel pattern of one vineyard component (a crop).
+
+    Returns None when the spectrum has no peak, else (peaks, bands, m, periodicity, blocks): the
+    periodicity of each peak on the decimated grid (band amplitude over local contrast, about 1 for
+    a pure sinusoid) and the blocks (sub-parcels) of one pattern signature.
+    """
+    h, w = mask.shape
+    fmin, fmax = res / opts.max_spacing, res / opts.min_spacing
+    g = grey.astype(np.float32)
+    mean = float(g[mask].mean())
+    taper = np.clip(cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5) / np.float32(2.0 / res), 0, 1)
+    x = (g - np.float32(mean)) * taper
+    F = sfft.fft2(x, workers=n_jobs)
+    power = F.real ** 2 + F.imag ** 2
+    peaks = _find_peaks(power, sfft.fftfreq(h), sfft.fftfreq(w), fmin, fmax, opts)
+    if not peaks:
+        return None
+    m = _low_grid(h, w, peaks, opts)
+    bands = [_Band(F, p.k, m, opts, n_jobs) for p in peaks]
+    # local contrast on the decimated grid: variance of x over about one period
+    period = 1.0 / max(p.freq for p in peaks)
+    sig_low = period * m[0] / h
+    x_low = cv2.resize(x, (m[1], m[0]), interpolation=cv2.INTER_AREA)
+    x2_low = cv2.resize(x * x, (m[1], m[0]), interpolation=cv2.INTER_AREA)
+    mu = cv2.GaussianBlur(x_low, (0, 0), sig_low)
+    var = cv2.GaussianBlur(x2_low, (0, 0), sig_low) - mu * mu
+    scale = np.sqrt(np.maximum(var, 1.0))
+    per = np.stack([cv2.GaussianBlur(np.abs(b.low), (0, 0), sig_low) for b in bands])
+    per *= np.float32(math.sqrt(2)) / scale
+    mask_low = cv2.resize(mask.astype(np.float32), (m[1], m[0]), interpolation=cv2.INTER_AREA) >= 0.5
+    wide = np.stack([cv2.GaussianBlur(p, (0, 0), 4.0 / res * m[0] / h) for p in per])
+    return peaks, bands, m, per, wide, mask_low
+
+
+def _blocks(peaks: list[_Peak], wide: np.ndarray, mask_low: np.ndarray, grids: set, min_cells: int,
+            partner: float) -> list[_Block]:
+    """Blocks of one pattern signature on the decimated grid: the most periodic peak over ~4 m, plus
+    its grid partner where that pair was found to be a grid and the partner is present."""
+    top = wide.argmax(0)
+    sig = top.astype(np.int32) * 8 + 7  # 7: no partner
+    for i, j in sorted(grids):
+        cells = (top == i) & (wide[j] >= partner * wide[i]) & (sig % 8 == 7)
+        sig = np.where(cells, i * 8 + j, sig)
+    sig = np.where(mask_low, sig, -1)
+    vals, counts = np.unique(sig[mask_low], return_counts=True)
+    blocks: list[_Block] = []
+    for v in vals[np.argsort(counts, kind="stable")[::-1]]:
+        n, lab, stats, _ = cv2.connectedComponentsWithStats((sig == v).astype(np.uint8), connectivity=8)
+        for c in range(1, n):
+            if stats[c, cv2.CC_STAT_AREA] >= min_cells:
+                i, j = divmod(int(v), 8)
+                blocks.append(_Block((i,) if j == 7 else (i, j), lab == c))
+    if not blocks and len(vals):
+        i, j = divmod(int(vals[np.argmax(counts)]), 8)
+        blocks = [_Block((i,) if j == 7 else (i, j), mask_low.copy())]
+    return blocks
+
+
+def _profile_contrast(cosph: np.ndarray, sinph: np.ndarray, grey: np.ndarray, nbins: int = 16) -> float:
+    """Max - min of the mean grey over phase bins (a measure of the pattern's contrast)."""
+    ph = np.arctan2(sinph, cosph)
+    b = ((ph + np.pi) / (2 * np.pi) * nbins).astype(np.int64) % nbins
+    n = np.bincount(b, minlength=nbins)
+    if (n < 5).any():
+        return 0.0
+    prof = np.bincount(b, grey, minlength=nbins) / n
+    return float(prof.max() - prof.min())
+
+
+def _block_labels(blocks: list[_Block], shape_low: tuple[int, int], maps) -> np.ndarray:
+    """Full-resolution block index (1-based; 0 none) of every crop pixel: nearest decimated cell,
+    and cells of no block take the nearest block."""
+    idx = np.zeros(shape_low, np.int32)
+    for bi, b in enumerate(blocks):
+        idx[b.low_mask] = bi + 1
+    if (idx == 0).any() and (idx > 0).any():
+        _, (ir, ic) = ndimage.distance_transform_edt(idx == 0, return_indices=True)
+        idx = idx[ir, ic]
+    return cv2.remap(idx.astype(np.float32), maps[0], maps[1], cv2.INTER_NEAREST,
+                     borderMode=cv2.BORDER_REPLICATE).astype(np.int32)
+
+
+def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, resolution: float,
+                options: RowOptions | None = None, n_jobs: int | None = None) -> RowResult:
+    """Find vine rows inside the vineyard of a tile and write them into its occupancy grid.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        The RGB tile.
+    vineyard : (H, W) bool
+        Vineyard pixels (e.g. the occupied cells of the 2-class map).
+    grid : (H, W) int8
+        The occupancy grid to refine (-1 unknown, 0 free, 100 occupied);
+        only cells inside vineyard blocks change.
+    resolution : float
+        Metres per pixel.
+    options : RowOptions
+        Settings; the defaults suit 0.2-0.5 m imagery of trellised and goblet
+        vineyards.
+    n_jobs : int
+        FFT threads (default: every CPU).
+
+    Returns
+    -------
+    RowResult
+        The refined grid, the blocks (parcels) with their pattern, the row
+        and corridor lines in pixel coordinates, and the block label image.
+    """
+    from .descriptors import rgb_to_gray
+    from .segment import default_jobs
+
+    opts = options or RowOptions()
+    res = float(resolution)
+    if not (math.isfinite(res) and res > 0):
+        raise UsageError(f"resolution == {resolution!r}, must be a finite number > 0")
+    vineyard = np.asarray(vineyard, bool)
+    grid = np.asarray(grid, np.int8)
+    if vineyard.shape != grid.shape or image.shape[:2] != grid.shape:
+        raise UsageError(f"image {image.shape[:2]}, vineyard {vineyard.shape} and grid {grid.shape} differ in size")
+    if opts.min_spacing / res < 3:
+        raise UsageError(f"rows {opts.min_spacing} m apart are not resolvable at {res:g} m/px")
+    n_jobs = default_jobs() if n_jobs is None else int(n_jobs)
+    H, W = grid.shape
+    out = grid.copy()
+    measured_all = np.zeros((H, W), bool)
+    labels_all = np.zeros((H, W), np.int32)
+    grey_full = rgb_to_gray(image)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(vineyard.astype(np.uint8), connectivity=8)
+    min_px = opts.min_parcel_area / (res * res)
+    margin = int(math.ceil(2 * opts.max_spacing / res)) + 4
+    parcels: list[Parcel] = []
+    lines: list[RowLine] = []
+    bin_px = 1.0 / res
+    for seg_id in range(1, n):
+        if stats[seg_id, cv2.CC_STAT_AREA] < min_px:
+            continue
+        x0, y0, bw, bh = (int(v) for v in stats[seg_id, :4])
+        r0, c0 = max(0, y0 - margin), max(0, x0 - margin)
+        r1, c1 = min(H, y0 + bh + margin), min(W, x0 + bw + margin)
+        mask = lab[r0:r1, c0:c1] == seg_id
+        grey = grey_full[r0:r1, c0:c1]
+        found = _measure_segment(grey, mask, res, opts, n_jobs)
+        if found is None:
+            pid = len(parcels) + 1
+            parcels.append(Parcel(pid, seg_id, "unclear", (r0, c0, r1, c1), mask))
+            labels_all[r0:r1, c0:c1][mask] = pid
+            continue
+        peaks, bands, m, per, wide, mask_low = found
+        h, w = mask.shape
+        maps = _resample_maps(h, w, m)
+        gf = grey.astype(np.float32)
+        R: dict[int, np.ndarray] = {}
+        per_full: dict[int, np.ndarray] = {}
+
+        def response(pi):
+            if pi not in R:
+                R[pi] = bands[pi].full(maps)
+                per_full[pi] = cv2.remap(per[pi], maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            return R[pi]
+
+        # a pair of directions 50-95 degrees apart is a grid where the gaps between the plants along
+        # the rows are about as bright as the inter-rows (goblet bushes), not where the canopy runs on
+        top = wide.argmax(0)
+        grids = set()
+        for i, pi_ in enumerate(peaks):
+            for j, pj_ in enumerate(peaks):
+                if i == j or not math.radians(50) <= _angle_diff(pi_.angle, pj_.angle) <= math.radians(95):
+                    continue
+                cells = mask_low & (top == i) & (wide[j] >= opts.grid_partner * wide[i])
+                if cells.sum() < 4:
+                    continue
+                here = cv2.remap(cells.astype(np.uint8), maps[0], maps[1], cv2.INTER_NEAREST,
+                                 borderMode=cv2.BORDER_REPLICATE).astype(bool) & mask
+                Ri, Rj = response(i), response(j)
+                here &= per_full[i] >= opts.min_periodicity
+                rr_, cc_ = np.nonzero(here)
+                if len(rr_) < 200:
+                    continue
+                sl = slice(None, None, max(1, len(rr_) // 100000))
+                rr_, cc_ = rr_[sl], cc_[sl]
+                zi, zj = Ri[rr_, cc_], Rj[rr_, cc_]
+                across = _profile_contrast(zi.real, zi.imag, gf[rr_, cc_])
+                inrow = zi.real < -0.5 * np.abs(zi)
+                along = _profile_contrast(zj.real[inrow], zj.imag[inrow], gf[rr_, cc_][inrow])
+                if _DEBUG: print("gridtest", seg_id, i, j, round(across, 1), round(along, 1))
+                if across > 0 and along >= opts.grid_gaps * across:
+                    grids.add((i, j))
+        cell_m2 = (h / m[0]) * (w / m[1]) * res * res
+        blocks = _blocks(peaks, wide, mask_low, grids, max(1, int(0.5 * opts.min_parcel_area / cell_m2)),
+                         opts.grid_partner)
+        block_of = _block_labels(blocks, m, maps)
+        for pi in sorted({p for b in blocks for p in b.peaks}):
+            response(pi)
+        kfields: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        sub = out[r0:r1, c0:c1]
+        for bi, blk in enumerate(blocks, start=1):
+            bmask = mask & (block_of == bi)
+            if not bmask.any():
+                continue
+            pid = len(parcels) + 1
+            labels_all[r0:r1, c0:c1][bmask] = pid
+            parcel = Parcel(pid, seg_id, "unclear", (r0, c0, r1, c1), bmask)
+            parcels.append(parcel)
+            ok = bmask & (per_full[blk.peaks[0]] >= opts.min_periodicity)
+            share = float(ok.sum()) / float(bmask.sum())
+            parcel.measured_share = share
+            if share < opts.min_measured or ok.sum() < 16:
+                continue
+            orr, occ = np.nonzero(ok)
+            directions = []
+            for pi in blk.peaks:
+                z = R[pi][orr, occ]
+                wts = np.abs(z)
+                if pi not in kfields:
+                    kfields[pi] = bands[pi].local_frequency(maps)
+                sl = slice(None, None, max(1, len(z) // 100000))
+                kl = np.column_stack([kfields[pi][0][orr[sl], occ[sl]], kfields[pi][1][orr[sl], occ[sl]]])
+                kmean = (kl * wts[sl, None]).sum(0) / max(float(wts[sl].sum()), 1e-12)
+                if not np.all(np.isfinite(kmean)) or not 0.5 * peaks[pi].freq < np.hypot(*kmean) < 2 * peaks[pi].freq:
+                    kmean = peaks[pi].k
+                period = 1.0 / float(np.hypot(*kmean))
+                cosph = z.real / np.maximum(wts, 1e-12)
+                if opts.row_width is not None:
+                    wfrac = min(0.9, opts.row_width / (period * res))
+                else:
+                    sl = slice(None, None, max(1, len(z) // 200000))
+                    wfrac = min(0.6, max(0.2, _row_width_frac(np.angle(z[sl]), gf[orr[sl], occ[sl]], opts.width_level)))
+                directions.append((pi, kmean, period, wfrac, cosph))
+            # occupied: within the row band of every direction (grids: the bushes)
+            occ_band = np.ones(len(orr), bool)
+            for pi, kmean, period, wfrac, cosph in directions:
+                occ_band &= cosph <= -math.cos(math.pi * wfrac)
+            sub[orr, occ] = np.where(occ_band, OCCUPIED, FREE).astype(np.int8)
+            measured_all[r0:r1, c0:c1][ok] = True
+            if opts.bare_ground:
+                # unmeasured ground of the block as bright as its inter-rows is bare: free
+                cosph = directions[0][4]
+                gv = gf[orr, occ]
+                dark, light = cosph < -0.7, cosph > 0.7
+                if dark.any() and light.any():
+                    lo, hi = float(gv[dark].mean()), float(gv[light].mean())
+                    if hi > lo:
+                        wide = cv2.GaussianBlur(gf, (0, 0), directions[0][2] / 2)
+                        bare = bmask & ~ok & (wide >= lo + 0.75 * (hi - lo))
+                        sub[bare & (sub > 0)] = FREE
+            pi0, k0, p0, w0, _ = directions[0]
+            parcel.pattern = "grid" if len(directions) == 2 else "rows"
+            parcel.azimuth_deg = azimuth_deg(*k0)
+            parcel.spacing_m = p0 * res
+            parcel.row_width_m = w0 * p0 * res
+            prom = min(peaks[p].prominence for p in blk.peaks)
+            parcel.confidence = float(min(1.0, share) * min(1.0, math.log10(prom / opts.min_prominence + 1)))
+            if len(directions) == 2:
+                parcel.azimuth2_deg = azimuth_deg(*directions[1][1])
+                parcel.spacing2_m = directions[1][2] * res
+            for d_i, (pi, kmean, period, wfrac, cosph) in enumerate(directions, start=1):
+                traced = _trace_rows(R[pi], kfields[pi], ok, kmean, (r0, c0), 3.0 / res, bin_px)
+                for idx, pts in traced:
+                    lines.append(RowLine("row", pid, idx, pts, d_i))
+                for idx, pts in _corridors(traced, kmean, bin_px):
+                    lines.append(RowLine("corridor", pid, idx, pts, d_i))
+    return RowResult(out, parcels, lines, labels_all, measured_all)
+
+
+# --------------------------------------------------------------------------- scoring against hand-drawn rows
+def read_rows_truth(path) -> dict:
+    """Read a ``NAME.rows.json`` file of hand-drawn row centrelines (format: ``$VINEMAP_DATA/README.md``)."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{path}: cannot read the rows truth file ({exc.__class__.__name__})") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    parcels = doc.get("parcels") if isinstance(doc, dict) else None
+    if not isinstance(parcels, list):
+        raise UsageError(f"{path}: expected an object with a 'parcels' list")
+    for i, p in enumerate(parcels):
+        where = f"{path}: parcels[{i}]"
+        if not isinstance(p, dict) or p.get("pattern") not in ("rows", "grid", "unclear"):
+            raise UsageError(f"{where}: 'pattern' must be 'rows', 'grid' or 'unclear'")
+        rows = p.get("rows", [])
+        if not isinstance(rows, list):
+            raise UsageError(f"{where}: 'rows' must be a list of polylines")
+        for j, r in enumerate(rows):
+            a = np.asarray(r, dtype=float) if isinstance(r, list) else np.zeros((0,))
+            if a.ndim != 2 or a.shape[1] != 2 or len(a) < 2 or not np.all(np.isfinite(a)):
+                raise UsageError(f"{where}.rows[{j}]: expected a list of at least two [x, y] points")
+        ins = p.get("inside")
+        if not (isinstance(ins, list) and len(ins) == 2 and all(isinstance(v, (int, float)) for v in ins)):
+            raise UsageError(f"{where}: 'inside' must be an [x, y] pixel")
+    return doc
+
+
+def _resample(points_xy: np.ndarray, step: float) -> np.ndarray:
+    """Points every *step* px along a polyline (both ends included)."""
+    seg = np.diff(points_xy, axis=0)
+    lens = np.hypot(seg[:, 0], seg[:, 1])
+    s = np.concatenate([[0.0], np.cumsum(lens)])
+    ts = np.append(np.arange(0.0, s[-1], step), s[-1])
+    return np.column_stack([np.interp(ts, s, points_xy[:, 0]), np.interp(ts, s, points_xy[:, 1])])
+
+
+def _midline(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
+    """Mid-line of two adjacent polylines (x, y), over the stretch where each point of *a* projects inside *b*."""
+    pa = _resample(a, step)
+    pb = _resample(b, step / 4)
+    d = ((pa[:, None, :] - pb[None, :, :]) ** 2).sum(-1)
+    j = d.argmin(1)
+    inside = (j > 0) & (j < len(pb) - 1)
+    if inside.sum() < 2:
+        return np.zeros((0, 2))
+    return 0.5 * (pa[inside] + pb[j[inside]])
+
+
+def _truth_direction(rows: list[np.ndarray]) -> tuple[float, np.ndarray]:
+    """Azimuth (degrees from image up, clockwise) and unit direction (x, y) of hand-drawn rows."""
+    pts = np.vstack([r - r.mean(0) for r in rows])
+    _, _, vt = np.linalg.svd(pts, full_matrices=False)
+    dx, dy = vt[0]
+    return float(math.degrees(math.atan2(dx, -dy)) % 180.0), vt[0]
+
+
+def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radius: float = 0.3,
+               length_factor: float = 1.15, hit_radius: float = 0.5, mask: np.ndarray | None = None,
+               min_parcel_area: float = 1000.0) -> dict:
+    """Score a row-level map against hand-drawn row centrelines.
+
+    Per labelled parcel (the detected block under the labelled rows, else under
+    ``inside``): azimuth error (degrees; for a grid, the nearer of its two
+    axes) and relative spacing error.  Pooled over all labelled rows:
+
+    - ``row_hit``: share of centreline points (every 0.25 m) with an occupied
+      cell centre within ``hit_radius`` (``"rows"`` parcels);
+    - ``corridor_free``: share of points of the mid-lines between adjacent
+      labelled rows whose cell is free;
+    - ``corridor_passable``: share of those corridors where grid A* with
+      ``robot_radius`` (unknown blocked) goes from one end of the mid-line to
+      the other with a path at most ``length_factor`` times its length.
+
+    With the label ``mask`` (1 = vineyard), ``pattern_area_share`` is the
+    share of labelled vineyard parcels of at least ``min_parcel_area`` m²
+    that lies in a block with a measured pattern (rows or grid).
+    """
+    from .plan import astar_path, free_space
+    from .errors import NoPathError
+
+    res = float(resolution)
+    grid = result.grid
+    H, W = grid.shape
+    step = 0.25 / res
+    occupied = grid > 0
+    parcels_out = []
+    hit_n = hit_k = free_n = free_k = 0
+    corridors_n = corridors_ok = 0
+    inflated = free_space(grid, robot_radius=robot_radius, resolution=res, unknown="obstacle")
+    rad = hit_radius / res
+    offs = [(dr, dc) for dr in range(-int(rad) - 1, int(rad) + 2) for dc in range(-int(rad) - 1, int(rad) + 2)]
+    for p in truth["parcels"]:
+        rows = [np.asarray(r, float) for r in p.get("rows", [])]
+        entry = {"id": p.get("id"), "group": p.get("group"), "pattern": p["pattern"],
+                 "spacing_m": p.get("spacing_m")}
+        if not rows:
+            parcels_out.append(entry)
+            continue
+        az_t, _ = _truth_direction(rows)
+        entry["azimuth_deg"] = round(az_t, 2)
+        # the detected block under the labelled rows
+        allp = np.vstack(rows)
+        cols = np.clip(np.round(allp[:, 0]).astype(int), 0, W - 1)
+        rws = np.clip(np.round(allp[:, 1]).astype(int), 0, H - 1)
+        ids = result.parcel_labels[rws, cols]
+        ids = ids[ids > 0]
+        if len(ids) == 0:
+            x, y = (int(round(v)) for v in p["inside"])
+            ids = result.parcel_labels[min(max(y, 0), H - 1), min(max(x, 0), W - 1)][None]
+            ids = ids[ids > 0]
+        det = result.parcel(int(np.bincount(ids).argmax())) if len(ids) else None
+        entry["detected"] = None if det is None else {"id": det.id, "pattern": det.pattern,
+                                                      "azimuth_deg": det.azimuth_deg, "spacing_m": det.spacing_m,
+                                                      "azimuth2_deg": det.azimuth2_deg, "spacing2_m": det.spacing2_m}
+        az_err = sp_err = None
+        if det is not None and det.pattern != "unclear":
+            cands = [(det.azimuth_deg, det.spacing_m)]
+            if det.azimuth2_deg is not None:
+                cands.append((det.azimuth2_deg, det.spacing2_m))
+            errs = [(min(abs(a - az_t) % 180, 180 - abs(a - az_t) % 180), s) for a, s in cands]
+            e, s = min(errs)
+            az_err = e
+            if p.get("spacing_m"):
+                sp_err = abs(s - p["spacing_m"]) / p["spacing_m"]
+        entry["azimuth_error_deg"] = None if az_err is None else round(az_err, 3)
+        entry["spacing_error"] = None if sp_err is None else round(sp_err, 4)
+        # row hit (continuous rows only)
+        if p["pattern"] == "rows":
+            ph = pn = 0
+            for r in rows:
+                pts = _resample(r, step)
+                for x, y in pts:
+                    hit = False
+                    ci, ri = int(round(x)), int(round(y))
+                    for dr, dc in offs:
+                        rr, cc = ri + dr, ci + dc
+                        if 0 <= rr < H and 0 <= cc < W and occupied[rr, cc] and (rr - y) ** 2 + (cc - x) ** 2 <= rad * rad:
+                            hit = True
+                            break
+                    ph += hit
+                    pn += 1
+            entry["row_hit"] = round(ph / pn, 4)
+            hit_n += pn
+            hit_k += ph
+        # corridors between adjacent labelled rows
+        cf_n = cf_k = cp_n = cp_k = 0
+        for a, b in zip(rows[:-1], rows[1:]):
+            mid = _midline(a, b, step)
+            if len(mid) < 2:
+                continue
+            ci = np.clip(np.round(mid[:, 0]).astype(int), 0, W - 1)
+            ri = np.clip(np.round(mid[:, 1]).astype(int), 0, H - 1)
+            cf_n += len(mid)
+            cf_k += int(np.count_nonzero(grid[ri, ci] == FREE))
+            length = float(np.hypot(*np.diff(mid, axis=0).T).sum())
+            s, g = (ri[0], ci[0]), (ri[-1], ci[-1])
+            m = int(math.ceil(0.3 * length)) + 8
+            R0, C0 = max(0, min(s[0], g[0]) - m), max(0, min(s[1], g[1]) - m)
+            R1, C1 = min(H, max(s[0], g[0]) + m + 1), min(W, max(s[1], g[1]) + m + 1)
+            ok = False
+            try:
+                _, plen = astar_path(inflated[R0:R1, C0:C1], (s[0] - R0, s[1] - C0), (g[0] - R0, g[1] - C0))
+                ok = plen <= length_factor * length
+            except NoPathError:
+                ok = False
+            cp_n += 1
+            cp_k += ok
+        if cf_n:
+            entry["corridor_free"] = round(cf_k / cf_n, 4)
+            entry["corridor_passable"] = f"{cp_k}/{cp_n}"
+        free_n += cf_n
+        free_k += cf_k
+        corridors_n += cp_n
+        corridors_ok += cp_k
+        parcels_out.append(entry)
+    az = [e.get("azimuth_error_deg") for e in parcels_out if e["pattern"] != "unclear" and "azimuth_deg" in e]
+    sp = [e.get("spacing_error") for e in parcels_out if e["pattern"] != "unclear" and "azimuth_deg" in e]
+    def median(v):  # an undetected parcel counts as an infinite error
+        v = [math.inf if x is None else x for x in v]
+        return None if not v else float(np.median(v))
+    out = {
+        "parcels": parcels_out,
+        "n_parcels": len(az),
+        "n_detected": sum(x is not None for x in az),
+        "median_azimuth_error_deg": median(az),
+        "median_spacing_error": median(sp),
+        "row_hit": hit_k / hit_n if hit_n else None,
+        "row_points": hit_n,
+        "corridor_free": free_k / free_n if free_n else None,
+        "corridor_points": free_n,
+        "corridor_passable": corridors_ok / corridors_n if corridors_n else None,
+        "corridors": corridors_n,
+        "counts": {"row_hit": [hit_k, hit_n], "corridor_free": [free_k, free_n],
+                   "corridor_passable": [corridors_ok, corridors_n]},
+    }
+    if mask is not None:
+        n, lab, stats, _ = cv2.connectedComponentsWithStats((np.asarray(mask) == 1).astype(np.uint8), connectivity=8)
+        big = np.zeros(n, bool)
+        big[1:] = stats[1:, cv2.CC_STAT_AREA] * res * res >= min_parcel_area
+        sel = big[lab]
+        measured_ids = np.zeros(int(result.parcel_labels.max()) + 1, bool)
+        for p in result.parcels:
+            measured_ids[p.id] = p.pattern != "unclear"
+        in_pattern = measured_ids[result.parcel_labels]
+        total = int(sel.sum())
+        out["pattern_area"] = [int((sel & in_pattern).sum()), total]
+        out["pattern_area_share"] = (sel & in_pattern).sum() / total if total else None
+    return out
