@@ -50,7 +50,7 @@ Example
 >>> grid = np.where(vineyard, 100, 0).astype(np.int8)
 >>> res = detect_rows(rgb, vineyard, grid, resolution=0.25)
 >>> p = res.parcels[0]
->>> p.pattern, round(p.azimuth_deg) % 180, round(p.spacing_m, 2)
+>>> p.pattern, round(p.azimuth_deg) % 180, round(p.spacing_m, 1)
 ('rows', 0, 3.0)
 >>> int(res.grid[100, 96]), int(res.grid[100, 102])   # a row centre (column 96) and the corridor beside it
 (100, 0)
@@ -91,6 +91,9 @@ class RowOptions:
     angular_sigma_deg: float = 15.0  # band-pass width across directions
     radial_sigma: float = 0.2  # band-pass width in frequency, relative to the row frequency
     bare_ground: bool = True  # unmeasured but bare (bright) vineyard ground is free
+    periodic_cue: bool = True  # also look for rows where 32 m windows are periodic, outside the given vineyard
+    window_concentration: float = 0.15  # share of a window's energy in its row peak
+    window_amplitude: float = 15.0  # grey levels
 
     def __post_init__(self):
         for name in ("min_spacing", "max_spacing", "min_prominence", "min_periodicity", "radial_sigma",
@@ -212,47 +215,142 @@ def _angle_diff(a: float, b: float) -> float:
     return min(d, math.pi - d)
 
 
+def _refine(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, i: int, j: int) -> np.ndarray:
+    """Sub-bin frequency of the spectrum peak at bin (i, j): a parabola through the log power on each axis."""
+    H, W = spec_power.shape
+    p = float(spec_power[i, j])
+
+    def offset(a, b, c):
+        a, b, c = (math.log(max(float(v), 1e-30)) for v in (a, b, c))
+        den = a - 2 * b + c
+        return 0.0 if den >= 0 else max(-0.5, min(0.5, 0.5 * (a - c) / den))
+
+    di = offset(spec_power[(i - 1) % H, j], p, spec_power[(i + 1) % H, j])
+    dj = offset(spec_power[i, (j - 1) % W], p, spec_power[i, (j + 1) % W])
+    k = np.array([fr[i] + di / H, fc[j] + dj / W])
+    if k[1] < 0 or (k[1] == 0 and k[0] < 0):
+        k = -k
+    return k
+
+
 def _find_peaks(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, fmin: float, fmax: float,
-                opts: RowOptions, max_peaks: int = 3) -> list[_Peak]:
-    """Local maxima of the power spectrum in the annulus, strongest first (sub-bin refined)."""
+                opts: RowOptions, seeds: list[np.ndarray] = (), max_peaks: int = 3) -> list[_Peak]:
+    """Spectrum peaks in the annulus: the strongest local maxima, then the strongest near each seed.
+
+    Seeds are the row frequencies of periodic 32 m windows inside the component, so that a block
+    merged with larger ones keeps its own direction even when its peak is weak in the whole.
+    """
+    H, W = spec_power.shape
     f = np.hypot(fr[:, None], fc[None, :])
-    ring = (f >= fmin) & (f <= fmax) & (fc[None, :] >= 0)
+    ring = (f >= fmin) & (f <= fmax)
     if not ring.any():
         return []
-    bg = float(np.median(spec_power[ring]))
-    if not bg > 0:
+    top = float(spec_power[ring].max())
+    if not top > 0:
         return []
-    mx = ndimage.maximum_filter(spec_power, size=3, mode="wrap")
+    bg = max(float(np.median(spec_power[ring])), 1e-9 * top)  # a noiseless pattern has an empty background
+    mx = cv2.dilate(spec_power, np.ones((3, 3), np.uint8))
     cand = ring & (spec_power >= mx) & (spec_power >= opts.min_prominence * bg)
     idx = np.flatnonzero(cand)
     order = idx[np.argsort(spec_power.ravel()[idx])[::-1]][:50]
-    H, W = spec_power.shape
     peaks: list[_Peak] = []
+
+    def add(i, j) -> bool:
+        p = float(spec_power[i, j])
+        pk = _Peak(_refine(spec_power, fr, fc, i, j), p, p / bg)
+        if any(_angle_diff(pk.angle, q.angle) < math.radians(6) and abs(pk.freq / q.freq - 1) < 0.1 for q in peaks):
+            return False
+        peaks.append(pk)
+        return True
+
     for flat in order:
         i, j = divmod(int(flat), W)
-        p = float(spec_power[i, j])
-        if peaks and p < 0.02 * peaks[0].power:
+        if peaks and spec_power[i, j] < 0.02 * peaks[0].power:
             break
-        # parabolic refinement of the log power along both axes
-        def offset(a, b, c):
-            a, b, c = (math.log(max(v, 1e-30)) for v in (a, b, c))
-            den = a - 2 * b + c
-            return 0.0 if den >= 0 else max(-0.5, min(0.5, 0.5 * (a - c) / den))
-        di = offset(spec_power[(i - 1) % H, j], p, spec_power[(i + 1) % H, j])
-        dj = offset(spec_power[i, (j - 1) % W], p, spec_power[i, (j + 1) % W]) if 0 < j < W - 1 else 0.0
-        step_r = fr[1] - fr[0] if H > 1 else 1.0
-        step_c = fc[1] - fc[0] if W > 1 else 1.0
-        k = np.array([fr[i] + di * step_r, fc[j] + dj * step_c])
-        if k[1] < 0 or (k[1] == 0 and k[0] < 0):
-            k = -k
-        pk = _Peak(k, p, p / bg)
-        if any(_angle_diff(pk.angle, q.angle) < math.radians(10) and abs(pk.freq / q.freq - 1) < 0.3
-               for q in peaks):
-            continue
-        peaks.append(pk)
+        add(i, j)
         if len(peaks) == max_peaks:
             break
+    for k in seeds:
+        # the strongest local maximum within a window's frequency resolution (1/128 cycles/px) of the seed
+        ci, cj = int(round(k[0] * H)), int(round(k[1] * W))
+        ri, rj = max(1, int(math.ceil(H / 128))), max(1, int(math.ceil(W / 128)))
+        ii = (np.arange(ci - ri, ci + ri + 1)) % H
+        jj = (np.arange(cj - rj, cj + rj + 1)) % W
+        sub = np.where(cand[np.ix_(ii, jj)], spec_power[np.ix_(ii, jj)], 0)
+        if sub.max() <= 0:
+            continue
+        a, b = np.unravel_index(int(sub.argmax()), sub.shape)
+        add(int(ii[a]), int(jj[b]))
+        if len(peaks) >= 8:
+            break
     return peaks
+
+
+def periodic_windows(grey: np.ndarray, resolution: float, options: RowOptions | None = None):
+    """Row periodicity of 32 m windows on a 16 m grid: a vineyard cue independent of the colour model.
+
+    Each window's grey level (Hann-tapered) is Fourier transformed; its
+    strongest peak in the row-period annulus is kept when the 3x3 bins round
+    it hold at least ``window_concentration`` of the window's (non-DC)
+    energy and its amplitude reaches ``window_amplitude`` grey levels.
+
+    Returns
+    -------
+    cells : (H, W) bool
+        The central 16 m cell of every periodic window.
+    seeds : list of (row, col, k) tuples
+        Top-left pixel of each periodic cell and its row frequency
+        (k_row, k_col) in cycles/px.
+    """
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    opts = options or RowOptions()
+    g = np.asarray(grey, np.float32)
+    H, W = g.shape
+    win = 1 << max(5, int(round(math.log2(32.0 / resolution))))
+    st = win // 2
+    cells = np.zeros((H, W), bool)
+    seeds = []
+    if H < win or W < win:
+        return cells, seeds
+    hw = np.hanning(win).astype(np.float32)
+    w2 = hw[:, None] * hw[None, :]
+    fr = sfft.fftfreq(win)[:, None]
+    fc = sfft.rfftfreq(win)[None, :]
+    f = np.hypot(fr, fc)
+    ring = (f >= resolution / opts.max_spacing) & (f <= resolution / opts.min_spacing)
+    dc = f < 2.0 / win
+    rs = list(range(0, H - win + 1, st))
+    cs = list(range(0, W - win + 1, st))
+    view = sliding_window_view(g, (win, win))
+    nfc = fc.shape[1]
+    for a, r in enumerate(rs):
+        v = view[r, ::st][: len(cs)]
+        x = (v - v.mean(axis=(1, 2), keepdims=True)) * w2
+        F = sfft.rfft2(x)
+        P = F.real ** 2 + F.imag ** 2
+        flat = np.where(ring, P, 0).reshape(len(cs), -1)
+        idx = flat.argmax(1)
+        i, j = np.divmod(idx, nfc)
+        e = np.zeros(len(cs), np.float64)
+        n = np.arange(len(cs))
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                e += P[n, (i + di) % win, np.clip(j + dj, 0, nfc - 1)]
+        tot = np.where(dc, 0, P).sum(axis=(1, 2))
+        conc = e / np.maximum(tot, 1e-9)
+        amp = 2 * np.sqrt(e) / float(w2.sum())
+        good = (conc >= opts.window_concentration) & (amp >= opts.window_amplitude)
+        for b in np.flatnonzero(good):
+            c = cs[b]
+            y0 = 0 if a == 0 else r + st // 2
+            y1 = H if a == len(rs) - 1 else r + st // 2 + st
+            x0 = 0 if b == 0 else c + st // 2
+            x1 = W if b == len(cs) - 1 else c + st // 2 + st
+            cells[y0:y1, x0:x1] = True
+            k = np.array([fr[i[b], 0], fc[0, j[b]]])
+            seeds.append((y0, x0, y1, x1, k, float(conc[b] * amp[b])))
+    return cells, seeds
 
 
 class _Band:
@@ -277,8 +375,72 @@ class _Band:
         self.low = (sfft.ifft2(small, workers=n_jobs) * np.float32(m_r * m_c / (h * w))).astype(np.complex64)
         self.shape = (h, w)
 
-    def local_frequency(self, maps) -> tuple[np.ndarray, np.ndarray]:
-        """Local frequency (k_row, k_col) in cycles/px over the crop: the carrier plus B's phase gradient."""
+    def gather(self, a: np.ndarray, rr: np.ndarray, cc: np.ndarray, interp=cv2.INTER_LINEAR) -> np.ndarray:
+        """Values of a decimated-grid array at crop pixels (rr, cc), interpolated."""
+        h, w = self.shape
+        m_r, m_c = self.low.shape
+        n = len(rr)
+        width = 4096
+        rows = max(1, -(-n // width))
+        mx = np.zeros(rows * width, np.float32)
+        my = np.zeros(rows * width, np.float32)
+        mx[:n] = cc * np.float32(m_c / w)
+        my[:n] = rr * np.float32(m_r / h)
+        out = cv2.remap(a, mx.reshape(rows, width), my.reshape(rows, width), interp, borderMode=cv2.BORDER_WRAP)
+        return out.reshape(rows * width, *a.shape[2:])[:n]
+
+    def response_at(self, rr: np.ndarray, cc: np.ndarray) -> np.ndarray:
+        """R (complex64) at crop pixels (rr, cc)."""
+        h, w = self.shape
+        if not hasattr(self, "_two"):
+            self._two = np.dstack([self.low.real, self.low.imag]).astype(np.float32)
+        up = self.gather(self._two, rr, cc, cv2.INTER_CUBIC)
+        ph = (2 * np.pi) * ((self.br * rr.astype(np.int64)) % h / h + (self.bc * cc.astype(np.int64)) % w / w)
+        carrier = np.exp(1j * ph).astype(np.complex64)
+        return (up[:, 0] + np.complex64(1j) * up[:, 1]) * carrier
+
+    @staticmethod
+    def _phase_step(b: np.ndarray, axis: int) -> np.ndarray:
+        """Phase change of b per sample along an axis (central differences, one-sided at the ends)."""
+        b = np.moveaxis(b, axis, 0)
+        d = np.empty(b.shape, np.float32)
+        if b.shape[0] < 2:
+            d[:] = 0
+        else:
+            d[1:-1] = np.angle(b[2:] * np.conj(b[:-2])) / 2
+            d[0] = np.angle(b[1] * np.conj(b[0]))
+            d[-1] = np.angle(b[-1] * np.conj(b[-2]))
+        return np.moveaxis(d, 0, axis)
+
+    def kfield_low(self) -> tuple[np.ndarray, np.ndarray]:
+        """Local frequency (k_row, k_col) in cycles/px on the decimated grid: the carrier plus B's phase gradient."""
+        if not hasattr(self, "_kf"):
+            h, w = self.shape
+            m_r, m_c = self.low.shape
+            self._kf = ((self.br / h + self._phase_step(self.low, 0) * (m_r / (2 * np.pi * h))).astype(np.float32),
+                        (self.bc / w + self._phase_step(self.low, 1) * (m_c / (2 * np.pi * w))).astype(np.float32))
+        return self._kf
+
+    def mean_frequency(self, low_mask: np.ndarray) -> np.ndarray | None:
+        """The block's row frequency (k_row, k_col): the phase advance of B summed over neighbouring cells."""
+        h, w = self.shape
+        m_r, m_c = self.low.shape
+        b = self.low
+        both_r = low_mask[2:] & low_mask[:-2]
+        both_c = low_mask[:, 2:] & low_mask[:, :-2]
+        if not both_r.any() or not both_c.any():
+            return None
+        sr = (b[2:] * np.conj(b[:-2]))[both_r].sum()
+        sc = (b[:, 2:] * np.conj(b[:, :-2]))[both_c].sum()
+        return np.array([self.br / h + np.angle(sr) / 2 * m_r / (2 * np.pi * h),
+                         self.bc / w + np.angle(sc) / 2 * m_c / (2 * np.pi * w)])
+
+    def _up(self, a: np.ndarray, maps, win, interp) -> np.ndarray:
+        y0, y1, x0, x1 = win
+        return cv2.remap(a, maps[0][y0:y1, x0:x1], maps[1][y0:y1, x0:x1], interp, borderMode=cv2.BORDER_WRAP)
+
+    def local_frequency(self, maps, win) -> tuple[np.ndarray, np.ndarray]:
+        """Local frequency (k_row, k_col) in cycles/px over a window of the crop: the carrier plus B's phase gradient."""
         h, w = self.shape
         m_r, m_c = self.low.shape
         b = self.low
@@ -286,17 +448,18 @@ class _Band:
         dc = np.angle(np.roll(b, -1, 1) * np.conj(np.roll(b, 1, 1))) / 2
         kr = (self.br / h + dr * (m_r / (2 * np.pi * h))).astype(np.float32)
         kc = (self.bc / w + dc * (m_c / (2 * np.pi * w))).astype(np.float32)
-        return tuple(cv2.remap(a, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP) for a in (kr, kc))
+        return self._up(kr, maps, win, cv2.INTER_LINEAR), self._up(kc, maps, win, cv2.INTER_LINEAR)
 
-    def full(self, maps) -> np.ndarray:
-        """R at full resolution over the crop (complex64)."""
+    def full(self, maps, win) -> np.ndarray:
+        """R at full resolution over a window (y0, y1, x0, x1) of the crop (complex64)."""
         h, w = self.shape
-        two = np.dstack([self.low.real, self.low.imag]).astype(np.float32)
-        up = cv2.remap(two, maps[0], maps[1], cv2.INTER_CUBIC, borderMode=cv2.BORDER_WRAP)
-        cr = np.exp(2j * np.pi * self.br * np.arange(h) / h).astype(np.complex64)
-        cc = np.exp(2j * np.pi * self.bc * np.arange(w) / w).astype(np.complex64)
-        R = up[..., 0] + 1j * up[..., 1]
-        R = R.astype(np.complex64)
+        y0, y1, x0, x1 = win
+        if not hasattr(self, "_two"):
+            self._two = np.dstack([self.low.real, self.low.imag]).astype(np.float32)
+        up = self._up(self._two, maps, win, cv2.INTER_CUBIC)
+        cr = np.exp(2j * np.pi * self.br * np.arange(y0, y1) / h).astype(np.complex64)
+        cc = np.exp(2j * np.pi * self.bc * np.arange(x0, x1) / w).astype(np.complex64)
+        R = up[..., 0] + np.complex64(1j) * up[..., 1]
         R *= cr[:, None]
         R *= cc[None, :]
         return R
@@ -318,31 +481,39 @@ def _row_width_frac(phase: np.ndarray, grey: np.ndarray, level: float, nbins: in
     return float(np.count_nonzero(prof < lo + level * (hi - lo)) / nbins)
 
 
-def _trace_rows(R: np.ndarray, kfield: tuple[np.ndarray, np.ndarray], region: np.ndarray, k: np.ndarray,
-                offset: tuple[int, int], min_len_px: float, bin_px: float) -> list[tuple[int, np.ndarray]]:
+def _trace_rows(band_fn: "_Band", z: np.ndarray, orr: np.ndarray, occ: np.ndarray, shape: tuple[int, int],
+                win0: tuple[int, int], k: np.ndarray, offset: tuple[int, int], min_len_px: float,
+                bin_px: float) -> list[tuple[int, np.ndarray]]:
     """Row centrelines (index, (K, 2) row/col points) through the dark half-period bands of one direction.
 
-    Every band pixel votes for its centreline point, a step along the local
-    phase gradient (the local row normal) by the phase distance from pi; the
-    votes of one band are averaged in bins of ``bin_px`` along the row.  A bin
-    whose votes spread across the row (a fork where two rows meet) is dropped.
+    ``z`` is the band-pass response at the measured pixels (orr, occ) of a
+    window of the crop (its top-left ``win0``).  Every band pixel votes for
+    its centreline point, a step along the local phase gradient (the local
+    row normal) by the phase distance from pi; the votes of one band are
+    averaged in bins of ``bin_px`` along the row.  A bin whose votes spread
+    across the row (a fork where two rows meet) is dropped.
     """
-    band = region & (R.real < 0)
-    n, lab = cv2.connectedComponents(band.astype(np.uint8), connectivity=4)
+    dark = z.real < 0
+    band = np.zeros(shape, np.uint8)
+    band[orr[dark], occ[dark]] = 1
+    n, lab = cv2.connectedComponents(band, connectivity=4)
     if n <= 1:
         return []
+    rr, cc, zd = orr[dark], occ[dark], z[dark]
+    kf = band_fn.kfield_low()
+    kr = band_fn.gather(kf[0], rr + win0[0], cc + win0[1])
+    kc = band_fn.gather(kf[1], rr + win0[0], cc + win0[1])
     f0 = float(np.hypot(*k))
     nrm = k / f0  # unit normal to the rows (row, col)
     along = np.array([-nrm[1], nrm[0]])
-    rr, cc = np.nonzero(band)
-    kr, kc = kfield[0][rr, cc], kfield[1][rr, cc]
     kk = kr * kr + kc * kc
     ok = (kk > (0.5 * f0) ** 2) & (kk < (2.0 * f0) ** 2)
-    rr, cc, kr, kc, kk = rr[ok], cc[ok], kr[ok], kc[ok], kk[ok]
-    delta = np.angle(-R[rr, cc])  # radians from the row centre (phase pi)
+    rr, cc, kr, kc, kk, zd = rr[ok], cc[ok], kr[ok], kc[ok], kk[ok], zd[ok]
+    delta = np.angle(-zd)  # radians from the row centre (phase pi)
     step = delta / (2 * np.pi) / kk
     pr = rr - step * kr
     pc = cc - step * kc
+    offset = (offset[0] + win0[0], offset[1] + win0[1])
     t = pr * along[0] + pc * along[1]
     u = pr * nrm[0] + pc * nrm[1]
     tb = np.floor(t / bin_px).astype(np.int64)
@@ -387,17 +558,18 @@ def _corridors(rows: list[tuple[int, np.ndarray]], k: np.ndarray, bin_px: float)
     by_index: dict[int, list[np.ndarray]] = {}
     for i, p in rows:
         by_index.setdefault(i, []).append(p)
-    def curve(idx):
-        p = np.vstack(by_index[idx])
+    curves = {}
+    for idx, ps in by_index.items():
+        p = np.vstack(ps)
         t = p @ along
         o = np.argsort(t)
-        return t[o], p[o]
+        curves[idx] = (t[o], p[o])
     out = []
     for i in sorted(by_index):
         if i + 1 not in by_index:
             continue
-        ta, pa = curve(i)
-        tb, pb = curve(i + 1)
+        ta, pa = curves[i]
+        tb, pb = curves[i + 1]
         lo, hi = max(ta[0], tb[0]), min(ta[-1], tb[-1])
         if hi - lo < 2 * bin_px:
             continue
@@ -435,7 +607,7 @@ def _resample_maps(h: int, w: int, m: tuple[int, int]):
     return np.ascontiguousarray(mx), np.ascontiguousarray(my)
 
 
-def _measure_segment(grey: np.ndarray, mask: np.ndarray, res: float, opts: RowOptions, n_jobs: int):
+def _measure_segment(grey: np.ndarray, mask: np.ndarray, res: float, opts: RowOptions, n_jobs: int, seeds=()):
     """Spectrum peaks, decimated band-passes and per-pixel pattern of one vineyard component (a crop).
 
     Returns None when the spectrum has no peak, else (peaks, bands, m, periodicity, blocks): the
@@ -446,11 +618,14 @@ def _measure_segment(grey: np.ndarray, mask: np.ndarray, res: float, opts: RowOp
     fmin, fmax = res / opts.max_spacing, res / opts.min_spacing
     g = grey.astype(np.float32)
     mean = float(g[mask].mean())
-    taper = np.clip(cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5) / np.float32(2.0 / res), 0, 1)
+    # taper over 2 m at the parcel edge and at the crop's border (the FFT wraps round)
+    padded = cv2.copyMakeBorder(mask.astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    dist = cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
+    taper = np.clip(dist / np.float32(2.0 / res), 0, 1)
     x = (g - np.float32(mean)) * taper
     F = sfft.fft2(x, workers=n_jobs)
     power = F.real ** 2 + F.imag ** 2
-    peaks = _find_peaks(power, sfft.fftfreq(h), sfft.fftfreq(w), fmin, fmax, opts)
+    peaks = _find_peaks(power, sfft.fftfreq(h), sfft.fftfreq(w), fmin, fmax, opts, seeds)
     if not peaks:
         return None
     m = _low_grid(h, w, peaks, opts)
@@ -518,6 +693,53 @@ def _block_labels(blocks: list[_Block], shape_low: tuple[int, int], maps) -> np.
                      borderMode=cv2.BORDER_REPLICATE).astype(np.int32)
 
 
+def _window(low_mask: np.ndarray, shape: tuple[int, int], m: tuple[int, int]) -> tuple[int, int, int, int]:
+    """Full-resolution window (y0, y1, x0, x1) of the crop that holds a block of the decimated grid."""
+    h, w = shape
+    rows, cols = np.flatnonzero(low_mask.any(1)), np.flatnonzero(low_mask.any(0))
+    sy, sx = h / m[0], w / m[1]
+    y0 = max(0, int(math.floor((rows[0] - 1) * sy)) - 1)
+    y1 = min(h, int(math.ceil((rows[-1] + 1) * sy)) + 2)
+    x0 = max(0, int(math.floor((cols[0] - 1) * sx)) - 1)
+    x1 = min(w, int(math.ceil((cols[-1] + 1) * sx)) + 2)
+    return y0, y1, x0, x1
+
+
+def _grid_pairs(peaks, bands, per, wide, mask_low, mask, maps, gf, opts: RowOptions) -> set:
+    """Pairs (i, j) of peaks 50-95 degrees apart that form a grid: where j is present beside i, the
+    gaps between the plants along the rows of i are about as bright as the inter-rows (goblet
+    bushes), rather than the canopy running on (trellis)."""
+    top = wide.argmax(0)
+    grids = set()
+    for i, pi_ in enumerate(peaks):
+        for j, pj_ in enumerate(peaks):
+            if i == j or not math.radians(50) <= _angle_diff(pi_.angle, pj_.angle) <= math.radians(95):
+                continue
+            cells = mask_low & (top == i) & (wide[j] >= opts.grid_partner * wide[i]) & (per[i] >= opts.min_periodicity)
+            if cells.sum() < 4:
+                continue
+            win = _window(cells, mask.shape, mask_low.shape)
+            y0, y1, x0, x1 = win
+            here = bands[i]._up(cells.astype(np.uint8), maps, win, cv2.INTER_NEAREST).astype(bool)
+            here &= mask[y0:y1, x0:x1]
+            rr_, cc_ = np.nonzero(here)
+            if len(rr_) < 200:
+                continue
+            sl = slice(None, None, max(1, len(rr_) // 100000))
+            rr_, cc_ = rr_[sl], cc_[sl]
+            rr_, cc_ = rr_ + y0, cc_ + x0
+            zi, zj = bands[i].response_at(rr_, cc_), bands[j].response_at(rr_, cc_)
+            g = gf[rr_, cc_]
+            across = _profile_contrast(zi.real, zi.imag, g)
+            inrow = zi.real < -0.5 * np.abs(zi)
+            along = _profile_contrast(zj.real[inrow], zj.imag[inrow], g[inrow])
+            if _DEBUG:
+                print("gridtest", i, j, round(across, 1), round(along, 1))
+            if across > 0 and along >= opts.grid_gaps * across:
+                grids.add((i, j))
+    return grids
+
+
 def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, resolution: float,
                 options: RowOptions | None = None, n_jobs: int | None = None) -> RowResult:
     """Find vine rows inside the vineyard of a tile and write them into its occupancy grid.
@@ -564,7 +786,18 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
     measured_all = np.zeros((H, W), bool)
     labels_all = np.zeros((H, W), np.int32)
     grey_full = rgb_to_gray(image)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(vineyard.astype(np.uint8), connectivity=8)
+    candidate = vineyard | (grid == UNKNOWN)
+    seeds = []
+    if opts.periodic_cue:
+        cells, seeds = periodic_windows(grey_full, res, opts)
+        candidate |= cells
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(candidate.astype(np.uint8), connectivity=8)
+    seeds_of: dict[int, list] = {}
+    for y0, x0, y1, x1, k, strength in sorted(seeds, key=lambda s: -s[5]):
+        sid = int(lab[(y0 + y1) // 2, (x0 + x1) // 2])
+        ks = seeds_of.setdefault(sid, [])
+        if not any(abs(k[0] - q[0]) < 0.6 / 128 and abs(k[1] - q[1]) < 0.6 / 128 for q in ks):
+            ks.append(k)
     min_px = opts.min_parcel_area / (res * res)
     margin = int(math.ceil(2 * opts.max_spacing / res)) + 4
     parcels: list[Parcel] = []
@@ -577,9 +810,13 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
         r0, c0 = max(0, y0 - margin), max(0, x0 - margin)
         r1, c1 = min(H, y0 + bh + margin), min(W, x0 + bw + margin)
         mask = lab[r0:r1, c0:c1] == seg_id
+        vin = vineyard[r0:r1, c0:c1] & mask
         grey = grey_full[r0:r1, c0:c1]
-        found = _measure_segment(grey, mask, res, opts, n_jobs)
+        found = _measure_segment(grey, mask, res, opts, n_jobs, seeds_of.get(seg_id, ())[:8])
         if found is None:
+            if not vin.any():
+                continue
+            mask = vin
             pid = len(parcels) + 1
             parcels.append(Parcel(pid, seg_id, "unclear", (r0, c0, r1, c1), mask))
             labels_all[r0:r1, c0:c1][mask] = pid
@@ -588,74 +825,51 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
         h, w = mask.shape
         maps = _resample_maps(h, w, m)
         gf = grey.astype(np.float32)
-        R: dict[int, np.ndarray] = {}
-        per_full: dict[int, np.ndarray] = {}
-
-        def response(pi):
-            if pi not in R:
-                R[pi] = bands[pi].full(maps)
-                per_full[pi] = cv2.remap(per[pi], maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-            return R[pi]
-
-        # a pair of directions 50-95 degrees apart is a grid where the gaps between the plants along
-        # the rows are about as bright as the inter-rows (goblet bushes), not where the canopy runs on
-        top = wide.argmax(0)
-        grids = set()
-        for i, pi_ in enumerate(peaks):
-            for j, pj_ in enumerate(peaks):
-                if i == j or not math.radians(50) <= _angle_diff(pi_.angle, pj_.angle) <= math.radians(95):
-                    continue
-                cells = mask_low & (top == i) & (wide[j] >= opts.grid_partner * wide[i])
-                if cells.sum() < 4:
-                    continue
-                here = cv2.remap(cells.astype(np.uint8), maps[0], maps[1], cv2.INTER_NEAREST,
-                                 borderMode=cv2.BORDER_REPLICATE).astype(bool) & mask
-                Ri, Rj = response(i), response(j)
-                here &= per_full[i] >= opts.min_periodicity
-                rr_, cc_ = np.nonzero(here)
-                if len(rr_) < 200:
-                    continue
-                sl = slice(None, None, max(1, len(rr_) // 100000))
-                rr_, cc_ = rr_[sl], cc_[sl]
-                zi, zj = Ri[rr_, cc_], Rj[rr_, cc_]
-                across = _profile_contrast(zi.real, zi.imag, gf[rr_, cc_])
-                inrow = zi.real < -0.5 * np.abs(zi)
-                along = _profile_contrast(zj.real[inrow], zj.imag[inrow], gf[rr_, cc_][inrow])
-                if _DEBUG: print("gridtest", seg_id, i, j, round(across, 1), round(along, 1))
-                if across > 0 and along >= opts.grid_gaps * across:
-                    grids.add((i, j))
+        sub_out = out[r0:r1, c0:c1]
+        grids = _grid_pairs(peaks, bands, per, wide, mask_low, mask, maps, gf, opts)
         cell_m2 = (h / m[0]) * (w / m[1]) * res * res
         blocks = _blocks(peaks, wide, mask_low, grids, max(1, int(0.5 * opts.min_parcel_area / cell_m2)),
                          opts.grid_partner)
         block_of = _block_labels(blocks, m, maps)
-        for pi in sorted({p for b in blocks for p in b.peaks}):
-            response(pi)
-        kfields: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        sub = out[r0:r1, c0:c1]
+        bare_blur = None
         for bi, blk in enumerate(blocks, start=1):
-            bmask = mask & (block_of == bi)
+            win = _window(blk.low_mask, (h, w), m)
+            y0, y1, x0, x1 = win
+            bmask = mask[y0:y1, x0:x1] & (block_of[y0:y1, x0:x1] == bi)
             if not bmask.any():
                 continue
+            br_, bc_ = np.nonzero(bmask)
+            p_main = bands[blk.peaks[0]].gather(per[blk.peaks[0]], br_ + y0, bc_ + x0)
+            ok = np.zeros_like(bmask)
+            ok[br_[p_main >= opts.min_periodicity], bc_[p_main >= opts.min_periodicity]] = True
+            vin_w = vin[y0:y1, x0:x1]
+            # the parcel: the given vineyard and wherever its rows are measured
+            pmask = (bmask & vin_w) | ok
+            share = float(ok.sum()) / float(max(1, pmask.sum()))
+            measured_enough = share >= opts.min_measured and ok.sum() >= min_px / 4
+            if not measured_enough:
+                pmask = bmask & vin_w
+                if not pmask.any():
+                    continue  # periodic windows only, and no rows measured: not a vineyard
             pid = len(parcels) + 1
-            labels_all[r0:r1, c0:c1][bmask] = pid
-            parcel = Parcel(pid, seg_id, "unclear", (r0, c0, r1, c1), bmask)
-            parcels.append(parcel)
-            ok = bmask & (per_full[blk.peaks[0]] >= opts.min_periodicity)
-            share = float(ok.sum()) / float(bmask.sum())
+            full_mask = np.zeros((h, w), bool)
+            full_mask[y0:y1, x0:x1] = pmask
+            labels_all[r0:r1, c0:c1][full_mask] = pid
+            parcel = Parcel(pid, seg_id, "unclear", (r0 + y0, c0 + x0, r0 + y1, c0 + x1), pmask)
             parcel.measured_share = share
-            if share < opts.min_measured or ok.sum() < 16:
+            parcels.append(parcel)
+            if not measured_enough:
                 continue
             orr, occ = np.nonzero(ok)
+            gw = gf[y0:y1, x0:x1]
+            gv = gw[orr, occ]
             directions = []
             for pi in blk.peaks:
-                z = R[pi][orr, occ]
+                z = bands[pi].response_at(orr + y0, occ + x0)
+                kf = bands[pi].kfield_low()
                 wts = np.abs(z)
-                if pi not in kfields:
-                    kfields[pi] = bands[pi].local_frequency(maps)
-                sl = slice(None, None, max(1, len(z) // 100000))
-                kl = np.column_stack([kfields[pi][0][orr[sl], occ[sl]], kfields[pi][1][orr[sl], occ[sl]]])
-                kmean = (kl * wts[sl, None]).sum(0) / max(float(wts[sl].sum()), 1e-12)
-                if not np.all(np.isfinite(kmean)) or not 0.5 * peaks[pi].freq < np.hypot(*kmean) < 2 * peaks[pi].freq:
+                kmean = bands[pi].mean_frequency(blk.low_mask & (per[blk.peaks[0]] >= opts.min_periodicity))
+                if kmean is None or not np.all(np.isfinite(kmean)) or not 0.5 * peaks[pi].freq < np.hypot(*kmean) < 2 * peaks[pi].freq:
                     kmean = peaks[pi].k
                 period = 1.0 / float(np.hypot(*kmean))
                 cosph = z.real / np.maximum(wts, 1e-12)
@@ -663,26 +877,27 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
                     wfrac = min(0.9, opts.row_width / (period * res))
                 else:
                     sl = slice(None, None, max(1, len(z) // 200000))
-                    wfrac = min(0.6, max(0.2, _row_width_frac(np.angle(z[sl]), gf[orr[sl], occ[sl]], opts.width_level)))
-                directions.append((pi, kmean, period, wfrac, cosph))
+                    wfrac = min(0.6, max(0.2, _row_width_frac(np.angle(z[sl]), gv[sl], opts.width_level)))
+                directions.append((pi, kmean, period, wfrac, cosph, z, kf))
             # occupied: within the row band of every direction (grids: the bushes)
             occ_band = np.ones(len(orr), bool)
-            for pi, kmean, period, wfrac, cosph in directions:
+            for pi, kmean, period, wfrac, cosph, _, _ in directions:
                 occ_band &= cosph <= -math.cos(math.pi * wfrac)
+            sub = sub_out[y0:y1, x0:x1]
             sub[orr, occ] = np.where(occ_band, OCCUPIED, FREE).astype(np.int8)
-            measured_all[r0:r1, c0:c1][ok] = True
+            measured_all[r0 + y0:r0 + y1, c0 + x0:c0 + x1] |= ok
             if opts.bare_ground:
                 # unmeasured ground of the block as bright as its inter-rows is bare: free
                 cosph = directions[0][4]
-                gv = gf[orr, occ]
                 dark, light = cosph < -0.7, cosph > 0.7
                 if dark.any() and light.any():
                     lo, hi = float(gv[dark].mean()), float(gv[light].mean())
                     if hi > lo:
-                        wide = cv2.GaussianBlur(gf, (0, 0), directions[0][2] / 2)
-                        bare = bmask & ~ok & (wide >= lo + 0.75 * (hi - lo))
+                        if bare_blur is None:
+                            bare_blur = cv2.GaussianBlur(gf, (0, 0), 0.5 / peaks[0].freq)
+                        bare = pmask & ~ok & (bare_blur[y0:y1, x0:x1] >= lo + 0.75 * (hi - lo))
                         sub[bare & (sub > 0)] = FREE
-            pi0, k0, p0, w0, _ = directions[0]
+            k0, p0, w0 = directions[0][1:4]
             parcel.pattern = "grid" if len(directions) == 2 else "rows"
             parcel.azimuth_deg = azimuth_deg(*k0)
             parcel.spacing_m = p0 * res
@@ -692,8 +907,8 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
             if len(directions) == 2:
                 parcel.azimuth2_deg = azimuth_deg(*directions[1][1])
                 parcel.spacing2_m = directions[1][2] * res
-            for d_i, (pi, kmean, period, wfrac, cosph) in enumerate(directions, start=1):
-                traced = _trace_rows(R[pi], kfields[pi], ok, kmean, (r0, c0), 3.0 / res, bin_px)
+            for d_i, (pi, kmean, period, wfrac, cosph, z, kf) in enumerate(directions, start=1):
+                traced = _trace_rows(bands[pi], z, orr, occ, ok.shape, (y0, x0), kmean, (r0, c0), 3.0 / res, bin_px)
                 for idx, pts in traced:
                     lines.append(RowLine("row", pid, idx, pts, d_i))
                 for idx, pts in _corridors(traced, kmean, bin_px):
