@@ -246,8 +246,19 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
 @click.option("--length-factor", type=float, default=1.5, show_default=True,
               callback=finite_float("--length-factor", min_value=1),
               help="Largest allowed OMPL / A* path length ratio.")
+@click.option("--rows", "rows_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              metavar="NAME_rows.geojson",
+              help="Also plan along every corridor of this row file (build --rows), entry to exit.")
+@click.option("--min-passable", type=float, default=0.9, show_default=True,
+              callback=finite_float("--min-passable", min_value=0, max_value=1),
+              help="With --rows: smallest share of passable corridors.")
+@click.option("--corridor-factor", type=float, default=1.15, show_default=True,
+              callback=finite_float("--corridor-factor", min_value=1),
+              help="With --rows: a corridor is passable when A* joins its ends with a path at most this "
+                   "times the mid-line's length.")
 @_common_options
-def check(map_yaml, pairs, planners, length_factor, robot_radius, unknown, seed, time_limit):
+def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, corridor_factor, robot_radius, unknown,
+          seed, time_limit):
     """Check that a robot can plan on a map: A* and OMPL must agree.
 
     Reports the shares of free / occupied / unknown cells and the connected
@@ -257,16 +268,25 @@ def check(map_yaml, pairs, planners, length_factor, robot_radius, unknown, seed,
     validated path, with the OMPL path at most --length-factor times the A*
     one (best of up to 5 seeded OMPL runs).  For pairs in different
     components both must find none.  The same --seed gives the same report.
-    Exit status 0 when every requirement holds, 1 (with a one-line reason
-    after the report) when one fails, 2 for bad usage.
+    With --rows, A* also plans along every corridor of the row file, from
+    its entry to its exit, on the map inflated by --robot-radius; at least
+    --min-passable of them must be passable.  Exit status 0 when every
+    requirement holds, 1 (with a one-line reason after the report) when one
+    fails, 2 for bad usage.
 
     \b
     $ vinemap check maps/sample.yaml
+    $ vinemap check maps/sample.yaml --rows maps/sample_rows.geojson --robot-radius 0.3
     $ vinemap check maps/sample.yaml --robot-radius 0.35 --pairs 50 --seed 3
     $ vinemap check maps/sample.yaml --unknown free --planner rrtconnect --planner bitstar --time 2
     """
     occ = _read(map_yaml)
     meta = occ.metadata
+    corridors = None
+    if rows_path is not None:
+        from .io.vector import read_corridors
+
+        corridors = read_corridors(rows_path)
     report = check_navigability(occ.grid, resolution=meta.resolution, origin=meta.origin,
                                 robot_radius=robot_radius, pairs=pairs, seed=seed, unknown=unknown,
                                 length_factor=length_factor,
@@ -274,9 +294,26 @@ def check(map_yaml, pairs, planners, length_factor, robot_radius, unknown, seed,
                                 time_limit=time_limit)
     click.echo(f"map: {map_yaml}")
     click.echo(report.summary())
-    if not report.ok:
-        more = len(report.failures) - 1
-        raise NavigabilityError(f"{map_yaml}: not navigable: {report.failures[0]}"
+    failures = list(report.failures)
+    if corridors is not None:
+        from .rows import corridor_check
+
+        results = corridor_check(occ.grid, corridors, resolution=meta.resolution, origin=meta.origin,
+                                 robot_radius=robot_radius, length_factor=corridor_factor, unknown=unknown)
+        n_ok = sum(r["passable"] for r in results)
+        share = n_ok / len(results) if results else 0.0
+        click.echo(f"corridors ({rows_path}): {n_ok}/{len(results)} passable ({share:.1%}) for a "
+                   f"{robot_radius:g} m robot, path <= {corridor_factor:g} x mid-line")
+        for r in [r for r in results if not r["passable"]][:10]:
+            click.echo(f"  parcel {r['parcel']} corridor {r['index']} ({r['length_m']:.1f} m): {r['reason']}")
+        if not results:
+            failures.append(f"{rows_path} holds no corridors")
+        elif share < min_passable:
+            failures.append(f"{n_ok}/{len(results)} corridors passable ({share:.1%}), under --min-passable "
+                            f"{min_passable:.0%}")
+    if failures:
+        more = len(failures) - 1
+        raise NavigabilityError(f"{map_yaml}: not navigable: {failures[0]}"
                                 + (f" (and {more} more problem(s))" if more else ""))
 
 

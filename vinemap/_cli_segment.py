@@ -207,16 +207,29 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
 @model_option
 @gsd_option
 @jobs_option
+@click.option("--rows-truth", type=click.Path(dir_okay=False, path_type=Path), default=None, metavar="NAME.rows.json",
+              help="Also build the row-level map (build --rows, default options) and score it against these "
+                   "hand-drawn row centrelines.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def evaluate(tile, mask, model_path, resolution, jobs, as_json):
+def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
     """Score a model on a tile with a label mask (every non-void pixel).
 
     Prints the confusion matrix, overall pixel accuracy, per-class TP / FP /
     FN, precision (the paper's per-class "accuracy", TP/(TP+FP)), recall and
     F1, and the 2-class view vineyard vs rest.
 
+    With --rows-truth it builds the row-level map as ``build --rows`` does
+    and scores it (key ``rows`` in --json): per labelled parcel the azimuth
+    and spacing error; pooled, the row hit (share of labelled centreline
+    points every 0.25 m with an occupied cell within 0.5 m), corridor free
+    (share of mid-line points between adjacent labelled rows on free cells)
+    and corridor passable (share of those mid-lines that A* with a 0.3 m
+    robot, unknown blocked, follows end to end within 1.15 x their length);
+    and the share of labelled parcels over 1000 m2 with a measured pattern.
+
     \b
     $ vinemap evaluate tile.png tile_mask.png
+    $ vinemap evaluate tile.tif tile_mask.png --rows-truth tile.rows.json --json
     $ vinemap evaluate tile.png tile_mask.png --model vineyard-4class --json
     """
     from .evaluate import score_labels
@@ -225,11 +238,24 @@ def evaluate(tile, mask, model_path, resolution, jobs, as_json):
     model = load_model(model_path)
     t = read_tile(tile)
     truth = read_mask(mask, t.image.shape[:2])
+    rows_doc = None
+    if rows_truth is not None:
+        from .rows import read_rows_truth
+
+        rows_doc = read_rows_truth(rows_truth)
     with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
         seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)
     result = score_labels(truth, seg.labels, seg.classes)
     if result["pixels"] == 0:
         raise VinemapError(f"{mask}: no pixels to score (the mask is all void, or the tile all no-data)")
+    if rows_doc is not None:
+        from .pipeline import MapOptions, build_map
+        from .rows import RowOptions, score_rows
+
+        with _use_jobs(jobs):
+            built = build_map(t, model, MapOptions(resolution=resolution), gsd=resolution, n_jobs=jobs,
+                              rows=RowOptions())
+        result["rows"] = score_rows(built.rows, rows_doc, resolution=built.metadata.resolution, mask=truth)
     if as_json:
         click.echo(json.dumps(result, indent=1))
         return
@@ -246,6 +272,21 @@ def evaluate(tile, mask, model_path, resolution, jobs, as_json):
     v = result["vineyard"]
     click.echo(f"vineyard vs rest: accuracy {v['accuracy']:.4f}  precision {v['precision']:.3f}  "
                f"recall {v['recall']:.3f}  F1 {v['f1']:.3f}")
+    if "rows" in result:
+        r = result["rows"]
+
+        def pct(key):
+            return "n/a" if r[key] is None else f"{r[key]:.3f}"
+
+        def deg(v):
+            return "n/a" if v is None else ("inf" if v == float("inf") else f"{v:.2f}")
+
+        click.echo(f"rows: {r['n_detected']}/{r['n_parcels']} labelled parcels measured; median azimuth error "
+                   f"{deg(r['median_azimuth_error_deg'])} deg, median spacing error "
+                   f"{deg(None if r['median_spacing_error'] is None else 100 * r['median_spacing_error'])} %")
+        click.echo(f"rows: row hit {pct('row_hit')} ({r['row_points']} points), corridor free {pct('corridor_free')}, "
+                   f"corridor passable {pct('corridor_passable')} ({r['corridors']} corridors), parcels over "
+                   f"1000 m2 with a measured pattern {pct('pattern_area_share')} of their area")
 
 
 # ---------------------------------------------------------------- build
@@ -277,10 +318,16 @@ def evaluate(tile, mask, model_path, resolution, jobs, as_json):
 @click.option("--min-confidence", type=float, default=0.5, show_default=True,
               callback=finite_float("--min-confidence", min_value=0, max_value=1),
               help="4-class model: pixels whose top class probability is lower are unknown.")
+@click.option("--rows", "with_rows", is_flag=True,
+              help="Row-level map: vine rows occupied, inter-row corridors free; also writes NAME_rows.geojson "
+                   "(parcels, rows, corridors) and NAME_rows.png.")
+@click.option("--row-width", type=float, default=None,
+              callback=finite_float("--row-width", min_value=0, min_inclusive=False),
+              help="With --rows: width of the occupied band of a vine row (m; default: measured from the image).")
 @jobs_option
 @overwrite_option
 def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
-          map_resolution, occupied_classes, free_classes, min_confidence, jobs, overwrite):
+          map_resolution, occupied_classes, free_classes, min_confidence, with_rows, row_width, jobs, overwrite):
     """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.pgm) and pictures.
 
     The vineyard probability of a cell is its occupancy probability (vine rows
@@ -291,8 +338,15 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
     the raster's lower-left corner in its CRS, yaw 0.  The YAML keeps `crs` and
     `transform` so GNSS/UTM positions can be tied to the map frame.
 
+    With --rows the vineyard becomes vine rows (occupied) and the corridors
+    between them (free), measured from the image's row pattern; parcels whose
+    pattern cannot be measured stay whole obstacles.  NAME_rows.geojson holds
+    the parcels (pattern, azimuth, spacing), row centrelines and corridor
+    mid-lines in the raster's CRS.
+
     \b
     $ vinemap build tile.png                       # -> maps/tile.yaml, maps/tile.pgm, pictures
+    $ vinemap build tile.tif --rows                # row-level map + maps/tile_rows.geojson
     $ vinemap build ortho.tif -o maps/ --map-resolution 0.5
     $ vinemap build tile.png --model vineyard-4class --occupied-classes vineyard,trees
     """
@@ -308,17 +362,26 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
                       occupied_classes=tuple(c.strip() for c in occupied_classes.split(",") if c.strip()),
                       free_classes=tuple(c.strip() for c in free_classes.split(",") if c.strip()),
                       min_confidence=min_confidence)
+    if row_width is not None and not with_rows:
+        raise click.BadParameter("--row-width needs --rows.", param_hint="--row-width")
+    row_opts = None
+    if with_rows:
+        from .rows import RowOptions
+
+        row_opts = RowOptions(row_width=row_width)
     name = _output_name(name, tile)
     model = load_model(model_path)
     source = open_raster(tile)
     try:
         out_dir = check_writable_dir(out_dir)
-        _refuse_existing([out_dir / f"{name}{suffix}" for suffix in
-                          (".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png")],
-                         overwrite)
+        suffixes = [".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"]
+        if with_rows:
+            suffixes += ["_rows.png", "_rows.geojson"]
+        _refuse_existing([out_dir / f"{name}{suffix}" for suffix in suffixes], overwrite)
         check_map_options(source, model, opts)
         with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
-            built = build_map(source, model, opts, gsd=resolution, n_jobs=jobs, progress=progress)
+            built = build_map(source, model, opts, gsd=resolution, n_jobs=jobs, progress=progress, rows=row_opts,
+                              name=name)
     finally:
         if hasattr(source, "close"):
             source.close()

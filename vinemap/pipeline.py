@@ -171,6 +171,13 @@ def check_map_options(source, model: SegmentationModel, opts: MapOptions) -> Non
                     "vineyard probability with --occupied-thresh/--free-thresh")
 
 
+def _vineyard(seg: Segmentation, opts: MapOptions, labels: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """Pixels the model calls vineyard, with the map's own thresholds (where the row stage looks)."""
+    if len(seg.classes) == 2:
+        return np.nan_to_num(seg.vineyard, nan=0.0) >= opts.occupied_thresh
+    return (labels == seg.classes.index("vineyard")) & (confidence >= opts.min_confidence)
+
+
 def _occupancy(seg: Segmentation, opts: MapOptions, labels: np.ndarray, confidence: np.ndarray) -> np.ndarray:
     if len(seg.classes) == 2:
         return occupancy_from_probability(seg.vineyard, occupied_thresh=opts.occupied_thresh,
@@ -191,10 +198,13 @@ class BuiltMap:
     grid: np.ndarray
     metadata: MapMetadata
     pictures: dict
+    rows: object = None  # a vinemap.rows.RowResult with build --rows
+    geojson: dict | None = None
 
 
 def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None,
-              n_jobs: int | None = None, progress=None, strip_rows: int = 2048) -> BuiltMap:
+              n_jobs: int | None = None, progress=None, strip_rows: int = 2048, rows=None,
+              name: str = "map") -> BuiltMap:
     """Segment a raster strip by strip and turn it into an occupancy grid and pictures.
 
     ``source`` is a :class:`~vinemap.io.image.Tile` or an open
@@ -203,12 +213,18 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     pictures (subsampled to at most ``PREVIEW_MAX`` pixels on a side).  A
     raster whose resolution differs from the model's is resampled in memory.
 
+    With ``rows`` (a :class:`~vinemap.rows.RowOptions`) the row stage
+    refines the vineyard into vine rows (occupied) and corridors (free), and
+    the result carries the rows and their GeoJSON; the tile is then held in
+    memory whole.
+
     Returns
     -------
     BuiltMap
         ``grid`` (H, W) int8 in image order, ``metadata`` and ``pictures``.
     """
     check_map_options(source, model, opts)
+    row_options = rows
     res, (ox, oy), crs, transform = _georeference(source, opts, model)
     H, W = source.height, source.width
     f = max(1, math.ceil(max(H, W) / PREVIEW_MAX))
@@ -223,6 +239,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         strips = segment_strips(source.read_rows, (H, W), model, n_jobs=n_jobs, strip_rows=f * math.ceil(strip_rows / f),
                                 progress=progress)
     grid = np.empty((H, W), np.int8)
+    vine = np.zeros((H, W), bool) if row_options is not None else None
     ph, pw = -(-H // f), -(-W // f)
     pics = {k: np.empty((ph, pw, 3), np.uint8) for k in ("vineyard", "classes", "overlay")}
     any_valid = False
@@ -232,6 +249,8 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         seg = Segmentation(st.probabilities, model.classes, st.valid)
         labels, confidence = seg.labels_and_confidence()
         grid[a:b] = _occupancy(seg, opts, labels, confidence)
+        if vine is not None:
+            vine[a:b] = _vineyard(seg, opts, labels, confidence)
         rows = slice(a // f, a // f + -(-(b - a) // f))
         classes = class_map_image(labels[::f, ::f], seg.classes)
         pics["vineyard"][rows] = heatmap(seg.vineyard[::f, ::f])
@@ -241,6 +260,18 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         raise VinemapError(f"{source.path}: no valid pixels (all no-data or fully transparent)")
     min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
     grid = remove_specks(grid, min_cells)
+    row_result = None
+    if row_options is not None:
+        from .rows import detect_rows
+
+        image, valid = (source.image, source.valid) if isinstance(source, Tile) else source.read_rows(0, H)
+        row_result = detect_rows(image, vine & (grid > 0), grid, resolution=res, options=row_options, n_jobs=n_jobs,
+                                 valid=valid)
+        grid = row_result.grid
+        from .render import rows_image
+
+        pics["rows"] = rows_image(image, grid, row_result, step=f)
+        del image, valid
     top = oy + H * res
     factor = _map_factor(opts, res)
     if factor > 1:
@@ -258,7 +289,13 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     extras["transform"] = [float(v) for v in transform]
     meta = MapMetadata(image="map.pgm", resolution=float(res), origin=(float(ox), float(oy), 0.0),
                        occupied_thresh=0.65, free_thresh=0.196, extras=extras)
-    return BuiltMap(grid, meta, pics)
+    geojson = None
+    if row_result is not None:
+        from .io.vector import rows_feature_collection
+
+        geojson = rows_feature_collection(row_result, transform=transform, crs=crs, resolution=transform[0],
+                                          name=f"{name}_rows")
+    return BuiltMap(grid, meta, pics, row_result, geojson)
 
 
 def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, *,
@@ -273,6 +310,11 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
     meta = MapMetadata(image=pgm_name, resolution=meta.resolution, origin=meta.origin, negate=0,
                        occupied_thresh=meta.occupied_thresh, free_thresh=meta.free_thresh, mode="trinary",
                        extras=extras)
-    files = [(out_dir / f"{name}_{k}.png", pngs[k]) for k in ("vineyard", "classes", "overlay", "occupancy")]
+    files = [(out_dir / f"{name}_{k}.png", pngs[k]) for k in ("vineyard", "classes", "overlay", "occupancy", "rows")
+             if k in pngs]
+    if built.geojson is not None:
+        from .io.vector import encode_geojson
+
+        files.append((out_dir / f"{name}_rows.geojson", encode_geojson(built.geojson)))
     files += [(out_dir / pgm_name, encode_pgm(built.grid)), (out_dir / f"{name}.yaml", map_yaml_text(meta).encode())]
     return write_files_atomically(files, overwrite=overwrite)

@@ -68,7 +68,8 @@ from scipy import ndimage
 
 from .errors import UsageError
 
-__all__ = ["RowOptions", "Parcel", "RowLine", "RowResult", "detect_rows", "azimuth_deg", "FREE", "OCCUPIED"]
+__all__ = ["RowOptions", "Parcel", "RowLine", "RowResult", "detect_rows", "periodic_windows", "azimuth_deg",
+           "corridor_check", "passable", "read_rows_truth", "score_rows"]
 
 FREE, OCCUPIED, UNKNOWN = 0, 100, -1
 _DEBUG = False
@@ -91,6 +92,7 @@ class RowOptions:
     angular_sigma_deg: float = 15.0  # band-pass width across directions
     radial_sigma: float = 0.2  # band-pass width in frequency, relative to the row frequency
     bare_ground: bool = True  # unmeasured but bare (bright) vineyard ground is free
+    corridor_clearance: float = 0.35  # corridor entries/exits are moved inwards to this clearance (m)
     periodic_cue: bool = True  # also look for rows where 32 m windows are periodic, outside the given vineyard
     window_concentration: float = 0.15  # share of a window's energy in its row peak
     window_amplitude: float = 15.0  # grey levels
@@ -741,7 +743,8 @@ def _grid_pairs(peaks, bands, per, wide, mask_low, mask, maps, gf, opts: RowOpti
 
 
 def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, resolution: float,
-                options: RowOptions | None = None, n_jobs: int | None = None) -> RowResult:
+                options: RowOptions | None = None, n_jobs: int | None = None,
+                valid: np.ndarray | None = None) -> RowResult:
     """Find vine rows inside the vineyard of a tile and write them into its occupancy grid.
 
     Parameters
@@ -760,6 +763,8 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
         vineyards.
     n_jobs : int
         FFT threads (default: every CPU).
+    valid : (H, W) bool
+        Pixels with data; cells outside it never change.
 
     Returns
     -------
@@ -791,6 +796,10 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
     if opts.periodic_cue:
         cells, seeds = periodic_windows(grey_full, res, opts)
         candidate |= cells
+    if valid is not None:
+        valid = np.asarray(valid, bool)
+        candidate &= valid
+        vineyard = vineyard & valid
     n, lab, stats, _ = cv2.connectedComponentsWithStats(candidate.astype(np.uint8), connectivity=8)
     seeds_of: dict[int, list] = {}
     for y0, x0, y1, x1, k, strength in sorted(seeds, key=lambda s: -s[5]):
@@ -913,7 +922,98 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
                     lines.append(RowLine("row", pid, idx, pts, d_i))
                 for idx, pts in _corridors(traced, kmean, bin_px):
                     lines.append(RowLine("corridor", pid, idx, pts, d_i))
+    lines = _trim_corridors(lines, out, res, opts.corridor_clearance)
     return RowResult(out, parcels, lines, labels_all, measured_all)
+
+
+def _trim_corridors(lines: list[RowLine], grid: np.ndarray, res: float, clearance_m: float) -> list[RowLine]:
+    """Move each corridor's entry and exit inwards (by up to a quarter of its length) to the first point
+    at least ``clearance_m`` from any cell that is not free, so the waypoints are drivable."""
+    if not any(ln.kind == "corridor" for ln in lines):
+        return lines
+    dist = cv2.distanceTransform((grid == FREE).astype(np.uint8), cv2.DIST_L2, 5)
+    need = clearance_m / res + 0.5
+    H, W = grid.shape
+    out = []
+    for ln in lines:
+        if ln.kind != "corridor":
+            out.append(ln)
+            continue
+        p = ln.points
+        r = np.clip(np.round(p[:, 0]).astype(int), 0, H - 1)
+        c = np.clip(np.round(p[:, 1]).astype(int), 0, W - 1)
+        good = dist[r, c] >= need
+        q = len(p) // 4
+        a = next((i for i in range(0, q + 1) if good[i]), 0)
+        b = next((i for i in range(len(p) - 1, len(p) - 2 - q, -1) if good[i]), len(p) - 1)
+        if b - a >= 1:
+            p = p[a:b + 1]
+        out.append(RowLine(ln.kind, ln.parcel, ln.index, p, ln.direction))
+    return out
+
+
+# --------------------------------------------------------------------------- corridor passability
+def passable(free: np.ndarray, start: tuple[int, int], goal: tuple[int, int], length_cells: float,
+             length_factor: float) -> tuple[bool, float | None]:
+    """Whether grid A* on ``free`` joins two cells with a path at most ``length_factor * length_cells`` long.
+
+    The search runs on the bounding box of the ellipse with foci at the two
+    cells in which every such path lies, so the answer is exact and fast.
+    Returns (passable, path length in cells or None).
+    """
+    from .errors import NoPathError
+    from .plan import astar_path
+
+    H, W = free.shape
+    limit = length_factor * length_cells
+    (r0, c0), (r1, c1) = start, goal
+    if not (0 <= r0 < H and 0 <= c0 < W and 0 <= r1 < H and 0 <= c1 < W):
+        return False, None
+    m = int(math.ceil(limit / 2)) + 2
+    R0, C0 = max(0, min(r0, r1) - m), max(0, min(c0, c1) - m)
+    R1, C1 = min(H, max(r0, r1) + m + 1), min(W, max(c0, c1) + m + 1)
+    try:
+        _, length = astar_path(free[R0:R1, C0:C1], (r0 - R0, c0 - C0), (r1 - R0, c1 - C0))
+    except NoPathError:
+        return False, None
+    return length <= limit + 1e-9, float(length)
+
+
+def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float, origin,
+                   robot_radius: float = 0.3, length_factor: float = 1.15, unknown: str = "obstacle") -> list[dict]:
+    """Plan along every corridor, entry to exit, with a disc robot (``vinemap check --rows``).
+
+    ``corridors`` are dicts with ``xy`` ((K, 2) map-frame points) and
+    optional ``parcel``/``index``.  A corridor is passable when grid A* on
+    the map inflated by ``robot_radius`` goes from its first point to its
+    last with a path at most ``length_factor`` times the mid-line's length.
+    Returns one dict per corridor: parcel, index, length_m, passable,
+    path_m and, when not passable, the reason.
+    """
+    from .plan import free_space, xy_to_cell
+
+    res = float(resolution)
+    free = free_space(grid, robot_radius=robot_radius, resolution=res, unknown=unknown)
+    H, W = free.shape
+    out = []
+    for c in corridors:
+        xy = np.asarray(c["xy"], float)
+        length_m = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+        rr, cc = xy_to_cell(xy[[0, -1], 0], xy[[0, -1], 1], resolution=res, origin=origin, shape=free.shape)
+        entry = {"parcel": c.get("parcel"), "index": c.get("index"), "length_m": round(length_m, 2)}
+        inside = [(0 <= r < H and 0 <= q < W) for r, q in zip(rr, cc)]
+        if not all(inside):
+            entry.update(passable=False, path_m=None, reason="an end lies outside the map")
+        elif not free[rr[0], cc[0]] or not free[rr[1], cc[1]]:
+            entry.update(passable=False, path_m=None, reason="an end is blocked (within the robot radius of an obstacle)")
+        else:
+            ok, plen = passable(free, (int(rr[0]), int(cc[0])), (int(rr[1]), int(cc[1])), length_m / res, length_factor)
+            entry.update(passable=ok, path_m=None if plen is None else round(plen * res, 2))
+            if not ok:
+                entry["reason"] = ("no path" if plen is None
+                                   else f"path {plen * res:.1f} m > {length_factor:g} x {length_m:.1f} m")
+        out.append(entry)
+    return out
 
 
 # --------------------------------------------------------------------------- scoring against hand-drawn rows
@@ -999,8 +1099,7 @@ def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radiu
     share of labelled vineyard parcels of at least ``min_parcel_area`` m²
     that lies in a block with a measured pattern (rows or grid).
     """
-    from .plan import astar_path, free_space
-    from .errors import NoPathError
+    from .plan import free_space
 
     res = float(resolution)
     grid = result.grid
@@ -1077,16 +1176,8 @@ def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radiu
             cf_n += len(mid)
             cf_k += int(np.count_nonzero(grid[ri, ci] == FREE))
             length = float(np.hypot(*np.diff(mid, axis=0).T).sum())
-            s, g = (ri[0], ci[0]), (ri[-1], ci[-1])
-            m = int(math.ceil(0.3 * length)) + 8
-            R0, C0 = max(0, min(s[0], g[0]) - m), max(0, min(s[1], g[1]) - m)
-            R1, C1 = min(H, max(s[0], g[0]) + m + 1), min(W, max(s[1], g[1]) + m + 1)
-            ok = False
-            try:
-                _, plen = astar_path(inflated[R0:R1, C0:C1], (s[0] - R0, s[1] - C0), (g[0] - R0, g[1] - C0))
-                ok = plen <= length_factor * length
-            except NoPathError:
-                ok = False
+            s, g = (int(ri[0]), int(ci[0])), (int(ri[-1]), int(ci[-1]))
+            ok = bool(inflated[s] and inflated[g]) and passable(inflated, s, g, length, length_factor)[0]
             cp_n += 1
             cp_k += ok
         if cf_n:
