@@ -86,6 +86,7 @@ class RowOptions:
     min_parcel_area: float = 400.0  # m^2: smaller vineyard components are left as they are
     min_prominence: float = 8.0  # parcel spectrum peak / annulus median
     min_periodicity: float = 0.3  # band amplitude / local contrast (1: a pure sinusoid) below which rows are not measured
+    min_amplitude: float = 0.0  # ... and the band amplitude at least this share of the block's typical one (0: off)
     grid_partner: float = 0.2  # a second axis this periodic (relative to the first) may make a grid
     grid_gaps: float = 0.5  # ... if the grey contrast along the rows reaches this share of that across them
     min_measured: float = 0.3  # a block measured on less of its area is "unclear"
@@ -644,7 +645,7 @@ def _measure_segment(grey: np.ndarray, mask: np.ndarray, res: float, opts: RowOp
     per *= np.float32(math.sqrt(2)) / scale
     mask_low = cv2.resize(mask.astype(np.float32), (m[1], m[0]), interpolation=cv2.INTER_AREA) >= 0.5
     wide = np.stack([cv2.GaussianBlur(p, (0, 0), 4.0 / res * m[0] / h) for p in per])
-    return peaks, bands, m, per, wide, mask_low
+    return peaks, bands, m, per, wide, mask_low, taper
 
 
 def _blocks(peaks: list[_Peak], wide: np.ndarray, mask_low: np.ndarray, grids: set, min_cells: int,
@@ -676,9 +677,10 @@ def _profile_contrast(cosph: np.ndarray, sinph: np.ndarray, grey: np.ndarray, nb
     ph = np.arctan2(sinph, cosph)
     b = ((ph + np.pi) / (2 * np.pi) * nbins).astype(np.int64) % nbins
     n = np.bincount(b, minlength=nbins)
-    if (n < 5).any():
+    full = n >= 5  # phases of a pattern aligned with the pixel grid fill only some bins
+    if full.sum() < nbins // 2:
         return 0.0
-    prof = np.bincount(b, grey, minlength=nbins) / n
+    prof = np.bincount(b, grey, minlength=nbins)[full] / n[full]
     return float(prof.max() - prof.min())
 
 
@@ -830,7 +832,7 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
             parcels.append(Parcel(pid, seg_id, "unclear", (r0, c0, r1, c1), mask))
             labels_all[r0:r1, c0:c1][mask] = pid
             continue
-        peaks, bands, m, per, wide, mask_low = found
+        peaks, bands, m, per, wide, mask_low, taper = found
         h, w = mask.shape
         maps = _resample_maps(h, w, m)
         gf = grey.astype(np.float32)
@@ -840,7 +842,9 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
         blocks = _blocks(peaks, wide, mask_low, grids, max(1, int(0.5 * opts.min_parcel_area / cell_m2)),
                          opts.grid_partner)
         block_of = _block_labels(blocks, m, maps)
-        bare_blur = None
+        unclear = np.zeros((h, w), bool)  # vineyard of the blocks whose pattern is not measured
+        levels = []  # (row grey, inter-row grey) of the measured blocks
+        comp_measured = np.zeros((h, w), bool)
         for bi, blk in enumerate(blocks, start=1):
             win = _window(blk.low_mask, (h, w), m)
             y0, y1, x0, x1 = win
@@ -849,17 +853,23 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
                 continue
             br_, bc_ = np.nonzero(bmask)
             p_main = bands[blk.peaks[0]].gather(per[blk.peaks[0]], br_ + y0, bc_ + x0)
+            # measured: periodic (band amplitude against local contrast) and, against the band-pass ringing
+            # on past the end of a planting, with at least min_amplitude of the block's typical amplitude
+            a_main = bands[blk.peaks[0]].gather(np.abs(bands[blk.peaks[0]].low), br_ + y0, bc_ + x0)
+            good = p_main >= opts.min_periodicity
+            if good.any() and opts.min_amplitude > 0:
+                good &= a_main >= opts.min_amplitude * float(np.percentile(a_main[good], 80))
             ok = np.zeros_like(bmask)
-            ok[br_[p_main >= opts.min_periodicity], bc_[p_main >= opts.min_periodicity]] = True
+            ok[br_[good], bc_[good]] = True
             vin_w = vin[y0:y1, x0:x1]
             # the parcel: the given vineyard and wherever its rows are measured
             pmask = (bmask & vin_w) | ok
             share = float(ok.sum()) / float(max(1, pmask.sum()))
             measured_enough = share >= opts.min_measured and ok.sum() >= min_px / 4
             if not measured_enough:
-                pmask = bmask & vin_w
-                if not pmask.any():
-                    continue  # periodic windows only, and no rows measured: not a vineyard
+                # not measured: joins the component's one "unclear" parcel, if it is vineyard at all
+                unclear[y0:y1, x0:x1] |= bmask & vin_w
+                continue
             pid = len(parcels) + 1
             full_mask = np.zeros((h, w), bool)
             full_mask[y0:y1, x0:x1] = pmask
@@ -867,8 +877,6 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
             parcel = Parcel(pid, seg_id, "unclear", (r0 + y0, c0 + x0, r0 + y1, c0 + x1), pmask)
             parcel.measured_share = share
             parcels.append(parcel)
-            if not measured_enough:
-                continue
             orr, occ = np.nonzero(ok)
             gw = gf[y0:y1, x0:x1]
             gv = gw[orr, occ]
@@ -895,17 +903,11 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
             sub = sub_out[y0:y1, x0:x1]
             sub[orr, occ] = np.where(occ_band, OCCUPIED, FREE).astype(np.int8)
             measured_all[r0 + y0:r0 + y1, c0 + x0:c0 + x1] |= ok
-            if opts.bare_ground:
-                # unmeasured ground of the block as bright as its inter-rows is bare: free
-                cosph = directions[0][4]
-                dark, light = cosph < -0.7, cosph > 0.7
-                if dark.any() and light.any():
-                    lo, hi = float(gv[dark].mean()), float(gv[light].mean())
-                    if hi > lo:
-                        if bare_blur is None:
-                            bare_blur = cv2.GaussianBlur(gf, (0, 0), 0.5 / peaks[0].freq)
-                        bare = pmask & ~ok & (bare_blur[y0:y1, x0:x1] >= lo + 0.75 * (hi - lo))
-                        sub[bare & (sub > 0)] = FREE
+            comp_measured[y0:y1, x0:x1] |= ok
+            cosph = directions[0][4]
+            dark, light = cosph < -0.7, cosph > 0.7
+            if dark.any() and light.any():
+                levels.append((float(gv[dark].mean()), float(gv[light].mean()), int(ok.sum())))
             k0, p0, w0 = directions[0][1:4]
             parcel.pattern = "grid" if len(directions) == 2 else "rows"
             parcel.azimuth_deg = azimuth_deg(*k0)
@@ -916,28 +918,58 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
             if len(directions) == 2:
                 parcel.azimuth2_deg = azimuth_deg(*directions[1][1])
                 parcel.spacing2_m = directions[1][2] * res
+            # centrelines are traced where the spectrum is untapered (over 2 m inside the component's edge)
+            inner = taper[y0:y1, x0:x1][orr, occ] >= 1
             for d_i, (pi, kmean, period, wfrac, cosph, z, kf) in enumerate(directions, start=1):
-                traced = _trace_rows(bands[pi], z, orr, occ, ok.shape, (y0, x0), kmean, (r0, c0), 3.0 / res, bin_px)
+                traced = _trace_rows(bands[pi], z[inner], orr[inner], occ[inner], ok.shape, (y0, x0), kmean, (r0, c0),
+                                     3.0 / res, bin_px)
                 for idx, pts in traced:
                     lines.append(RowLine("row", pid, idx, pts, d_i))
                 for idx, pts in _corridors(traced, kmean, bin_px):
                     lines.append(RowLine("corridor", pid, idx, pts, d_i))
+        if opts.bare_ground and levels:
+            # unmeasured vineyard of a component with measured rows, as bright as their inter-rows, is bare
+            # ground (headlands, missing vines): free
+            wts = np.array([n for _, _, n in levels], float)
+            lo = float(np.average([a for a, _, _ in levels], weights=wts))
+            hi = float(np.average([b for _, b, _ in levels], weights=wts))
+            if hi > lo:
+                blur = cv2.GaussianBlur(gf, (0, 0), 0.5 / peaks[0].freq)
+                # measured cells within two periods of the pattern's end too: the band-pass rings on for a
+                # period or two past the end of a planting, into the headland
+                edge = cv2.distanceTransform(comp_measured.astype(np.uint8), cv2.DIST_L2, 3) <= 2.0 / peaks[0].freq
+                bare = (vin | comp_measured) & (~comp_measured | edge) & (blur >= lo + 0.75 * (hi - lo))
+                sub_out[bare & (sub_out > 0)] = FREE
+        if unclear.any():
+            pid = len(parcels) + 1
+            ys, xs = np.nonzero(unclear)
+            box = (ys.min(), ys.max() + 1, xs.min(), xs.max() + 1)
+            labels_all[r0:r1, c0:c1][unclear & (labels_all[r0:r1, c0:c1] == 0)] = pid
+            parcels.append(Parcel(pid, seg_id, "unclear", (r0 + box[0], c0 + box[2], r0 + box[1], c0 + box[3]),
+                                  unclear[box[0]:box[1], box[2]:box[3]]))
     lines = _trim_corridors(lines, out, res, opts.corridor_clearance)
     return RowResult(out, parcels, lines, labels_all, measured_all)
 
 
 def _trim_corridors(lines: list[RowLine], grid: np.ndarray, res: float, clearance_m: float) -> list[RowLine]:
-    """Move each corridor's entry and exit inwards (by up to a quarter of its length) to the first point
-    at least ``clearance_m`` from any cell that is not free, so the waypoints are drivable."""
-    if not any(ln.kind == "corridor" for ln in lines):
+    """Fit the lines to the final grid: rows end at their last occupied cell; each corridor's entry and
+    exit move inwards (by up to a quarter of its length) to the first point at least ``clearance_m`` from
+    any cell that is not free, so the waypoints are drivable."""
+    if not lines:
         return lines
     dist = cv2.distanceTransform((grid == FREE).astype(np.uint8), cv2.DIST_L2, 5)
     need = clearance_m / res + 0.5
     H, W = grid.shape
     out = []
+    occupied = cv2.dilate((grid == OCCUPIED).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     for ln in lines:
         if ln.kind != "corridor":
-            out.append(ln)
+            # a row ends where its cells stop being occupied (bare ground past the end of a planting)
+            r = np.clip(np.round(ln.points[:, 0]).astype(int), 0, H - 1)
+            c = np.clip(np.round(ln.points[:, 1]).astype(int), 0, W - 1)
+            on = np.flatnonzero(occupied[r, c])
+            if len(on) >= 2 and on[-1] > on[0]:
+                out.append(RowLine(ln.kind, ln.parcel, ln.index, ln.points[on[0]:on[-1] + 1], ln.direction))
             continue
         p = ln.points
         r = np.clip(np.round(p[:, 0]).astype(int), 0, H - 1)
