@@ -10,6 +10,8 @@ The pipeline, as functions (see the README for the command line)::
     m = vinemap.read_map("maps/tile.yaml")                 # any map_server map
     result = vinemap.plan.plan(m.grid, (x0 + 1, y0 + 1), (x0 + 20, y0 + 5),
                                resolution=m.metadata.resolution, origin=m.metadata.origin[:2])
+    rows = vinemap.detect_rows(tile.image, grid == 100, grid, resolution=0.25)   # the row stage
+    rows.parcels[0].pattern, rows.parcels[0].azimuth_deg, len(rows.corridors)
 
 Submodules are imported on first use, so the command line starts quickly.
 """
@@ -35,6 +37,8 @@ _API = {
     "astar_path": "plan", "check_navigability": "plan", "free_space": "plan", "ompl_path": "plan",
     "validate_path": "plan",
     "Segmentation": "segment", "segment_image": "segment",
+    "RowOptions": "rows", "RowResult": "rows", "detect_rows": "rows", "score_rows": "rows",
+    "corridor_check": "rows", "read_rows_truth": "rows", "rows_feature_collection": "io.vector",
 }
 
 

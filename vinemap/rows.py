@@ -553,38 +553,54 @@ def _trace_rows(band_fn: "_Band", z: np.ndarray, orr: np.ndarray, occ: np.ndarra
     return out
 
 
-def _corridors(rows: list[tuple[int, np.ndarray]], k: np.ndarray, bin_px: float) -> list[tuple[int, np.ndarray]]:
-    """Mid-lines between rows of adjacent index, over the stretch where both exist."""
+def _corridors(rows: list[tuple[int, np.ndarray]], k: np.ndarray, bin_px: float,
+               max_gap_px: float | None = None) -> list[tuple[int, np.ndarray]]:
+    """Mid-lines between rows of adjacent index, over the stretches where both exist.
+
+    A row's pieces less than ``max_gap_px`` apart (default 4 m) count as one
+    stretch (a few missing vines); a longer gap (a track between two
+    parcels) ends the corridor, and another starts past it.
+    """
     f0 = float(np.hypot(*k))
     nrm = k / f0
     along = np.array([-nrm[1], nrm[0]])
+    max_gap = 4 * bin_px if max_gap_px is None else max_gap_px
     by_index: dict[int, list[np.ndarray]] = {}
     for i, p in rows:
         by_index.setdefault(i, []).append(p)
-    curves = {}
+    curves, spans = {}, {}
     for idx, ps in by_index.items():
         p = np.vstack(ps)
         t = p @ along
         o = np.argsort(t)
         curves[idx] = (t[o], p[o])
+        iv = sorted((float((q @ along).min()), float((q @ along).max())) for q in ps)
+        merged = [list(iv[0])]
+        for lo, hi in iv[1:]:
+            if lo - merged[-1][1] <= max_gap:
+                merged[-1][1] = max(merged[-1][1], hi)
+            else:
+                merged.append([lo, hi])
+        spans[idx] = merged
     out = []
     for i in sorted(by_index):
         if i + 1 not in by_index:
             continue
         ta, pa = curves[i]
         tb, pb = curves[i + 1]
-        lo, hi = max(ta[0], tb[0]), min(ta[-1], tb[-1])
-        if hi - lo < 2 * bin_px:
-            continue
-        ts = np.arange(lo, hi, bin_px)
-        ts = np.append(ts, hi)
-        a = np.column_stack([np.interp(ts, ta, pa[:, 0]), np.interp(ts, ta, pa[:, 1])])
-        b = np.column_stack([np.interp(ts, tb, pb[:, 0]), np.interp(ts, tb, pb[:, 1])])
-        # the two rows must stay about one period apart (no corridor across a gap of several rows)
-        gap = np.abs((b - a) @ nrm) * f0
-        if np.median(gap) > 1.5 or np.median(gap) < 0.5:
-            continue
-        out.append((i, 0.5 * (a + b)))
+        for la, ha in spans[i]:
+            for lb, hb in spans[i + 1]:
+                lo, hi = max(la, lb), min(ha, hb)
+                if hi - lo < 2 * bin_px:
+                    continue
+                ts = np.append(np.arange(lo, hi, bin_px), hi)
+                a = np.column_stack([np.interp(ts, ta, pa[:, 0]), np.interp(ts, ta, pa[:, 1])])
+                b = np.column_stack([np.interp(ts, tb, pb[:, 0]), np.interp(ts, tb, pb[:, 1])])
+                # the two rows must stay about one period apart (no corridor across a gap of several rows)
+                gap = np.abs((b - a) @ nrm) * f0
+                if np.median(gap) > 1.5 or np.median(gap) < 0.5:
+                    continue
+                out.append((i, 0.5 * (a + b)))
     return out
 
 
