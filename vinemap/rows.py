@@ -244,14 +244,16 @@ def _find_peaks(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, fmin: fl
     merged with larger ones keeps its own direction even when its peak is weak in the whole.
     """
     H, W = spec_power.shape
-    f = np.hypot(fr[:, None], fc[None, :])
-    ring = (f >= fmin) & (f <= fmax)
+    f2 = np.float32(fr)[:, None] ** 2 + np.float32(fc)[None, :] ** 2
+    ring = (f2 >= np.float32(fmin * fmin)) & (f2 <= np.float32(fmax * fmax))
     if not ring.any():
         return []
-    top = float(spec_power[ring].max())
+    in_ring = spec_power[ring]
+    top = float(in_ring.max())
     if not top > 0:
         return []
-    bg = max(float(np.median(spec_power[ring])), 1e-9 * top)  # a noiseless pattern has an empty background
+    sample = in_ring[:: max(1, len(in_ring) // 200000)]
+    bg = max(float(np.median(sample)), 1e-9 * top)  # a noiseless pattern has an empty background
     mx = cv2.dilate(spec_power, np.ones((3, 3), np.uint8))
     cand = ring & (spec_power >= mx) & (spec_power >= opts.min_prominence * bg)
     idx = np.flatnonzero(cand)
@@ -289,7 +291,7 @@ def _find_peaks(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, fmin: fl
     return peaks
 
 
-def periodic_windows(grey: np.ndarray, resolution: float, options: RowOptions | None = None):
+def periodic_windows(grey: np.ndarray, resolution: float, options: RowOptions | None = None, n_jobs: int = 1):
     """Row periodicity of 32 m windows on a 16 m grid: a vineyard cue independent of the colour model.
 
     Each window's grey level (Hann-tapered) is Fourier transformed; its
@@ -330,7 +332,7 @@ def periodic_windows(grey: np.ndarray, resolution: float, options: RowOptions | 
     for a, r in enumerate(rs):
         v = view[r, ::st][: len(cs)]
         x = (v - v.mean(axis=(1, 2), keepdims=True)) * w2
-        F = sfft.rfft2(x)
+        F = sfft.rfft2(x, workers=n_jobs)
         P = F.real ** 2 + F.imag ** 2
         flat = np.where(ring, P, 0).reshape(len(cs), -1)
         idx = flat.argmax(1)
@@ -397,10 +399,14 @@ class _Band:
         h, w = self.shape
         if not hasattr(self, "_two"):
             self._two = np.dstack([self.low.real, self.low.imag]).astype(np.float32)
+        if not hasattr(self, "_carrier"):  # separable: one table per axis
+            self._carrier = (np.exp(2j * np.pi * ((self.br * np.arange(h)) % h) / h).astype(np.complex64),
+                             np.exp(2j * np.pi * ((self.bc * np.arange(w)) % w) / w).astype(np.complex64))
         up = self.gather(self._two, rr, cc, cv2.INTER_CUBIC)
-        ph = (2 * np.pi) * ((self.br * rr.astype(np.int64)) % h / h + (self.bc * cc.astype(np.int64)) % w / w)
-        carrier = np.exp(1j * ph).astype(np.complex64)
-        return (up[:, 0] + np.complex64(1j) * up[:, 1]) * carrier
+        z = up[:, 0] + np.complex64(1j) * up[:, 1]
+        z *= self._carrier[0][rr]
+        z *= self._carrier[1][cc]
+        return z
 
     @staticmethod
     def _phase_step(b: np.ndarray, axis: int) -> np.ndarray:
@@ -523,11 +529,16 @@ def _trace_rows(band_fn: "_Band", z: np.ndarray, orr: np.ndarray, occ: np.ndarra
     tb -= tb.min() if len(tb) else 0
     nb = int(tb.max()) + 1 if len(tb) else 1
     key = lab[rr, cc].astype(np.int64) * nb + tb
-    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    sr = np.bincount(inv, pr) / counts
-    sc = np.bincount(inv, pc) / counts
-    su = np.bincount(inv, u) / counts
-    su2 = np.bincount(inv, u * u) / counts
+    size = n * nb
+    if size <= 8 * len(key) + 1024:  # bins by counting (no sort)
+        counts = np.bincount(key, minlength=size)
+        uniq = np.flatnonzero(counts)
+        sums = [np.bincount(key, v, minlength=size)[uniq] for v in (pr, pc, u, u * u)]
+        counts = counts[uniq]
+    else:
+        uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+        sums = [np.bincount(inv, v) for v in (pr, pc, u, u * u)]
+    sr, sc, su, su2 = (v / counts for v in sums)
     spread = np.sqrt(np.maximum(su2 - su * su, 0))
     good = (spread < 0.2 / f0) & (counts >= 2)
     comp, tbin = uniq // nb, uniq % nb
@@ -745,7 +756,7 @@ def _grid_pairs(peaks, bands, per, wide, mask_low, mask, maps, gf, opts: RowOpti
             rr_, cc_ = np.nonzero(here)
             if len(rr_) < 200:
                 continue
-            sl = slice(None, None, max(1, len(rr_) // 100000))
+            sl = slice(None, None, max(1, len(rr_) // 20000))
             rr_, cc_ = rr_[sl], cc_[sl]
             rr_, cc_ = rr_ + y0, cc_ + x0
             zi, zj = bands[i].response_at(rr_, cc_), bands[j].response_at(rr_, cc_)
@@ -812,7 +823,7 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
     candidate = vineyard | (grid == UNKNOWN)
     seeds = []
     if opts.periodic_cue:
-        cells, seeds = periodic_windows(grey_full, res, opts)
+        cells, seeds = periodic_windows(grey_full, res, opts, n_jobs)
         candidate |= cells
     if valid is not None:
         valid = np.asarray(valid, bool)
