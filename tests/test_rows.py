@@ -363,10 +363,11 @@ def test_rows_line_up_with_the_map(sample_rows):
 
 def test_check_rows_passes_on_the_sample(sample_rows):
     r = CliRunner().invoke(main, ["check", str(sample_rows / "sample_tile.yaml"), "--rows",
-                                  str(sample_rows / "sample_tile_rows.geojson"), "--robot-radius", "0.3",
-                                  "--pairs", "0"])
+                                  str(sample_rows / "sample_tile_rows.geojson"), "--robot-radius", "0.3"])
     assert r.exit_code == 0, r.output
-    assert "passable" in r.output
+    n_ok, n = (int(v) for v in r.output.split("corridors (")[1].split(": ")[1].split(" ")[0].split("/"))
+    assert n >= 50 and n_ok / n >= 0.9
+    assert "connected pairs" not in r.output  # no random pairs by default with --rows
 
 
 def test_check_rows_fails_under_min_passable(sample_rows, tmp_path):

@@ -239,8 +239,9 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
 # --------------------------------------------------------------------------- check
 @click.command("check")
 @click.argument("map_yaml", metavar="MAP.yaml", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--pairs", type=click.IntRange(min=0), default=10, show_default=True,
-              help="Random start/goal pairs in the largest free component (and as many across components).")
+@click.option("--pairs", type=click.IntRange(min=0), default=None,
+              help="Random start/goal pairs in the largest free component (and as many across components). "
+                   "Default: 10, or 0 with --rows (the corridors are the check there).")
 @click.option("--planner", "planners", type=click.Choice(OMPL_PLANNERS), multiple=True,
               help="OMPL planner(s) checked against A* (repeatable; default rrtconnect).")
 @click.option("--length-factor", type=float, default=1.5, show_default=True,
@@ -280,6 +281,8 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
     $ vinemap check maps/sample.yaml --robot-radius 0.35 --pairs 50 --seed 3
     $ vinemap check maps/sample.yaml --unknown free --planner rrtconnect --planner bitstar --time 2
     """
+    if pairs is None:
+        pairs = 0 if rows_path is not None else 10
     occ = _read(map_yaml)
     meta = occ.metadata
     corridors = None
