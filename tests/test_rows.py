@@ -67,6 +67,17 @@ def test_straight_rows_direction_spacing_and_cells(azimuth):
     assert p.row_width_m == pytest.approx(1.0, abs=0.25)
 
 
+@pytest.mark.parametrize("azimuth", [0.0, 90.0, 33.0])
+def test_measured_row_width_follows_the_canopy(azimuth):
+    """Wider dark bands give wider occupied rows (pixel-aligned stripes of a whole-pixel period too)."""
+    widths = []
+    for w_px in (3.0, 6.0, 8.0):
+        rgb, _ = straight_rows(azimuth=azimuth, period=16.0, width=w_px)
+        widths.append(run(rgb, square(rgb.shape[:2], 30), periodic_cue=False).parcels[0].row_width_m)
+    assert widths[0] < widths[1] < widths[2]
+    assert widths == pytest.approx([0.75, 1.5, 2.0], abs=0.3)
+
+
 def test_row_width_override():
     rgb, d = straight_rows(azimuth=40.0, period=14.0, width=5.0)
     vine = square(rgb.shape[:2], 30)
@@ -92,9 +103,11 @@ def test_traced_rows_and_corridors_follow_straight_rows():
     row_err = np.abs(np.concatenate([offset(r.points) for r in rows]))
     mid_err = np.abs(np.abs(np.concatenate([offset(c.points) for c in corridors])) - 5.5)
     assert row_err.max() < 0.5 and mid_err.max() < 0.5
-    # rows are numbered across the parcel: adjacent indices one period apart
-    by_index = {r.index: offset(r.points).mean() + 11.0 * 0 for r in rows}
-    assert len(by_index) >= 15
+    # rows are numbered across the parcel: consecutive indices, one period apart across the rows
+    u = {r.index: float((r.points @ [math.sin(th), math.cos(th)]).mean()) for r in rows}
+    idx = sorted(u)
+    assert idx == list(range(idx[0], idx[0] + len(idx)))
+    assert np.allclose(np.diff([u[i] for i in idx]), 11.0, atol=0.3)
 
 
 # --------------------------------------------------------------------------- curved rows
@@ -272,18 +285,25 @@ def test_score_rows_against_known_truth():
     assert s["row_hit"] == 0.0 and s["corridor_free"] == 0.0 and s["corridor_passable"] == 0.0
 
 
-def test_read_rows_truth_errors(tmp_path):
-    from vinemap.errors import UsageError
+@pytest.mark.parametrize("text, message", [
+    ("{not json", "not valid JSON"),
+    (json.dumps({"parcels": [{"pattern": "zigzag", "inside": [1, 2]}]}), "'pattern' must be"),
+    (json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2], "rows": [[[1, 2]]]}]}),
+     r"rows\[0\]: expected a list of at least two"),
+    (json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2], "rows": [[[1, 2], [3]]]}]}),
+     r"rows\[0\]: expected a list of at least two"),
+    (json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2], "rows": [[[1, 2], ["a", 3]]]}]}),
+     r"rows\[0\]: expected a list of at least two"),
+    ('{"parcels": [{"pattern": "rows", "inside": [NaN, 2]}]}', "'inside' must be an"),
+    (json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2], "spacing_m": "3"}]}), "'spacing_m' == '3'"),
+    (json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2], "spacing_m": -3}]}), "'spacing_m' == -3"),
+])
+def test_read_rows_truth_errors(tmp_path, text, message):
+    from vinemap.errors import VinemapError
 
     p = tmp_path / "t.rows.json"
-    p.write_text("{not json")
-    with pytest.raises(UsageError, match="not valid JSON"):
-        read_rows_truth(p)
-    p.write_text(json.dumps({"parcels": [{"pattern": "zigzag", "inside": [1, 2]}]}))
-    with pytest.raises(UsageError, match="'pattern' must be"):
-        read_rows_truth(p)
-    p.write_text(json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2], "rows": [[[1, 2]]]}]}))
-    with pytest.raises(UsageError, match=r"rows\[0\]: expected a list of at least two"):
+    p.write_text(text)
+    with pytest.raises(VinemapError, match=message):
         read_rows_truth(p)
 
 
@@ -341,6 +361,29 @@ def test_geojson_reads_back_in_gdal_with_its_crs(sample_rows):
     big = max(parcels, key=lambda p: p["area_m2"])
     assert big["pattern"] == "rows" and 0 <= big["azimuth_deg"] < 180 and 2.4 <= big["spacing_m"] <= 3.8
     assert 0 <= big["confidence"] <= 1
+
+
+def test_parcel_polygons_follow_pixel_edges():
+    """A square parcel of known pixels becomes a polygon along those pixels' outer edges, in the CRS."""
+    from vinemap.io.vector import rows_feature_collection
+    from vinemap.rows import Parcel, RowResult
+
+    mask = np.zeros((10, 12), bool)
+    mask[2:8, 3:9] = True
+    mask[4:6, 5:7] = False  # a hole
+    res = RowResult(np.zeros((40, 40), np.int8), [Parcel(1, 1, "unclear", (10, 20, 20, 32), mask)], [],
+                    np.zeros((40, 40), np.int32), np.zeros((40, 40), bool))
+    fc = rows_feature_collection(res, transform=(0.25, 0, 1000.0, 0, -0.25, 2000.0), crs="EPSG:25830",
+                                 resolution=0.25)
+    assert fc["crs"] == {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::25830"}}
+    (feat,) = fc["features"]
+    outer, hole = (np.asarray(r) for r in feat["geometry"]["coordinates"])
+    # pixels rows 12..17, cols 23..28 of the raster: x from 1000 + 23 * 0.25 to 1000 + 29 * 0.25,
+    # y from 2000 - 18 * 0.25 to 2000 - 12 * 0.25; the hole is rows 14..15, cols 25..26
+    assert (outer[:, 0].min(), outer[:, 0].max()) == (1005.75, 1007.25)
+    assert (outer[:, 1].min(), outer[:, 1].max()) == (1995.5, 1997.0)
+    assert (hole[:, 0].min(), hole[:, 0].max(), hole[:, 1].min(), hole[:, 1].max()) == (1006.25, 1006.75, 1996.0, 1996.5)
+    assert feat["properties"]["area_m2"] == pytest.approx(32 * 0.0625)
 
 
 def test_rows_line_up_with_the_map(sample_rows):
@@ -403,6 +446,8 @@ def test_evaluate_rows_truth_json():
 @pytest.mark.parametrize("args, message", [
     (["build", str(SAMPLE), "--row-width", "1.0"], "--row-width needs --rows"),
     (["build", str(SAMPLE), "--rows", "--row-width", "0"], "--row-width == 0.0, must be > 0"),
+    (["build", str(SAMPLE), "--rows", "--resolution", "1.0"], "not resolvable at 1 m/px"),
+    (["check", str(ROOT / "maps" / "sample_tile.yaml"), "--min-passable", "0.5"], "--min-passable need(s) --rows"),
     (["check", str(ROOT / "maps" / "sample_tile.yaml"), "--rows", "nonexistent_rows.geojson"], "no such file"),
     (["check", str(ROOT / "maps" / "sample_tile.yaml"), "--rows", str(ROOT / "maps" / "sample_tile.yaml")],
      "not valid JSON"),
@@ -410,11 +455,12 @@ def test_evaluate_rows_truth_json():
       str(ROOT / "maps" / "sample_tile.yaml")], "not valid JSON"),
 ])
 def test_row_options_errors_are_one_line(tmp_path, args, message):
-    r = CliRunner().invoke(main, args + (["-o", str(tmp_path)] if args[0] == "build" else []))
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, args + (["-o", str(out)] if args[0] == "build" else []))
     assert r.exit_code in (1, 2)
     assert message in r.output
     assert "Traceback" not in r.output
-    assert not list(tmp_path.iterdir())
+    assert not out.exists()  # not even an empty output folder
 
 
 # --------------------------------------------------------------------------- real tiles (held-out segmentation)

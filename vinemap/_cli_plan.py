@@ -281,6 +281,14 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
     $ vinemap check maps/sample.yaml --robot-radius 0.35 --pairs 50 --seed 3
     $ vinemap check maps/sample.yaml --unknown free --planner rrtconnect --planner bitstar --time 2
     """
+    if rows_path is None:
+        from click.core import ParameterSource
+
+        ctx = click.get_current_context()
+        given = [f"--{n.replace('_', '-')}" for n in ("min_passable", "corridor_factor")
+                 if ctx.get_parameter_source(n) == ParameterSource.COMMANDLINE]
+        if given:
+            raise click.BadParameter(f"{' and '.join(given)} need(s) --rows.", param_hint=given[0])
     if pairs is None:
         pairs = 0 if rows_path is not None else 10
     occ = _read(map_yaml)

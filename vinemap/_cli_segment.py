@@ -373,12 +373,12 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
     model = load_model(model_path)
     source = open_raster(tile)
     try:
+        check_map_options(source, model, opts, row_opts)
         out_dir = check_writable_dir(out_dir)
         suffixes = [".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"]
         if with_rows:
             suffixes += ["_rows.png", "_rows.geojson"]
         _refuse_existing([out_dir / f"{name}{suffix}" for suffix in suffixes], overwrite)
-        check_map_options(source, model, opts)
         with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
             built = build_map(source, model, opts, gsd=resolution, n_jobs=jobs, progress=progress, rows=row_opts,
                               name=name)

@@ -153,9 +153,12 @@ def _map_factor(opts: MapOptions, res: float) -> int:
     return int(round(factor))
 
 
-def check_map_options(source, model: SegmentationModel, opts: MapOptions) -> None:
+def check_map_options(source, model: SegmentationModel, opts: MapOptions, rows=None) -> None:
     """Everything about the options that can fail, checked before any segmentation."""
     res, _, _, _ = _georeference(source, opts, model)
+    if rows is not None and rows.min_spacing / res < 3:
+        raise UsageError(f"--rows: vine rows {rows.min_spacing:g} m apart are not resolvable at {res:g} m/px "
+                         f"(the row stage needs 3 px between rows); check --resolution")
     factor = _map_factor(opts, res)
     rows, cols = -(-source.height // factor), -(-source.width // factor)
     if rows > 32767 or cols > 32767:
@@ -223,7 +226,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     BuiltMap
         ``grid`` (H, W) int8 in image order, ``metadata`` and ``pictures``.
     """
-    check_map_options(source, model, opts)
+    check_map_options(source, model, opts, rows)
     row_options = rows
     res, (ox, oy), crs, transform = _georeference(source, opts, model)
     H, W = source.height, source.width
@@ -293,8 +296,9 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     if row_result is not None:
         from .io.vector import rows_feature_collection
 
-        geojson = rows_feature_collection(row_result, transform=transform, crs=crs, resolution=transform[0],
-                                          name=f"{name}_rows")
+        # with --origin the coordinates are in the map frame given, not in the raster's CRS
+        geojson = rows_feature_collection(row_result, transform=transform, crs=None if opts.origin else crs,
+                                          resolution=transform[0], name=f"{name}_rows")
     return BuiltMap(grid, meta, pics, row_result, geojson)
 
 

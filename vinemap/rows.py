@@ -58,6 +58,7 @@ Example
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 
@@ -67,6 +68,8 @@ from scipy import fft as sfft
 from scipy import ndimage
 
 from .errors import UsageError
+
+log = logging.getLogger("vinemap")
 
 __all__ = ["RowOptions", "Parcel", "RowLine", "RowResult", "detect_rows", "periodic_windows", "azimuth_deg",
            "corridor_check", "passable", "read_rows_truth", "score_rows"]
@@ -480,9 +483,10 @@ def _row_width_frac(phase: np.ndarray, grey: np.ndarray, level: float, nbins: in
     b = ((phase + np.pi) / (2 * np.pi) * nbins).astype(np.int64) % nbins
     s = np.bincount(b, weights=grey, minlength=nbins)
     n = np.bincount(b, minlength=nbins)
-    if (n == 0).any():
+    full = n > 0  # a pattern aligned with the pixel grid, of a whole-pixel period, fills only some bins
+    if full.sum() < 4:
         return 0.45
-    prof = s / n
+    prof = np.interp(np.arange(nbins), np.flatnonzero(full), s[full] / n[full], period=nbins)
     prof = (np.roll(prof, 1) + 2 * prof + np.roll(prof, -1)) / 4
     lo, hi = prof.min(), prof.max()
     if not hi > lo:
@@ -783,8 +787,11 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
     vineyard : (H, W) bool
         Vineyard pixels (e.g. the occupied cells of the 2-class map).
     grid : (H, W) int8
-        The occupancy grid to refine (-1 unknown, 0 free, 100 occupied);
-        only cells inside vineyard blocks change.
+        The occupancy grid to refine (-1 unknown, 0 free, 100 occupied).
+        Cells change only inside vineyard blocks: the given vineyard, the
+        unknown cells, and (with ``options.periodic_cue``, the default)
+        wherever 32 m windows show a vine-row periodicity, so rows that the
+        colour model missed become rows in the map too.
     resolution : float
         Metres per pixel.
     options : RowOptions
@@ -868,6 +875,12 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
         cell_m2 = (h / m[0]) * (w / m[1]) * res * res
         blocks = _blocks(peaks, wide, mask_low, grids, max(1, int(0.5 * opts.min_parcel_area / cell_m2)),
                          opts.grid_partner)
+        if not blocks:  # a component too thin for the decimated grid
+            if vin.any():
+                pid = len(parcels) + 1
+                parcels.append(Parcel(pid, seg_id, "unclear", (r0, c0, r1, c1), vin))
+                labels_all[r0:r1, c0:c1][vin] = pid
+            continue
         block_of = _block_labels(blocks, m, maps)
         unclear = np.zeros((h, w), bool)  # vineyard of the blocks whose pattern is not measured
         levels = []  # (row grey, inter-row grey) of the measured blocks
@@ -918,7 +931,12 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
                 period = 1.0 / float(np.hypot(*kmean))
                 cosph = z.real / np.maximum(wts, 1e-12)
                 if opts.row_width is not None:
-                    wfrac = min(0.9, opts.row_width / (period * res))
+                    wfrac = opts.row_width / (period * res)
+                    if wfrac > 0.9:
+                        log.warning("--row-width %.2f m is over 90 %% of the %.2f m row spacing measured in "
+                                    "parcel %d; its corridors are kept %.2f m wide", opts.row_width,
+                                    period * res, len(parcels), 0.1 * period * res)
+                        wfrac = 0.9
                 else:
                     sl = slice(None, None, max(1, len(z) // 200000))
                     wfrac = min(0.6, max(0.2, _row_width_frac(np.angle(z[sl]), gv[sl], opts.width_level)))
@@ -1076,35 +1094,51 @@ def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float
 
 
 # --------------------------------------------------------------------------- scoring against hand-drawn rows
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def read_rows_truth(path) -> dict:
-    """Read a ``NAME.rows.json`` file of hand-drawn row centrelines (format: ``$VINEMAP_DATA/README.md``)."""
+    """Read a ``NAME.rows.json`` file of hand-drawn row centrelines (format: ``$VINEMAP_DATA/README.md``).
+
+    Raises
+    ------
+    VinemapError
+        The file is unreadable, not JSON, or a parcel entry is malformed (the message names it).
+    """
     import json
     from pathlib import Path
+
+    from .errors import VinemapError
 
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{path}: cannot read the rows truth file ({exc.__class__.__name__})") from None
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        raise VinemapError(f"{path}: cannot read the rows truth file ({exc.__class__.__name__})") from None
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise VinemapError(f"{path}: not valid JSON ({getattr(exc, 'msg', exc)})") from None
     parcels = doc.get("parcels") if isinstance(doc, dict) else None
     if not isinstance(parcels, list):
-        raise UsageError(f"{path}: expected an object with a 'parcels' list")
+        raise VinemapError(f"{path}: expected an object with a 'parcels' list")
     for i, p in enumerate(parcels):
         where = f"{path}: parcels[{i}]"
         if not isinstance(p, dict) or p.get("pattern") not in ("rows", "grid", "unclear"):
-            raise UsageError(f"{where}: 'pattern' must be 'rows', 'grid' or 'unclear'")
+            raise VinemapError(f"{where}: 'pattern' must be 'rows', 'grid' or 'unclear'")
         rows = p.get("rows", [])
         if not isinstance(rows, list):
-            raise UsageError(f"{where}: 'rows' must be a list of polylines")
+            raise VinemapError(f"{where}: 'rows' must be a list of polylines")
         for j, r in enumerate(rows):
-            a = np.asarray(r, dtype=float) if isinstance(r, list) else np.zeros((0,))
-            if a.ndim != 2 or a.shape[1] != 2 or len(a) < 2 or not np.all(np.isfinite(a)):
-                raise UsageError(f"{where}.rows[{j}]: expected a list of at least two [x, y] points")
+            ok = (isinstance(r, list) and len(r) >= 2
+                  and all(isinstance(q, list) and len(q) == 2 and all(_number(v) for v in q) for q in r))
+            if not ok:
+                raise VinemapError(f"{where}.rows[{j}]: expected a list of at least two [x, y] points")
         ins = p.get("inside")
-        if not (isinstance(ins, list) and len(ins) == 2 and all(isinstance(v, (int, float)) for v in ins)):
-            raise UsageError(f"{where}: 'inside' must be an [x, y] pixel")
+        if not (isinstance(ins, list) and len(ins) == 2 and all(_number(v) for v in ins)):
+            raise VinemapError(f"{where}: 'inside' must be an [x, y] pixel")
+        sp = p.get("spacing_m")
+        if sp is not None and not (_number(sp) and sp > 0):
+            raise VinemapError(f"{where}: 'spacing_m' == {sp!r}, must be a number > 0 (or absent)")
     return doc
 
 
@@ -1182,13 +1216,14 @@ def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radiu
         entry["azimuth_deg"] = round(az_t, 2)
         # the detected block under the labelled rows
         allp = np.vstack(rows)
-        cols = np.clip(np.round(allp[:, 0]).astype(int), 0, W - 1)
-        rws = np.clip(np.round(allp[:, 1]).astype(int), 0, H - 1)
-        ids = result.parcel_labels[rws, cols]
+        cols = np.round(allp[:, 0]).astype(np.int64)
+        rws = np.round(allp[:, 1]).astype(np.int64)
+        on = (cols >= 0) & (cols < W) & (rws >= 0) & (rws < H)
+        ids = result.parcel_labels[rws[on], cols[on]]
         ids = ids[ids > 0]
         if len(ids) == 0:
             x, y = (int(round(v)) for v in p["inside"])
-            ids = result.parcel_labels[min(max(y, 0), H - 1), min(max(x, 0), W - 1)][None]
+            ids = result.parcel_labels[y, x][None] if (0 <= y < H and 0 <= x < W) else np.zeros(0, np.int32)
             ids = ids[ids > 0]
         det = result.parcel(int(np.bincount(ids).argmax())) if len(ids) else None
         entry["detected"] = None if det is None else {"id": det.id, "pattern": det.pattern,
@@ -1247,8 +1282,10 @@ def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radiu
         corridors_n += cp_n
         corridors_ok += cp_k
         parcels_out.append(entry)
-    az = [e.get("azimuth_error_deg") for e in parcels_out if e["pattern"] != "unclear" and "azimuth_deg" in e]
-    sp = [e.get("spacing_error") for e in parcels_out if e["pattern"] != "unclear" and "azimuth_deg" in e]
+    labelled = [e for e in parcels_out if e["pattern"] != "unclear" and "azimuth_deg" in e]
+    az = [e.get("azimuth_error_deg") for e in labelled]
+    # spacing: parcels whose truth gives one (an undetected parcel still counts as infinitely wrong)
+    sp = [e.get("spacing_error") for e in labelled if e.get("spacing_m")]
     def median(v):  # an undetected parcel counts as an infinite error
         v = [math.inf if x is None else x for x in v]
         return None if not v else float(np.median(v))

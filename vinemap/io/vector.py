@@ -13,7 +13,6 @@ import json
 import logging
 import math
 
-import cv2
 import numpy as np
 
 from ..errors import MapFormatError
@@ -61,43 +60,24 @@ def _rounded(xy: np.ndarray, digits: int) -> list:
     return [[round(float(x), digits), round(float(y), digits)] for x, y in xy]
 
 
-def _mask_polygons(mask: np.ndarray, offset: tuple[int, int], to_xy, digits: int) -> list:
-    """Polygons (outer ring + holes, closed) of a boolean mask's pixel outlines (corner coordinates)."""
+def _mask_polygons(mask: np.ndarray, offset: tuple[int, int], transform, digits: int) -> list:
+    """Polygons (outer ring + holes, closed) of a boolean mask, along the pixels' own edges.
+
+    ``offset`` is the (row, col) of the mask's top-left pixel in the raster.
+    """
+    from affine import Affine
+    from rasterio.features import shapes
+
+    a, b, c, d, e, f = (float(v) for v in transform)
+    r0, c0 = offset
+    t = Affine(a, b, a * c0 + b * r0 + c, d, e, d * c0 + e * r0 + f)
     m = np.ascontiguousarray(mask, np.uint8)
-    # trace outlines on a 2x grid so rings run along pixel edges, not through pixel centres
-    big = cv2.resize(m, (m.shape[1] * 2, m.shape[0] * 2), interpolation=cv2.INTER_NEAREST)
-    big = cv2.copyMakeBorder(big, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
-    contours, hierarchy = cv2.findContours(big, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if hierarchy is None:
-        return []
-    hierarchy = hierarchy[0]
-
-    def ring(cnt):
-        pts = cnt[:, 0, :].astype(float)
-        pts = cv2.approxPolyDP(pts.astype(np.float32), 1.0, True)[:, 0, :].astype(float)
-        if len(pts) < 3:
-            return None
-        # 2x grid with a 1-cell border: cell (i) spans pixel [(i-1)/2, i/2); edges at half-integers of pixels
-        rc = np.column_stack([(pts[:, 1]) / 2.0 - 0.5 + offset[0] - 0.25, (pts[:, 0]) / 2.0 - 0.5 + offset[1] - 0.25])
-        xy = to_xy(rc)
-        xy = np.vstack([xy, xy[:1]])
-        return _rounded(xy, digits)
-
     polys = []
-    for i, cnt in enumerate(contours):
-        if hierarchy[i][3] != -1:
-            continue  # a hole; taken with its parent
-        outer = ring(cnt)
-        if outer is None:
+    for geom, value in shapes(m, mask=m.astype(bool), connectivity=8, transform=t):
+        if value != 1:
             continue
-        rings = [outer]
-        child = hierarchy[i][2]
-        while child != -1:
-            hole = ring(contours[child])
-            if hole is not None:
-                rings.append(hole)
-            child = hierarchy[child][0]
-        polys.append(rings)
+        polys.append([[[round(float(x), digits), round(float(y), digits)] for x, y in ring]
+                      for ring in geom["coordinates"]])
     return polys
 
 
@@ -109,13 +89,15 @@ def rows_feature_collection(result, *, transform, crs: str | None, resolution: f
                             digits: int = 3) -> dict:
     """The row stage's parcels, rows and corridors as a GeoJSON FeatureCollection (a dict).
 
-    ``transform`` is the raster's affine transform in GDAL order (upper-left
-    corner); ``resolution`` the pixel size in metres.
+    ``transform`` is the raster's affine transform (a, b, c, d, e, f):
+    x = a*col + b*row + c, y = d*col + e*row + f for the upper-left corner of
+    pixel (row, col), as in the map YAML's ``transform``; ``resolution`` is
+    the pixel size in metres.
     """
     to_xy = _pixel_to_xy(transform)
     feats = []
     for p in result.parcels:
-        polys = _mask_polygons(p.mask, p.bbox[:2], to_xy, digits)
+        polys = _mask_polygons(p.mask, p.bbox[:2], transform, digits)
         if not polys:
             continue
         geom = ({"type": "Polygon", "coordinates": polys[0]} if len(polys) == 1
@@ -187,7 +169,9 @@ def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024) -> list[dict]:
             xy = np.asarray(coords, float)
         except (TypeError, ValueError):
             xy = np.zeros((0,))
-        if xy.ndim != 2 or xy.shape[1] < 2 or len(xy) < 2 or not np.all(np.isfinite(xy[:, :2])):
-            raise MapFormatError(f"{path}: features[{i}]: a corridor needs a LineString of at least two finite points")
+        if (xy.ndim != 2 or xy.shape[1] < 2 or len(xy) < 2 or not np.all(np.isfinite(xy[:, :2]))
+                or np.abs(xy[:, :2]).max() > 1e9):
+            raise MapFormatError(f"{path}: features[{i}]: a corridor needs a LineString of at least two finite "
+                                 f"points (|x|, |y| <= 1e9 m)")
         out.append({"parcel": props.get("parcel"), "index": props.get("index"), "xy": xy[:, :2]})
     return out
