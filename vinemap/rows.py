@@ -550,18 +550,21 @@ def _trace_rows(band_fn: "_Band", z: np.ndarray, orr: np.ndarray, occ: np.ndarra
     if len(comp) < 2:
         return []
     # a run of bins of one band with no gap over 3 bins is one polyline piece
-    cut = np.flatnonzero((np.diff(comp) != 0) | (np.diff(tbin) > 3)) + 1
-    pieces = []
-    for run in np.split(np.arange(len(comp)), cut):
-        if len(run) < 2:
-            continue
-        p = np.column_stack([sr[run], sc[run]])
-        if float(np.hypot(*np.diff(p, axis=0).T).sum()) >= min_len_px:
-            pieces.append(p)
+    brk = (np.diff(comp) != 0) | (np.diff(tbin) > 3)
+    cut = np.flatnonzero(brk) + 1
+    step_len = np.where(brk, 0.0, np.hypot(np.diff(sr), np.diff(sc)))
+    starts = np.concatenate([[0], cut])
+    ends = np.concatenate([cut, [len(comp)]])
+    csum = np.concatenate([[0.0], np.cumsum(step_len)])
+    lengths = csum[ends - 1] - csum[starts]  # along each piece (its breaks excluded)
+    pts = np.column_stack([sr, sc])
+    keep = (ends - starts >= 2) & (lengths >= min_len_px)
+    pieces = [pts[a:b] for a, b, k in zip(starts, ends, keep) if k]
     if not pieces:
         return []
     # number rows across the block: one period apart
-    us = [float((p @ nrm).mean()) for p in pieces]
+    u_all = pts @ nrm
+    us = [float(u_all[a:b].mean()) for a, b, k in zip(starts, ends, keep) if k]
     u0 = min(us)
     out = [(int(round((ui - u0) * f0)), p + np.array(offset, float)) for ui, p in zip(us, pieces)]
     out.sort(key=lambda x: (x[0], float(x[1][0] @ along)))
@@ -612,8 +615,8 @@ def _corridors(rows: list[tuple[int, np.ndarray]], k: np.ndarray, bin_px: float,
                 a = np.column_stack([np.interp(ts, ta, pa[:, 0]), np.interp(ts, ta, pa[:, 1])])
                 b = np.column_stack([np.interp(ts, tb, pb[:, 0]), np.interp(ts, tb, pb[:, 1])])
                 # the two rows must stay about one period apart (no corridor across a gap of several rows)
-                gap = np.abs((b - a) @ nrm) * f0
-                if np.median(gap) > 1.5 or np.median(gap) < 0.5:
+                gap = float(np.abs((b - a) @ nrm).mean()) * f0
+                if gap > 1.5 or gap < 0.5:
                     continue
                 out.append((i, 0.5 * (a + b)))
     return out
@@ -938,7 +941,7 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
                                     period * res, len(parcels), 0.1 * period * res)
                         wfrac = 0.9
                 else:
-                    sl = slice(None, None, max(1, len(z) // 200000))
+                    sl = slice(None, None, max(1, len(z) // 50000))
                     wfrac = min(0.6, max(0.2, _row_width_frac(np.angle(z[sl]), gv[sl], opts.width_level)))
                 directions.append((pi, kmean, period, wfrac, cosph, z, kf))
             # occupied: within the row band of every direction (grids: the bushes)
@@ -1005,24 +1008,29 @@ def _trim_corridors(lines: list[RowLine], grid: np.ndarray, res: float, clearanc
     dist = cv2.distanceTransform((grid == FREE).astype(np.uint8), cv2.DIST_L2, 5)
     need = clearance_m / res + 0.5
     H, W = grid.shape
-    out = []
     occupied = cv2.dilate((grid == OCCUPIED).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    for ln in lines:
+    # the cells under every line's points, in one pass
+    allp = np.vstack([ln.points for ln in lines])
+    r = np.clip(np.rint(allp[:, 0]).astype(np.int64), 0, H - 1)
+    c = np.clip(np.rint(allp[:, 1]).astype(np.int64), 0, W - 1)
+    on_occ = occupied[r, c]
+    clear = dist[r, c] >= need
+    bounds = np.cumsum([0] + [len(ln.points) for ln in lines])
+    out = []
+    for ln, s0, s1 in zip(lines, bounds[:-1], bounds[1:]):
         if ln.kind != "corridor":
             # a row ends where its cells stop being occupied (bare ground past the end of a planting)
-            r = np.clip(np.round(ln.points[:, 0]).astype(int), 0, H - 1)
-            c = np.clip(np.round(ln.points[:, 1]).astype(int), 0, W - 1)
-            on = np.flatnonzero(occupied[r, c])
+            on = np.flatnonzero(on_occ[s0:s1])
             if len(on) >= 2 and on[-1] > on[0]:
                 out.append(RowLine(ln.kind, ln.parcel, ln.index, ln.points[on[0]:on[-1] + 1], ln.direction))
             continue
         p = ln.points
-        r = np.clip(np.round(p[:, 0]).astype(int), 0, H - 1)
-        c = np.clip(np.round(p[:, 1]).astype(int), 0, W - 1)
-        good = dist[r, c] >= need
+        good = clear[s0:s1]
         q = len(p) // 4
-        a = next((i for i in range(0, q + 1) if good[i]), 0)
-        b = next((i for i in range(len(p) - 1, len(p) - 2 - q, -1) if good[i]), len(p) - 1)
+        head = np.flatnonzero(good[: q + 1])
+        tail = np.flatnonzero(good[len(p) - 1 - q:])
+        a = int(head[0]) if len(head) else 0
+        b = len(p) - 1 - q + int(tail[-1]) if len(tail) else len(p) - 1
         if b - a >= 1:
             p = p[a:b + 1]
         out.append(RowLine(ln.kind, ln.parcel, ln.index, p, ln.direction))
