@@ -253,3 +253,15 @@ def test_assert_navigable(map_yaml, tmp_path):
         assert_navigable(yaml_path)
     with pytest.raises(AssertionError):
         assert_navigable(yaml_path)
+
+
+def test_map_coordinates_print_to_the_millimetre(tmp_path):
+    """UTM northings keep every digit in messages (not 4.62357e+06)."""
+    from vinemap.io.mapfile import MapMetadata, write_map
+
+    grid = np.zeros((8, 8), np.int8)
+    write_map(grid, MapMetadata("m.pgm", 0.25, (419600.0, 4623570.25, 0.0)), tmp_path / "m")
+    r = CliRunner().invoke(main, ["plan", str(tmp_path / "m.yaml"), "--start", "419600.5", "4623571.125",
+                                  "--goal", "419700", "4623600"])
+    assert r.exit_code == 1
+    assert "goal (419700, 4623600) m is outside the map (x 419600..419602 m, y 4623570.25..4623572.25 m)" in r.output

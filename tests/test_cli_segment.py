@@ -152,3 +152,14 @@ def test_output_name_keeps_dots(tmp_path, model_file, sample_image):
     r = run("build", p, "--model", model_file, "-o", tmp_path / "o")
     assert r.exit_code == 0, r.output
     assert (tmp_path / "o" / "2020.06.01_tile.yaml").is_file()
+
+
+def test_progress_bar_shows_share_and_time_left_not_work_units(monkeypatch, capsys):
+    import vinemap._cli_common as common
+
+    monkeypatch.setattr(common, "show_progress", lambda ctx=None: True)
+    with common.progress_bar("segmenting tile.png") as progress:
+        progress(3_896_925, 7_793_850)
+        err = capsys.readouterr().err
+    assert "segmenting tile.png:  50%|" in err
+    assert "row/s" not in err and "it/s" not in err and "3896925" not in err

@@ -95,7 +95,12 @@ def echo_path(path) -> None:
 
 
 class progress_bar:
-    """Context manager giving a ``progress(done, total)`` callback (tqdm on a terminal), or None."""
+    """Context manager giving a ``progress(done, total)`` callback (tqdm on a terminal), or None.
+
+    ``done`` and ``total`` count units of work (pixels times support-vector
+    blocks for segmentation), so the bar shows the share done and the time
+    left, not a rate in those units.
+    """
 
     def __init__(self, desc: str):
         self.desc = desc
@@ -108,8 +113,9 @@ class progress_bar:
 
         def update(done, total):
             if self.bar is None:
-                self.bar = tqdm(total=total, desc=self.desc, unit="row", file=sys.stderr, leave=False)
-            self.bar.n = done
+                self.bar = tqdm(total=100, desc=self.desc, file=sys.stderr, leave=False,
+                                bar_format="{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}]")
+            self.bar.n = min(100.0, 100.0 * done / max(total, 1))
             self.bar.refresh()
 
         return update

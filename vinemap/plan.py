@@ -598,6 +598,16 @@ def _fmt(p) -> str:
     return "(" + ", ".join(f"{float(v):.6g}" for v in p) + ")"
 
 
+def _m(v) -> str:
+    """A map-frame coordinate in metres to the millimetre, without trailing zeros (UTM northings need 7+ digits).
+
+    >>> _m(4623570.25), _m(419600.0), _m(0.4), _m(-0.0005)
+    ('4623570.25', '419600', '0.4', '-0.001')
+    """
+    text = f"{float(v):.3f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
+
+
 # --------------------------------------------------------------------------- #
 # OMPL
 # --------------------------------------------------------------------------- #
@@ -966,11 +976,11 @@ def plan(grid, start, goal, *, resolution: float, origin, robot_radius: float = 
         else:
             rc = xy_to_cell(p[0], p[1], resolution=res, origin=origin, shape=grid.shape)
             cell = (int(rc[0]), int(rc[1]))
-            where = f"{name} ({p[0]:g}, {p[1]:g}) m"
+            where = f"{name} ({_m(p[0])}, {_m(p[1])}) m"
         if not (0 <= cell[0] < h and 0 <= cell[1] < w):
             x0, y0 = cell_to_xy(h - 0.5, -0.5, resolution=res, origin=origin, shape=grid.shape)
             extent = (f"columns 0..{w - 1}, rows 0..{h - 1}" if pixels else
-                      f"x {float(x0):g}..{float(x0) + w * res:g} m, y {float(y0):g}..{float(y0) + h * res:g} m")
+                      f"x {_m(x0)}..{_m(float(x0) + w * res)} m, y {_m(y0)}..{_m(float(y0) + h * res)} m")
             raise NoPathError(f"{where} is outside the map ({extent}).")
         if not free[cell]:
             why = _describe_blocked(grid, free, cell, radius=radius, res=res, unknown=unknown)
@@ -1265,7 +1275,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
     def describe(kind: str, k: int, s, g) -> str:
         (xs, xg), (ys, yg) = cell_to_xy([s[0], g[0]], [s[1], g[1]], resolution=res, origin=origin,
                                         shape=grid.shape)
-        return f"{kind} {k} from ({xs:.6g}, {ys:.6g}) m (cell {s}) to ({xg:.6g}, {yg:.6g}) m (cell {g})"
+        return f"{kind} {k} from ({_m(xs)}, {_m(ys)}) m (cell {s}) to ({_m(xg)}, {_m(yg)}) m (cell {g})"
 
     for k in range(pairs):
         a, b = rng.choice(largest, size=2, replace=False)
