@@ -91,7 +91,7 @@ class RowOptions:
     min_periodicity: float = 0.3  # band amplitude / local contrast (1: a pure sinusoid) below which rows are not measured
     min_amplitude: float = 0.0  # ... and the band amplitude at least this share of the block's typical one (0: off)
     grid_partner: float = 0.2  # a second axis this periodic (relative to the first) may make a grid
-    grid_gaps: float = 0.5  # ... if the grey contrast along the rows reaches this share of that across them
+    grid_gaps: float = 0.8  # ... if the grey contrast along the rows reaches this share of that across them
     min_measured: float = 0.3  # a block measured on less of its area is "unclear"
     angular_sigma_deg: float = 15.0  # band-pass width across directions
     radial_sigma: float = 0.2  # band-pass width in frequency, relative to the row frequency
