@@ -1,43 +1,42 @@
 """Vine rows and inter-row corridors: the paper's stage 2 (row-level maps).
 
-Inside each vineyard parcel of a segmentation, the row stage measures the
-planting pattern from the image and turns the solid vineyard obstacle into
-vine rows (occupied) and the corridors between them (free):
+The row stage measures the planting pattern of each vineyard from the image
+and turns the solid vineyard obstacle into vine rows (occupied) and the
+corridors between them (free).  Settings are :class:`RowOptions`; the README
+("Row-level maps") gives the figures on the real tiles.
 
-1. **Parcel frequency.**  A 2-D FFT of the grey image over the whole parcel
-   (mean removed, tapered over 2 m at the parcel edge) has a peak at the row
-   frequency.  Peaks are searched for in the annulus of periods
-   ``min_spacing``..``max_spacing`` (2.2-4.4 m by default); a peak must stand
-   ``min_prominence`` times above the annulus median.  Up to three peaks are
-   kept: a second row direction (a patch that merges blocks) or the second
-   axis of a goblet grid.
-2. **Local phase.**  Each peak's band-pass (a Gaussian around the peak in the
-   frequency domain, one-sided, so the response is complex) gives per pixel
-   an amplitude and a phase.  The phase follows the rows where they bend
-   (the band-pass accepts directions within about 15 degrees), and its
-   gradient is the *local* row frequency.  Vine rows are dark: a row
-   centre is where the phase is pi.
-3. **Which pattern where.**  Per pixel, the peaks whose smoothed amplitude
-   reaches half the strongest one's are present: one present peak is a
-   ``"rows"`` block, two present peaks 60-95 degrees apart a ``"grid"``
-   (goblet bushes).  Blocks of one signature are sub-parcels, each reported
-   with its own azimuth and spacing (measured from the local phase gradient).
-4. **Amplitude check.**  The pattern is used only where its local amplitude
-   is at least ``min_amplitude`` of the block's typical (80th percentile)
-   amplitude: rows are never extrapolated into gaps, overgrown or shadowed
-   ground.  Where the pattern is not measured the map keeps the
-   segmentation's cell (occupied), except bare ground, as bright as the
-   block's inter-rows, which is free (headlands, missing vines).
-5. **Map.**  Where measured, a cell is occupied within ``row_width / 2`` of
-   a row centre (in grids: within it in both directions, the bushes) and
-   free otherwise.  The row width is measured from the image: the width of
-   the dark dip of the mean grey profile across the rows, clamped to
-   20-60 % of the spacing, unless given.  A parcel whose pattern cannot be
-   measured is ``"unclear"`` and stays a whole obstacle.
-6. **Vectors.**  Row centrelines are traced through the row bands, each
-   band pixel voting for its centreline point along the local phase
-   gradient, binned every 1 m along the row; corridors are the mid-lines of
-   adjacent rows, ending where the shorter row ends.
+1. **Where to look.**  The given vineyard, the unknown cells, and (with
+   ``periodic_cue``) every 16 m cell whose 32 m window has a strong spectrum
+   peak at a vine-row period (:func:`periodic_windows`): rows that the colour
+   model missed are found too.
+2. **Parcel frequency.**  A 2-D FFT of the grey image over each connected
+   region (mean removed, tapered over 2 m at its edge) has peaks at the row
+   frequencies, searched in the annulus of periods ``min_spacing`` ..
+   ``max_spacing``; the periodic windows inside the region seed further peaks,
+   so a block merged with larger ones keeps its own direction.
+3. **Local phase.**  Each peak's one-sided Gaussian band-pass gives every
+   pixel an amplitude and a phase; the phase follows rows that bend, and its
+   gradient is the local row frequency.  A row centre is where the phase is pi
+   (vines are dark).  The band-pass is demodulated (:class:`_Band`): only the
+   bins round the peak are inverse-transformed, on a coarse grid, and
+   interpolated back with the carrier at the pixels needed.
+4. **Blocks.**  Per pixel the most periodic peak over ~4 m wins, so merged
+   patches split into blocks.  Two peaks 50-95 degrees apart form a
+   ``"grid"`` (goblet bushes) where the gaps between plants along the rows are
+   nearly as contrasted as the inter-rows (``grid_gaps``), else ``"rows"``.
+5. **Map.**  Where the pattern is measured (band amplitude at least
+   ``min_periodicity`` of the local contrast) a cell is occupied within half
+   the row width of a row centre (grids: in both directions, the bushes) and
+   free otherwise; the row width is measured from the grey profile across the
+   rows unless given.  Nothing is guessed elsewhere: unmeasured vineyard stays
+   occupied, except ground as bright as the block's inter-rows (headlands,
+   missing vines, the band-pass ringing past the end of a planting), which is
+   free; a region with no measurable pattern is an ``"unclear"`` parcel and
+   stays a whole obstacle.
+6. **Vectors.**  Row centrelines are traced through the dark half-period
+   bands, each band pixel voting for its centreline point along the local
+   phase gradient, averaged every 1 m along the row; corridors are mid-lines
+   of adjacent rows, ending where the shorter row ends or at a gap over 4 m.
 
 Example
 -------
@@ -75,7 +74,6 @@ __all__ = ["RowOptions", "Parcel", "RowLine", "RowResult", "detect_rows", "perio
            "corridor_check", "passable", "read_rows_truth", "score_rows"]
 
 FREE, OCCUPIED, UNKNOWN = 0, 100, -1
-_DEBUG = False
 
 
 @dataclass(frozen=True)
@@ -89,7 +87,6 @@ class RowOptions:
     min_parcel_area: float = 400.0  # m^2: smaller vineyard components are left as they are
     min_prominence: float = 8.0  # parcel spectrum peak / annulus median
     min_periodicity: float = 0.3  # band amplitude / local contrast (1: a pure sinusoid) below which rows are not measured
-    min_amplitude: float = 0.0  # ... and the band amplitude at least this share of the block's typical one (0: off)
     grid_partner: float = 0.2  # a second axis this periodic (relative to the first) may make a grid
     grid_gaps: float = 0.8  # ... if the grey contrast along the rows reaches this share of that across them
     min_measured: float = 0.3  # a block measured on less of its area is "unclear"
@@ -451,31 +448,6 @@ class _Band:
         y0, y1, x0, x1 = win
         return cv2.remap(a, maps[0][y0:y1, x0:x1], maps[1][y0:y1, x0:x1], interp, borderMode=cv2.BORDER_WRAP)
 
-    def local_frequency(self, maps, win) -> tuple[np.ndarray, np.ndarray]:
-        """Local frequency (k_row, k_col) in cycles/px over a window of the crop: the carrier plus B's phase gradient."""
-        h, w = self.shape
-        m_r, m_c = self.low.shape
-        b = self.low
-        dr = np.angle(np.roll(b, -1, 0) * np.conj(np.roll(b, 1, 0))) / 2
-        dc = np.angle(np.roll(b, -1, 1) * np.conj(np.roll(b, 1, 1))) / 2
-        kr = (self.br / h + dr * (m_r / (2 * np.pi * h))).astype(np.float32)
-        kc = (self.bc / w + dc * (m_c / (2 * np.pi * w))).astype(np.float32)
-        return self._up(kr, maps, win, cv2.INTER_LINEAR), self._up(kc, maps, win, cv2.INTER_LINEAR)
-
-    def full(self, maps, win) -> np.ndarray:
-        """R at full resolution over a window (y0, y1, x0, x1) of the crop (complex64)."""
-        h, w = self.shape
-        y0, y1, x0, x1 = win
-        if not hasattr(self, "_two"):
-            self._two = np.dstack([self.low.real, self.low.imag]).astype(np.float32)
-        up = self._up(self._two, maps, win, cv2.INTER_CUBIC)
-        cr = np.exp(2j * np.pi * self.br * np.arange(y0, y1) / h).astype(np.complex64)
-        cc = np.exp(2j * np.pi * self.bc * np.arange(x0, x1) / w).astype(np.complex64)
-        R = up[..., 0] + np.complex64(1j) * up[..., 1]
-        R *= cr[:, None]
-        R *= cc[None, :]
-        return R
-
 
 def _row_width_frac(phase: np.ndarray, grey: np.ndarray, level: float, nbins: int = 32) -> float:
     """Share of the period over which the mean grey profile across the rows lies below
@@ -771,8 +743,6 @@ def _grid_pairs(peaks, bands, per, wide, mask_low, mask, maps, gf, opts: RowOpti
             across = _profile_contrast(zi.real, zi.imag, g)
             inrow = zi.real < -0.5 * np.abs(zi)
             along = _profile_contrast(zj.real[inrow], zj.imag[inrow], g[inrow])
-            if _DEBUG:
-                print("gridtest", i, j, round(across, 1), round(along, 1))
             if across > 0 and along >= opts.grid_gaps * across:
                 grids.add((i, j))
     return grids
@@ -896,12 +866,8 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
                 continue
             br_, bc_ = np.nonzero(bmask)
             p_main = bands[blk.peaks[0]].gather(per[blk.peaks[0]], br_ + y0, bc_ + x0)
-            # measured: periodic (band amplitude against local contrast) and, against the band-pass ringing
-            # on past the end of a planting, with at least min_amplitude of the block's typical amplitude
-            a_main = bands[blk.peaks[0]].gather(np.abs(bands[blk.peaks[0]].low), br_ + y0, bc_ + x0)
+            # measured: periodic (band amplitude against local contrast)
             good = p_main >= opts.min_periodicity
-            if good.any() and opts.min_amplitude > 0:
-                good &= a_main >= opts.min_amplitude * float(np.percentile(a_main[good], 80))
             ok = np.zeros_like(bmask)
             ok[br_[good], bc_[good]] = True
             vin_w = vin[y0:y1, x0:x1]
