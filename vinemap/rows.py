@@ -299,18 +299,40 @@ def periodic_windows(grey: np.ndarray, resolution: float, options: RowOptions | 
     it hold at least ``window_concentration`` of the window's (non-DC)
     energy and its amplitude reaches ``window_amplitude`` grey levels.
 
+    Where the shortest row period spans at least 8 pixels, the windows are
+    analysed on the image averaged 2 x 2 (the same 32 m windows and row
+    frequencies, a quarter of the work).
+
     Returns
     -------
     cells : (H, W) bool
         The central 16 m cell of every periodic window.
-    seeds : list of (row, col, k) tuples
-        Top-left pixel of each periodic cell and its row frequency
-        (k_row, k_col) in cycles/px.
+    seeds : list of (y0, x0, y1, x1, k, strength) tuples
+        Each periodic cell's pixel bounds, its row frequency (k_row, k_col)
+        in cycles/px and its strength (concentration times amplitude).
     """
-    from numpy.lib.stride_tricks import sliding_window_view
-
     opts = options or RowOptions()
     g = np.asarray(grey, np.float32)
+    H, W = g.shape
+    if opts.min_spacing / resolution < 8 or min(H, W) < 4:
+        return _periodic_windows_at(g, resolution, opts, n_jobs)
+    small = cv2.resize(g, (W // 2, H // 2), interpolation=cv2.INTER_AREA)
+    cells_small, seeds_small = _periodic_windows_at(small, 2 * resolution, opts, n_jobs)
+    cells = cv2.resize(cells_small.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST).astype(bool)
+
+    def up(v, n_small, n_full):  # a cell edge back on the full grid (the last one at the border)
+        return n_full if v == n_small else min(n_full, 2 * v)
+
+    hs, ws = small.shape
+    seeds = [(up(y0, hs, H), up(x0, ws, W), up(y1, hs, H), up(x1, ws, W), k / 2.0, strength)
+             for y0, x0, y1, x1, k, strength in seeds_small]
+    return cells, seeds
+
+
+def _periodic_windows_at(g: np.ndarray, resolution: float, opts: RowOptions, n_jobs: int):
+    """:func:`periodic_windows` on one grid (no decimation)."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
     H, W = g.shape
     win = 1 << max(5, int(round(math.log2(32.0 / resolution))))
     st = win // 2
