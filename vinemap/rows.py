@@ -390,13 +390,14 @@ class _Band:
         dr = np.arange(m_r) - m_r // 2
         dc = np.arange(m_c) - m_c // 2
         ri, ci = (self.br + dr) % h, (self.bc + dc) % w
-        fr = (self.br + dr) / h
-        fc = (self.bc + dc) / w
+        fr = ((self.br + dr) / h).astype(np.float32)[:, None]
+        fc = ((self.bc + dc) / w).astype(np.float32)[None, :]
         f0 = float(np.hypot(*k))
-        f = np.hypot(fr[:, None], fc[None, :])
-        dth = np.angle(np.exp(1j * (np.arctan2(fr[:, None], fc[None, :]) - math.atan2(k[0], k[1]))))
-        G = np.exp(-0.5 * ((f - f0) / (opts.radial_sigma * f0)) ** 2
-                   - 0.5 * (dth / math.radians(opts.angular_sigma_deg)) ** 2).astype(np.float32)
+        f = np.sqrt(fr * fr + fc * fc)
+        dth = (np.arctan2(fr, fc) - np.float32(math.atan2(k[0], k[1])) + np.float32(np.pi)) % np.float32(2 * np.pi)
+        dth -= np.float32(np.pi)
+        G = np.exp(np.float32(-0.5) * ((f - np.float32(f0)) / np.float32(opts.radial_sigma * f0)) ** 2
+                   - np.float32(0.5) * (dth / np.float32(math.radians(opts.angular_sigma_deg))) ** 2)
         small = np.zeros((m_r, m_c), np.complex64)
         small[np.ix_(dr % m_r, dc % m_c)] = F[np.ix_(ri, ci)] * G
         self.low = (sfft.ifft2(small, workers=n_jobs) * np.float32(m_r * m_c / (h * w))).astype(np.complex64)

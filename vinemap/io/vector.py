@@ -56,8 +56,8 @@ def _pixel_to_xy(transform):
     return to_xy
 
 
-def _rounded(xy: np.ndarray, digits: int) -> list:
-    return [[round(float(x), digits), round(float(y), digits)] for x, y in xy]
+def _rounded(xy, digits: int) -> list:
+    return np.round(np.asarray(xy, float), digits).tolist()
 
 
 def _mask_polygons(mask: np.ndarray, offset: tuple[int, int], transform, digits: int) -> list:
@@ -76,8 +76,7 @@ def _mask_polygons(mask: np.ndarray, offset: tuple[int, int], transform, digits:
     for geom, value in shapes(m, mask=m.astype(bool), connectivity=8, transform=t):
         if value != 1:
             continue
-        polys.append([[[round(float(x), digits), round(float(y), digits)] for x, y in ring]
-                      for ring in geom["coordinates"]])
+        polys.append([_rounded(ring, digits) for ring in geom["coordinates"]])
     return polys
 
 
