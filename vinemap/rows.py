@@ -219,7 +219,9 @@ def _angle_diff(a: float, b: float) -> float:
 
 
 def _refine(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, i: int, j: int) -> np.ndarray:
-    """Sub-bin frequency of the spectrum peak at bin (i, j): a parabola through the log power on each axis."""
+    """Sub-bin frequency of the spectrum peak at bin (i, j): a parabola through the log power on each axis.
+
+    ``spec_power`` is a block of the spectrum ordered by frequency (``fr``, ``fc`` evenly spaced)."""
     H, W = spec_power.shape
     p = float(spec_power[i, j])
 
@@ -228,9 +230,11 @@ def _refine(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, i: int, j: i
         den = a - 2 * b + c
         return 0.0 if den >= 0 else max(-0.5, min(0.5, 0.5 * (a - c) / den))
 
-    di = offset(spec_power[(i - 1) % H, j], p, spec_power[(i + 1) % H, j])
-    dj = offset(spec_power[i, (j - 1) % W], p, spec_power[i, (j + 1) % W])
-    k = np.array([fr[i] + di / H, fc[j] + dj / W])
+    di = offset(spec_power[max(i - 1, 0), j], p, spec_power[min(i + 1, H - 1), j])
+    dj = offset(spec_power[i, max(j - 1, 0)], p, spec_power[i, min(j + 1, W - 1)])
+    step_r = float(fr[1] - fr[0]) if H > 1 else 0.0
+    step_c = float(fc[1] - fc[0]) if W > 1 else 0.0
+    k = np.array([fr[i] + di * step_r, fc[j] + dj * step_c])
     if k[1] < 0 or (k[1] == 0 and k[0] < 0):
         k = -k
     return k
@@ -275,12 +279,13 @@ def _find_peaks(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, fmin: fl
         add(i, j)
         if len(peaks) == max_peaks:
             break
+    step_r, step_c = float(fr[1] - fr[0]), float(fc[1] - fc[0])
     for k in seeds:
         # the strongest local maximum within a window's frequency resolution (1/128 cycles/px) of the seed
-        ci, cj = int(round(k[0] * H)), int(round(k[1] * W))
-        ri, rj = max(1, int(math.ceil(H / 128))), max(1, int(math.ceil(W / 128)))
-        ii = (np.arange(ci - ri, ci + ri + 1)) % H
-        jj = (np.arange(cj - rj, cj + rj + 1)) % W
+        ci, cj = int(round((k[0] - fr[0]) / step_r)), int(round((k[1] - fc[0]) / step_c))
+        ri, rj = max(1, int(math.ceil(1 / 128 / step_r))), max(1, int(math.ceil(1 / 128 / step_c)))
+        ii = np.clip(np.arange(ci - ri, ci + ri + 1), 0, H - 1)
+        jj = np.clip(np.arange(cj - rj, cj + rj + 1), 0, W - 1)
         sub = np.where(cand[np.ix_(ii, jj)], spec_power[np.ix_(ii, jj)], 0)
         if sub.max() <= 0:
             continue
@@ -656,8 +661,12 @@ def _measure_segment(grey: np.ndarray, mask: np.ndarray, res: float, opts: RowOp
     taper = np.clip(dist / np.float32(2.0 / res), 0, 1)
     x = (g - np.float32(mean)) * taper
     F = sfft.fft2(x, workers=n_jobs)
-    power = F.real ** 2 + F.imag ** 2
-    peaks = _find_peaks(power, sfft.fftfreq(h), sfft.fftfreq(w), fmin, fmax, opts, seeds)
+    # peaks are searched in the block of the spectrum that holds the annulus, ordered by frequency
+    a_r = min((h - 1) // 2, int(math.ceil(fmax * h)) + 3)
+    a_c = min((w - 1) // 2, int(math.ceil(fmax * w)) + 3)
+    Fb = F[np.ix_(np.arange(-a_r, a_r + 1) % h, np.arange(-a_c, a_c + 1) % w)]
+    power = Fb.real ** 2 + Fb.imag ** 2
+    peaks = _find_peaks(power, np.arange(-a_r, a_r + 1) / h, np.arange(-a_c, a_c + 1) / w, fmin, fmax, opts, seeds)
     if not peaks:
         return None
     m = _low_grid(h, w, peaks, opts)
