@@ -747,6 +747,14 @@ def _window(low_mask: np.ndarray, shape: tuple[int, int], m: tuple[int, int]) ->
     return y0, y1, x0, x1
 
 
+def _sample(n: int, k: int) -> np.ndarray | slice:
+    """At most *k* of *n* indices, drawn at random with a fixed seed (a regular stride could alias
+    with the row period and bias a phase profile); all of them when n <= k."""
+    if n <= k:
+        return slice(None)
+    return np.sort(np.random.default_rng(0).choice(n, k, replace=False))
+
+
 def _grid_pairs(peaks, bands, per, wide, mask_low, mask, maps, gf, opts: RowOptions) -> set:
     """Pairs (i, j) of peaks 50-95 degrees apart that form a grid: where j is present beside i, the
     gaps between the plants along the rows of i are about as bright as the inter-rows (goblet
@@ -767,7 +775,7 @@ def _grid_pairs(peaks, bands, per, wide, mask_low, mask, maps, gf, opts: RowOpti
             rr_, cc_ = np.nonzero(here)
             if len(rr_) < 200:
                 continue
-            sl = slice(None, None, max(1, len(rr_) // 20000))
+            sl = _sample(len(rr_), 20000)
             rr_, cc_ = rr_[sl], cc_[sl]
             rr_, cc_ = rr_ + y0, cc_ + x0
             zi, zj = bands[i].response_at(rr_, cc_), bands[j].response_at(rr_, cc_)
@@ -939,7 +947,7 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
                                     period * res, len(parcels), 0.1 * period * res)
                         wfrac = 0.9
                 else:
-                    sl = slice(None, None, max(1, len(z) // 50000))
+                    sl = _sample(len(z), 50000)
                     wfrac = min(0.6, max(0.2, _row_width_frac(np.angle(z[sl]), gv[sl], opts.width_level)))
                 directions.append((pi, kmean, period, wfrac, cosph, z, kf))
             # occupied: within the row band of every direction (grids: the bushes)
