@@ -265,3 +265,27 @@ def test_map_coordinates_print_to_the_millimetre(tmp_path):
                                   "--goal", "419700", "4623600"])
     assert r.exit_code == 1
     assert "goal (419700, 4623600) m is outside the map (x 419600..419602 m, y 4623570.25..4623572.25 m)" in r.output
+
+
+@pytest.mark.parametrize("cmd", ["plan", "check"])
+def test_time_budget_over_a_day_is_a_usage_error(cmd):
+    """OMPL's deadline overflows for budgets near 1e10 s and a reachable goal then 'times out' at once."""
+    from conftest import ROOT
+
+    args = [cmd, str(ROOT / "maps" / "sample_tile.yaml"), "--time", "1e10"]
+    if cmd == "plan":
+        args += ["--pixels", "--start", "60", "380", "--goal", "760", "760", "--planner", "rrtconnect"]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 2
+    assert "--time == 10000000000.0, must be <= 86400" in r.output
+
+
+def test_ompl_time_limit_bound():
+    from vinemap.errors import UsageError
+    from vinemap.plan import MAX_TIME_S, ompl_path
+
+    free = np.ones((20, 20), bool)
+    path, stats = ompl_path(free, (1, 1), (18, 18), time_limit=MAX_TIME_S, cost_threshold=1e9, seed=1)
+    assert stats.status == "Exact solution" and stats.time_s < 60  # a day's budget still plans at once
+    with pytest.raises(UsageError, match="time_limit == 1e\\+10 s, must be <= 86400 s"):
+        ompl_path(free, (1, 1), (18, 18), time_limit=1e10)

@@ -22,8 +22,8 @@ START_COLOUR, GOAL_COLOUR = (0, 190, 0), (230, 0, 0)
 # --------------------------------------------------------------------------- shared options
 def _common_options(fn):
     fn = click.option("--time", "time_limit", type=float, default=1.0, show_default=True,
-                      callback=finite_float("--time", min_value=0, min_inclusive=False),
-                      help="OMPL planning time budget per run (s).")(fn)
+                      callback=finite_float("--time", min_value=0, min_inclusive=False, max_value=86400),
+                      help="OMPL planning time budget per run (s, at most 86400).")(fn)
     fn = click.option("--seed", type=int, default=0, show_default=True,
                       help="Random seed (OMPL, and the check's start/goal draws).")(fn)
     fn = click.option("--unknown", type=click.Choice(["obstacle", "free"]), default="obstacle",

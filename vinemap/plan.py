@@ -120,6 +120,18 @@ def _check_positive(name: str, value, *, allow_zero: bool = False) -> float:
     return v
 
 
+#: the longest OMPL time budget: OMPL's deadline (now + budget) overflows for budgets near 1e10 s
+#: and then times out at once, so longer budgets are refused rather than silently broken
+MAX_TIME_S = 86400.0
+
+
+def _check_time(name: str, value) -> float:
+    t = _check_positive(name, value)
+    if t > MAX_TIME_S:
+        raise UsageError(f"{name} == {t:g} s, must be <= {MAX_TIME_S:g} s (one day).")
+    return t
+
+
 def _check_unknown(unknown: str) -> str:
     if unknown not in ("obstacle", "free"):
         raise UsageError(f"unknown == {unknown!r}, must be one of 'obstacle', 'free'.")
@@ -705,7 +717,7 @@ def ompl_path(free, start, goal, *, planner: str = "rrtconnect", time_limit: flo
     free = _check_free(free)
     if planner not in OMPL_PLANNERS:
         raise UsageError(f"planner == {planner!r}, must be one of {', '.join(map(repr, OMPL_PLANNERS))}.")
-    time_limit = _check_positive("time_limit", time_limit)
+    time_limit = _check_time("time_limit", time_limit)
     res = _check_positive("resolution", resolution)
     if cost_threshold is not None:
         cost_threshold = _check_positive("cost_threshold", cost_threshold)
@@ -1240,7 +1252,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
         factor = math.nan
     if not (math.isfinite(factor) and factor >= 1):
         raise UsageError(f"length_factor == {length_factor!r}, must be a finite number >= 1.")
-    time_limit = _check_positive("time_limit", time_limit)
+    time_limit = _check_time("time_limit", time_limit)
     cross_time_limit = _check_positive("cross_time_limit", cross_time_limit)
 
     free = free_space(grid, robot_radius=radius, resolution=res, unknown=unknown)
