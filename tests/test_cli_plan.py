@@ -289,3 +289,18 @@ def test_ompl_time_limit_bound():
     assert stats.status == "Exact solution" and stats.time_s < 60  # a day's budget still plans at once
     with pytest.raises(UsageError, match="time_limit == 1e\\+10 s, must be <= 86400 s"):
         ompl_path(free, (1, 1), (18, 18), time_limit=1e10)
+
+
+def test_ompl_does_not_spend_its_budget_on_an_unreachable_goal(tmp_path):
+    import time
+
+    grid = np.zeros((40, 40), np.int8)
+    grid[:, 20] = 100  # a wall: the two halves are separate components
+    write_map(grid, MapMetadata("w.pgm", 0.25, (0.0, 0.0, 0.0)), tmp_path / "w")
+    t0 = time.perf_counter()
+    r = CliRunner().invoke(main, ["plan", str(tmp_path / "w.yaml"), "--pixels", "--start", "5", "5",
+                                  "--goal", "35", "35", "--planner", "rrtstar", "--time", "30"])
+    assert time.perf_counter() - t0 < 10
+    assert r.exit_code == 1
+    assert "rrtstar: goal pixel (35, 35) is not reachable from start pixel (5, 5): they lie in different " \
+           "connected components of free space" in r.output

@@ -1018,12 +1018,11 @@ def plan(grid, start, goal, *, resolution: float, origin, robot_radius: float = 
         length_cells = _grid_path_length(path_cells)
         validate_path(free, path_cells)
     else:
-        try:
-            path_cells, stats = ompl_path(free, s, g, planner=planner, time_limit=time_limit,
-                                          seed=seed, resolution=res)
-        except NoPathError as exc:
-            why = unreachable_reason()
-            raise NoPathError(f"{exc}" + (f" {why[0].upper() + why[1:]}." if why else "")) from None
+        why = unreachable_reason()  # known before planning: OMPL would spend its whole budget on it
+        if why:
+            raise NoPathError(f"{planner}: {why}.")
+        path_cells, stats = ompl_path(free, s, g, planner=planner, time_limit=time_limit,
+                                      seed=seed, resolution=res)
         elapsed, n_states, length_cells = stats.time_s, stats.n_states, stats.length_cells
     x, y = cell_to_xy(path_cells[:, 0], path_cells[:, 1], resolution=res, origin=origin, shape=grid.shape)
     return PlanResult(planner=planner, path_xy=np.column_stack([x, y]), path_cells=path_cells,
