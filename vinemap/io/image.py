@@ -220,6 +220,23 @@ def read_prj_file(path: Path) -> str | None:
         raise ImageReadError(f"{prj}: not a valid CRS (expected WKT or 'EPSG:<code>')") from None
 
 
+def _what_it_is(path: Path) -> str:
+    """A hint for a file that is not an image: a map YAML, a model, or just not a tile."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return ""
+    import re
+
+    text = head.decode("utf-8", "replace")
+    if re.search(r"^image\s*:", text, re.M) and re.search(r"^(resolution|origin)\s*:", text, re.M):
+        return ": this is a map YAML file; pass the tile (GeoTIFF, PNG or JPEG) the map was built from"
+    if head.startswith(b"PK\x03\x04"):
+        return ": this is a ZIP archive (a .npz model?); pass a tile (GeoTIFF, PNG or JPEG)"
+    return " (expected an RGB GeoTIFF, PNG or JPEG tile)"
+
+
 def _read_pillow(path: Path):
     from PIL import Image, UnidentifiedImageError
 
@@ -248,7 +265,9 @@ def _read_pillow(path: Path):
         raise
     except FileNotFoundError:
         raise ImageReadError(f"{path}: no such file") from None
-    except (UnidentifiedImageError, Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
+    except UnidentifiedImageError:
+        raise ImageReadError(f"{path}: not a readable image{_what_it_is(path)}") from None
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
         raise ImageReadError(f"{path}: not a readable image ({type(exc).__name__})") from None
     except (OSError, SyntaxError, ValueError) as exc:
         raise ImageReadError(f"{path}: corrupt or truncated image ({exc})") from None

@@ -761,6 +761,19 @@ def _pixels_to_grid(pixels: np.ndarray, meta: MapMetadata) -> np.ndarray:
     return grid
 
 
+_SIGNATURES = ((b"\x89PNG\r\n\x1a\n", "a PNG image"), (b"II*\x00", "a TIFF image"), (b"MM\x00*", "a TIFF image"),
+               (b"\xff\xd8\xff", "a JPEG image"), (b"P5", "a PGM image"), (b"P2", "a PGM image"),
+               (b"PK\x03\x04", "a ZIP archive (a .npz model?)"), (b"GIF8", "a GIF image"))
+
+
+def _binary_kind(data: bytes) -> str | None:
+    """What a file that should be YAML is, when its first bytes say it is something else."""
+    for sig, kind in _SIGNATURES:
+        if data.startswith(sig):
+            return kind
+    return None
+
+
 def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> OccupancyMap:
     """Read a ``map_server`` map (YAML + image) into an :class:`OccupancyMap`.
 
@@ -831,6 +844,10 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
         raise MapFormatError(f"{where}: is a folder, not a map YAML file") from None
     except OSError as exc:
         raise MapFormatError(f"{where}: cannot read ({exc.strerror or exc})") from None
+    kind = _binary_kind(text)
+    if kind:
+        raise MapFormatError(f"{where}: this is {kind}, not a map YAML file; pass the map's NAME.yaml "
+                             f"(vinemap build writes it beside NAME.pgm)")
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
