@@ -1,4 +1,5 @@
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -163,3 +164,32 @@ def test_progress_bar_shows_share_and_time_left_not_work_units(monkeypatch, caps
         err = capsys.readouterr().err
     assert "segmenting tile.png:  50%|" in err
     assert "row/s" not in err and "it/s" not in err and "3896925" not in err
+
+
+def test_no_georeference_warned_once_and_no_raw_rasterio_warning(tmp_path):
+    import rasterio
+
+    from vinemap.cli import main as cli
+
+    t = tmp_path / "plain.tif"
+    data = np.random.default_rng(0).integers(0, 255, (3, 96, 96), dtype=np.uint8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with rasterio.open(t, "w", driver="GTiff", width=96, height=96, count=3, dtype="uint8") as ds:
+            ds.write(data)
+    r = CliRunner().invoke(cli, ["build", str(t), "-o", str(tmp_path / "out")])
+    assert r.exit_code == 0, r.output
+    assert r.output.count("has no georeference") == 1
+    assert "NotGeoreferencedWarning" not in r.output and "site-packages" not in r.output
+
+
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_verbose_before_or_after_the_subcommand(tmp_path, where):
+    from conftest import SAMPLE
+    from vinemap.cli import main as cli
+
+    args = ["build", str(SAMPLE), "-o", str(tmp_path)]
+    args = ["-v"] + args if where == "before" else args + ["-v"]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 0, r.output
+    assert "INFO: " in r.output and "segmented 800x800 px" in r.output

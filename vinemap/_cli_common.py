@@ -44,7 +44,7 @@ class VinemapGroup(click.Group):
         except (click.ClickException, click.exceptions.Exit, click.exceptions.Abort, SystemExit):
             raise
         except Exception as exc:  # a bug: still one line, the traceback with -v
-            log.debug("internal error", exc_info=True)
+            log.info("internal error", exc_info=True)
             raise click.ClickException(
                 f"internal error: {type(exc).__name__}: {exc} (run with -v for details and please report it)"
             ) from None

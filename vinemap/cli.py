@@ -21,6 +21,7 @@ def main(ctx: click.Context, verbose: int, quiet: int) -> None:
     $ vinemap check maps/tile.yaml            # can a robot plan on it?
     """
     ctx.meta["vinemap.quiet"] = quiet
+    ctx.meta["vinemap.verbose"] = verbose
     configure_logging(verbose, quiet)
     _keep_freed_memory()
 
@@ -46,11 +47,27 @@ def _keep_freed_memory() -> None:
         pass
 
 
+def _verbosity(ctx: click.Context, param: click.Parameter, value: int) -> int:
+    """-v/-q given after the subcommand count as if given before it."""
+    if value:
+        root = ctx.find_root()
+        key = f"vinemap.{param.name}"
+        root.meta[key] = root.meta.get(key, 0) + value
+        configure_logging(root.meta.get("vinemap.verbose", 0), root.meta.get("vinemap.quiet", 0))
+    return value
+
+
 def _register() -> None:
     from . import _cli_maps, _cli_plan, _cli_segment
 
     for mod in (_cli_segment, _cli_maps, _cli_plan):
         for cmd in mod.COMMANDS:
+            cmd.params += [
+                click.Option(["-v", "--verbose"], count=True, expose_value=False, callback=_verbosity,
+                             help="More log output on stderr (repeatable; also before the command)."),
+                click.Option(["-q", "--quiet"], count=True, expose_value=False, callback=_verbosity,
+                             help="Less log output; no progress bars."),
+            ]
             main.add_command(cmd)
 
 

@@ -108,7 +108,7 @@ class MapOptions:
     min_confidence: float = 0.5
 
 
-def _georeference(source, opts: MapOptions, model: SegmentationModel):
+def _georeference(source, opts: MapOptions, model: SegmentationModel, *, warn: bool = False):
     """(resolution, origin_xy, crs, transform) of the raster's lower-left corner.
 
     The file's transform (GeoTIFF or world file) gives both; ``--resolution``
@@ -128,7 +128,7 @@ def _georeference(source, opts: MapOptions, model: SegmentationModel):
         if a < 0:
             raise VinemapError(f"{source.path}: east-to-west raster (negative column spacing) is not supported")
         file_res, top_left = a, (c, f)
-    if source.transform is None and opts.resolution is None and opts.origin is None:
+    if warn and source.transform is None and opts.resolution is None and opts.origin is None:
         log.warning("%s has no georeference (no GeoTIFF transform or world file): assuming the model's %.4g m/px "
                     "and origin (0, 0); pass --resolution and --origin to set them", source.path, model.gsd)
     res = opts.resolution if opts.resolution is not None else (file_res or model.gsd)
@@ -228,7 +228,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     """
     check_map_options(source, model, opts, rows)
     row_options = rows
-    res, (ox, oy), crs, transform = _georeference(source, opts, model)
+    res, (ox, oy), crs, transform = _georeference(source, opts, model, warn=True)
     H, W = source.height, source.width
     f = max(1, math.ceil(max(H, W) / PREVIEW_MAX))
     own_gsd = gsd if gsd is not None else source.gsd
@@ -263,6 +263,8 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         raise VinemapError(f"{source.path}: no valid pixels (all no-data or fully transparent)")
     min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
     grid = remove_specks(grid, min_cells)
+    log.info("%s: segmented %dx%d px; %.1f%% of the cells occupied, %.1f%% unknown", source.path, W, H,
+             100.0 * np.count_nonzero(grid > 0) / grid.size, 100.0 * np.count_nonzero(grid < 0) / grid.size)
     row_result = None
     if row_options is not None:
         from .rows import detect_rows
@@ -271,6 +273,10 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         row_result = detect_rows(image, vine & (grid > 0), grid, resolution=res, options=row_options, n_jobs=n_jobs,
                                  valid=valid)
         grid = row_result.grid
+        pats = [q.pattern for q in row_result.parcels]
+        log.info("row stage: %d parcels (%d rows, %d grid, %d unclear), %d row lines, %d corridors",
+                 len(pats), pats.count("rows"), pats.count("grid"), pats.count("unclear"), len(row_result.rows),
+                 len(row_result.corridors))
         from .render import rows_image
 
         pics["rows"] = rows_image(image, grid, row_result, step=f)

@@ -153,10 +153,15 @@ class GeoTiffRaster:
 
 
 def _open_geotiff(path: Path, rasterio):
-    from rasterio.errors import RasterioIOError
+    import warnings
+
+    from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
 
     try:
-        ds = rasterio.open(path)
+        with warnings.catch_warnings():
+            # a plain TIFF: vinemap says so itself, once, in its own words
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            ds = rasterio.open(path)
     except RasterioIOError as exc:
         if "No such file" in str(exc):
             raise ImageReadError(f"{path}: no such file") from None
