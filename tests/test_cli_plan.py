@@ -304,3 +304,12 @@ def test_ompl_does_not_spend_its_budget_on_an_unreachable_goal(tmp_path):
     assert r.exit_code == 1
     assert "rrtstar: goal pixel (35, 35) is not reachable from start pixel (5, 5): they lie in different " \
            "connected components of free space" in r.output
+
+
+def test_info_and_check_give_the_size_the_same_way(tmp_path):
+    grid = np.zeros((4, 10), np.int8)  # 4 rows, 10 columns
+    write_map(grid, MapMetadata("s.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "s")
+    info = CliRunner().invoke(main, ["info", str(tmp_path / "s.yaml")])
+    check = CliRunner().invoke(main, ["check", str(tmp_path / "s.yaml"), "--pairs", "1"])
+    assert "10 x 4 cells (width x height)" in info.output
+    assert "map: 10 x 4 cells (width x height)" in check.output

@@ -500,12 +500,12 @@ def test_plan_rrtconnect_snaps_to_cell_centres():
 
 
 @pytest.mark.parametrize("start, kwargs, match", [
-    ((0.05, 0.25), {}, r"start \(0.05, 0.25\) m \(cell \(0, 0\)\) is inside an obstacle\."),
+    ((0.05, 0.25), {}, r"start \(0.05, 0.25\) m \(row 0, col 0\) is inside an obstacle\."),
     ((0.15, 0.25), {"robot_radius": 0.1},
-     r"start \(0.15, 0.25\) m \(cell \(0, 1\)\) is inside an obstacle inflated by the robot radius 0.1 m"),
+     r"start \(0.15, 0.25\) m \(row 0, col 1\) is inside an obstacle inflated by the robot radius 0.1 m"),
     ((0.05, 0.15), {}, r"is in unknown space .*--unknown free"),
     ((0.45, 0.15), {}, r"start \(0.45, 0.15\) m is outside the map \(x 0..0.4 m, y 0..0.3 m\)"),
-    ((2, 0), {"pixels": True}, r"start pixel \(2, 0\) \(cell \(0, 2\)\) is inside an obstacle"),
+    ((2, 0), {"pixels": True}, r"start pixel \(2, 0\) \(row 0, col 2\) is inside an obstacle"),
     ((4, 0), {"pixels": True}, r"start pixel \(4, 0\) is outside the map \(columns 0..3, rows 0..2\)"),
 ])
 def test_plan_explains_bad_endpoints(start, kwargs, match):

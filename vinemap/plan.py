@@ -610,6 +610,15 @@ def _fmt(p) -> str:
     return "(" + ", ".join(f"{float(v):.6g}" for v in p) + ")"
 
 
+def _rc(cell) -> str:
+    """A grid cell for messages, its axes named (``--pixels`` takes column, row; cells are row, column).
+
+    >>> _rc((766, 744))
+    'row 766, col 744'
+    """
+    return f"row {int(cell[0])}, col {int(cell[1])}"
+
+
 def _m(v) -> str:
     """A map-frame coordinate in metres to the millimetre, without trailing zeros (UTM northings need 7+ digits).
 
@@ -996,7 +1005,7 @@ def plan(grid, start, goal, *, resolution: float, origin, robot_radius: float = 
             raise NoPathError(f"{where} is outside the map ({extent}).")
         if not free[cell]:
             why = _describe_blocked(grid, free, cell, radius=radius, res=res, unknown=unknown)
-            raise NoPathError(f"{where} (cell {cell}) {why}.")
+            raise NoPathError(f"{where} ({_rc(cell)}) {why}.")
         cells.append((cell, where))
     (s, s_where), (g, g_where) = cells
 
@@ -1106,7 +1115,7 @@ class CheckReport:
         sizes = self.component_sizes
         n_free = int(sizes.sum())
         lines = [
-            f"map: {h} x {w} cells at {self.resolution:g} m/cell; robot radius {self.robot_radius:g} m; "
+            f"map: {w} x {h} cells (width x height) at {self.resolution:g} m/cell; robot radius {self.robot_radius:g} m; "
             f"unknown cells as {self.unknown}",
             f"cells: {100 * self.free_share:.1f}% free, {100 * self.occupied_share:.1f}% occupied, "
             f"{100 * self.unknown_share:.1f}% unknown; {100 * self.inflated_free_share:.1f}% free after inflation",
@@ -1286,7 +1295,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
     def describe(kind: str, k: int, s, g) -> str:
         (xs, xg), (ys, yg) = cell_to_xy([s[0], g[0]], [s[1], g[1]], resolution=res, origin=origin,
                                         shape=grid.shape)
-        return f"{kind} {k} from ({_m(xs)}, {_m(ys)}) m (cell {s}) to ({_m(xg)}, {_m(yg)}) m (cell {g})"
+        return f"{kind} {k} from ({_m(xs)}, {_m(ys)}) m ({_rc(s)}) to ({_m(xg)}, {_m(yg)}) m ({_rc(g)})"
 
     for k in range(pairs):
         a, b = rng.choice(largest, size=2, replace=False)
