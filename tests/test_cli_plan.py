@@ -313,3 +313,14 @@ def test_info_and_check_give_the_size_the_same_way(tmp_path):
     check = CliRunner().invoke(main, ["check", str(tmp_path / "s.yaml"), "--pairs", "1"])
     assert "10 x 4 cells (width x height)" in info.output
     assert "map: 10 x 4 cells (width x height)" in check.output
+
+
+def test_lonlat_on_a_projected_map_is_named():
+    from conftest import ROOT
+
+    r = CliRunner().invoke(main, ["plan", str(ROOT / "maps" / "sample_tile.yaml"), "--start", "-3.7", "41.6",
+                                  "--goal", "419800", "4623900"])
+    assert r.exit_code == 1
+    assert ("--start (-3.7, 41.6) looks like longitude/latitude in degrees, but the map is in EPSG:25830 "
+            "(x 419745.5..419945.5 m, y 4623815.75..4624015.75 m)") in r.output
+    assert "gdaltransform -s_srs EPSG:4326 -t_srs EPSG:25830" in r.output

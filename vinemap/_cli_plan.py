@@ -131,6 +131,24 @@ def _source_image_path(occ) -> Path:
     return path
 
 
+def _refuse_lonlat(occ, points: dict) -> None:
+    """A point outside a projected map that reads as longitude/latitude gets a message that says so."""
+    from .plan import _m
+
+    xmin, ymin, xmax, ymax = occ.bounds
+    for name, (x, y) in points.items():
+        inside = xmin <= x <= xmax and ymin <= y <= ymax
+        looks_geographic = abs(x) <= 180 and abs(y) <= 90
+        map_far = max(abs(xmin), abs(xmax)) > 360 or max(abs(ymin), abs(ymax)) > 360
+        if not inside and looks_geographic and map_far:
+            crs = occ.metadata.extras.get("crs")
+            frame = f"in {crs}" if isinstance(crs, str) and crs else "in metres"
+            raise NoPathError(f"{name} ({_m(x)}, {_m(y)}) looks like longitude/latitude in degrees, but the map is "
+                              f"{frame} (x {_m(xmin)}..{_m(xmax)} m, y {_m(ymin)}..{_m(ymax)} m); give map-frame "
+                              f"coordinates (for example: echo '{_m(x)} {_m(y)}' | gdaltransform -s_srs EPSG:4326 "
+                              f"-t_srs {crs if isinstance(crs, str) and crs else 'THE_MAP_CRS'}), or pixels with --pixels")
+
+
 def _csv_bytes(path_xy: np.ndarray) -> bytes:
     lines = ["x,y"] + [f"{x:.6f},{y:.6f}" for x, y in path_xy]
     return ("\n".join(lines) + "\n").encode("ascii")
@@ -195,6 +213,8 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
     occ = _read(map_yaml)
     meta = occ.metadata
     source = _source_image_path(occ) if overlay_image is not None else None
+    if not pixels:
+        _refuse_lonlat(occ, {"--start": start, "--goal": goal})
 
     from .plan import free_space
 
