@@ -324,3 +324,26 @@ def test_lonlat_on_a_projected_map_is_named():
     assert ("--start (-3.7, 41.6) looks like longitude/latitude in degrees, but the map is in EPSG:25830 "
             "(x 419745.5..419945.5 m, y 4623815.75..4624015.75 m)") in r.output
     assert "gdaltransform -s_srs EPSG:4326 -t_srs EPSG:25830" in r.output
+
+
+def test_rotated_map_is_a_one_line_map_error(tmp_path):
+    grid = np.zeros((6, 6), np.int8)
+    write_map(grid, MapMetadata("r.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "r")
+    y = tmp_path / "r.yaml"
+    y.write_text(y.read_text().replace("origin: [0.0, 0.0, 0.0]", "origin: [0.0, 0.0, 0.5]"))
+    for cmd in (["plan", str(y), "--start", "1", "1", "--goal", "2", "2"], ["check", str(y)]):
+        r = CliRunner().invoke(main, cmd)
+        assert r.exit_code == 1
+        assert "origin yaw == 0.5: vinemap plans on north-up maps only" in r.output
+        assert "Usage:" not in r.output
+
+
+def test_usage_errors_show_the_subcommands_usage(tmp_path):
+    """A vinemap UsageError raised inside a command shows that command's usage line, not the group's."""
+    from conftest import SAMPLE
+
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--map-resolution", "0.3"])
+    assert r.exit_code == 2
+    assert "--map-resolution == 0.3, must be a whole multiple" in r.output
+    assert "build [OPTIONS] TILE" in r.output
+    assert "COMMAND [ARGS]" not in r.output

@@ -25,11 +25,17 @@ log = logging.getLogger("vinemap")
 class VinemapGroup(click.Group):
     """click group that turns vinemap errors into one-line messages."""
 
+    def _subcommand_context(self, ctx: click.Context) -> click.Context:
+        """A context of the subcommand that ran, so a usage error shows that command's usage line."""
+        name = ctx.invoked_subcommand
+        cmd = self.get_command(ctx, name) if name else None
+        return click.Context(cmd, info_name=name, parent=ctx) if cmd is not None else ctx
+
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
         except UsageError as exc:
-            raise click.UsageError(str(exc), ctx=ctx) from None
+            raise click.UsageError(str(exc), ctx=self._subcommand_context(ctx)) from None
         except VinemapError as exc:
             raise click.ClickException(str(exc)) from None
         except KeyboardInterrupt:

@@ -35,9 +35,15 @@ def _common_options(fn):
 
 
 def _read(map_yaml: Path):
+    from .errors import MapFormatError
     from .io.mapfile import read_map
 
-    return read_map(map_yaml)
+    occ = read_map(map_yaml)
+    yaw = occ.metadata.origin[2]
+    if yaw != 0:
+        raise MapFormatError(f"{map_yaml}: origin yaw == {yaw:g}: vinemap plans on north-up maps only (costmaps "
+                             f"and AMCL ignore yaw too); rebuild the map north-up")
+    return occ
 
 
 # --------------------------------------------------------------------------- drawing (pure arrays)
