@@ -347,3 +347,16 @@ def test_usage_errors_show_the_subcommands_usage(tmp_path):
     assert "--map-resolution == 0.3, must be a whole multiple" in r.output
     assert "build [OPTIONS] TILE" in r.output
     assert "COMMAND [ARGS]" not in r.output
+
+
+@pytest.mark.parametrize("which", ["yaml", "pgm"])
+def test_outputs_that_are_inputs_are_refused(tmp_path, which):
+    grid = np.zeros((8, 8), np.int8)
+    write_map(grid, MapMetadata("i.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "i")
+    target = tmp_path / f"i.{which}"
+    before = target.read_bytes()
+    r = CliRunner().invoke(main, ["plan", str(tmp_path / "i.yaml"), "--pixels", "--start", "1", "1", "--goal", "6",
+                                  "6", "--overlay", str(target), "--overwrite"])
+    assert r.exit_code == 2
+    assert "this command reads; write the output elsewhere" in r.output
+    assert target.read_bytes() == before

@@ -312,6 +312,9 @@ BAD_MAPS = [
     ("not-a-mapping", "- image\n- m.pgm\n", "should be a YAML mapping"),
     ("empty-file", "", "should be a YAML mapping"),
     ("bad-yaml", "image: [m.pgm\nresolution: 0.05\n", "not valid YAML"),
+    ("resolution-400-digits", {"resolution": 10 ** 400}, r"resolution: must be a finite number, got 1000.*\(401 characters\)"),
+    ("origin-400-digits", {"origin": [10 ** 400, 0.0, 0.0]}, r"origin: x should be a finite number, got 1000.*\(401 characters\)"),
+    ("image-nul", {"image": "m\x00.pgm"}, "image: contains a NUL character"),
 ]
 
 

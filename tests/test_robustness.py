@@ -251,6 +251,8 @@ CASES = [
     ("truncated-geotiff", {"t": truncated_geotiff}, ["build", "{t}", "-o", OUT], 1, "t.tif: corrupt or truncated"),
     ("text-as-png", {"t": text_as_png}, ["segment", "{t}", "-o", OUT], 1, "notes.png: not a readable image"),
     ("text-as-tif", {"t": text_as_tif}, ["build", "{t}", "-o", OUT], 1, "notes.tif: not a TIFF file"),
+    ("min-area-over-the-tile", {"t": rgb}, ["build", "{t}", "-o", OUT, "--min-area", "1e308"], 2,
+     "--min-area == 1e+308 m², larger than the whole tile"),
     ("map-yaml-as-tile", {"y": a_map}, ["build", "{y}", "-o", OUT], 1,
      "m.yaml: not a readable image: this is a map YAML file; pass the tile"),
     ("tile-as-map-yaml", {"t": rgb}, ["info", "{t}"], 1, "t.png: this is a PNG image, not a map YAML file"),

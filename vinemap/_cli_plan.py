@@ -137,6 +137,18 @@ def _source_image_path(occ) -> Path:
     return path
 
 
+def _refuse_inputs_as_outputs(outputs, inputs: dict) -> None:
+    """An output path that is one of the command's inputs is a usage error (even with --overwrite)."""
+    import os
+
+    for out in outputs:
+        for what, path in inputs.items():
+            if path is None or not Path(out).exists() or not Path(path).exists():
+                continue
+            if os.path.samefile(out, path):
+                raise click.BadParameter(f"{out} is {what} this command reads; write the output elsewhere.")
+
+
 def _refuse_lonlat(occ, points: dict) -> None:
     """A point outside a projected map that reads as longitude/latitude gets a message that says so."""
     from .plan import _m
@@ -219,6 +231,8 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
     occ = _read(map_yaml)
     meta = occ.metadata
     source = _source_image_path(occ) if overlay_image is not None else None
+    _refuse_inputs_as_outputs(outputs, {"the map YAML": map_yaml, "the map image": map_yaml.parent / meta.image,
+                                        "the source image": source})
     if not pixels:
         _refuse_lonlat(occ, {"--start": start, "--goal": goal})
 

@@ -156,6 +156,10 @@ def _map_factor(opts: MapOptions, res: float) -> int:
 def check_map_options(source, model: SegmentationModel, opts: MapOptions, rows=None) -> None:
     """Everything about the options that can fail, checked before any segmentation."""
     res, _, _, _ = _georeference(source, opts, model)
+    tile_m2 = source.height * source.width * res * res
+    if opts.min_area > tile_m2:
+        raise UsageError(f"--min-area == {opts.min_area:g} m², larger than the whole tile ({tile_m2:g} m²): every "
+                         f"obstacle would be removed")
     if rows is not None and rows.min_spacing / res < 3:
         raise UsageError(f"--rows: vine rows {rows.min_spacing:g} m apart are not resolvable at {res:g} m/px "
                          f"(the row stage needs 3 px between rows); check --resolution")

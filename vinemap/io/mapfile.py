@@ -60,6 +60,20 @@ _STANDARD_KEYS = _REQUIRED_KEYS + ("mode",)
 # --------------------------------------------------------------------------- metadata
 
 
+def _finite(value) -> bool:
+    """math.isfinite that says False for integers too large for a float (a 400-digit YAML number)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def _short(value) -> str:
+    """repr of a value for a message, cut to 40 characters."""
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"
+
+
 def _is_real(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
@@ -136,11 +150,13 @@ class MapMetadata:
         set_ = object.__setattr__
         if not isinstance(self.image, str) or not self.image:
             raise MapFormatError(f"image: should be a non-empty file name, got {self.image!r}")
+        if "\x00" in self.image:
+            raise MapFormatError(f"image: contains a NUL character, which no file name can hold: {self.image!r}")
 
         if not _is_real(self.resolution):
             raise MapFormatError(f"resolution: should be a number (m/cell), got {self.resolution!r}")
-        if not math.isfinite(self.resolution):
-            raise MapFormatError(f"resolution: must be a finite number, got {self.resolution}")
+        if not _finite(self.resolution):
+            raise MapFormatError(f"resolution: must be a finite number, got {_short(self.resolution)}")
         if not self.resolution > 0:
             raise MapFormatError(f"resolution: must be > 0, got {self.resolution}")
         set_(self, "resolution", float(self.resolution))
@@ -153,8 +169,8 @@ class MapMetadata:
         if len(origin) != 3:
             raise MapFormatError(f"origin: should have 3 elements, not {len(origin)}")
         for name, v in zip(("x", "y", "yaw"), origin):
-            if not _is_real(v) or not math.isfinite(v):
-                raise MapFormatError(f"origin: {name} should be a finite number, got {v!r}")
+            if not _is_real(v) or not _finite(v):
+                raise MapFormatError(f"origin: {name} should be a finite number, got {_short(v)}")
         set_(self, "origin", tuple(float(v) + 0.0 for v in origin))  # + 0.0: no -0.0
 
         negate = self.negate
