@@ -587,3 +587,55 @@ def test_reader_matches_image_loader_cpp(channels, mode, negate, thresholds, see
     expected = [[_image_loader_cpp(px, mode=mode, negate=negate, occ_th=occ_th, free_th=free_th)
                  for px in row] for row in pixels]
     np.testing.assert_array_equal(grid, expected)
+
+
+_HEAD = "image: m.pgm\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("a: &a [1,1,1,1,1,1,1,1,1]\nb: &b [*a,*a,*a,*a,*a,*a,*a,*a,*a]\nc: &c [*b,*b,*b,*b,*b,*b,*b,*b,*b]\n",
+     "more than 16 YAML aliases"),
+    ("x: &x [*x]\n", r"the YAML alias \*x refers to itself"),
+    ("x: " + "[" * 100 + "1" + "]" * 100 + "\n", "YAML nested over 32 levels"),
+])
+def test_yaml_bombs_are_refused_before_construction(tmp_path, extra, message):
+    """Billion laughs, a self-referencing alias and deep nesting under an extra key."""
+    import time
+
+    from PIL import Image
+
+    Image.fromarray(np.full((4, 4), 254, np.uint8)).save(tmp_path / "m.pgm")
+    (tmp_path / "m.yaml").write_text(_HEAD + extra)
+    t0 = time.perf_counter()
+    with pytest.raises(MapFormatError, match=message):
+        read_map(tmp_path / "m.yaml")
+    assert time.perf_counter() - t0 < 5
+
+
+def test_map_readers_take_regular_files_only(tmp_path):
+    import os
+
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    with pytest.raises(MapFormatError, match="not a regular file"):
+        read_map(fifo)  # would block forever on open() + read
+    zero = tmp_path / "zero.yaml"
+    zero.symlink_to("/dev/zero")
+    with pytest.raises(MapFormatError, match="not a regular file"):
+        read_map(zero)  # would read until memory runs out
+    big = tmp_path / "big.yaml"
+    big.write_bytes(_HEAD.encode() + b"# " + b"x" * (2 << 20) + b"\n")
+    with pytest.raises(MapFormatError, match="over the 1048576-byte limit"):
+        read_map(big)
+
+
+def test_map_image_pixel_limit_is_checked_before_decoding(tmp_path, monkeypatch):
+    from PIL import Image
+
+    Image.fromarray(np.full((300, 400), 254, np.uint8)).save(tmp_path / "m.png")
+    (tmp_path / "m.yaml").write_text(_HEAD.replace("m.pgm", "m.png"))
+    monkeypatch.setenv("VINEMAP_MAX_PIXELS", "100000")
+    with pytest.raises(MapFormatError, match="declares 400x300 pixels, over the limit of 100000"):
+        read_map(tmp_path / "m.yaml")
+    monkeypatch.setenv("VINEMAP_MAX_PIXELS", "120000")
+    assert read_map(tmp_path / "m.yaml").grid.shape == (300, 400)

@@ -94,7 +94,14 @@ def _bad_meta_type(p):
     _write(p, _edit_meta(_members(p), gsd="0.25"))
 
 
+def _bad_deep_json(p):
+    m = _members(p)
+    m["metadata"] = np.frombuffer(("[" * 100_000 + "]" * 100_000).encode(), np.uint8)
+    _write(p, m)
+
+
 @pytest.mark.parametrize("corrupt,message", [
+    (_bad_deep_json, "model metadata is nested too deeply"),
     (_bad_truncated, "truncated or corrupt"),
     (_bad_text, "truncated or corrupt"),
     (_bad_edited, "checksum mismatch"),

@@ -22,6 +22,7 @@ import dataclasses
 import math
 import numbers
 import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -662,6 +663,30 @@ def _pnm_header(data: bytes) -> tuple[str, int] | None:
     return magic, maxval
 
 
+def _check_declared_size(where: str, image_path: Path, data: bytes) -> None:
+    """Refuse an image whose header declares more pixels than the tile reader's limit, before decoding it
+    (a 279 KB PNG can declare 16000 x 16000)."""
+    import io
+
+    from PIL import Image
+
+    from .image import _max_pixels
+
+    bomb = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = None  # only the header is read here; the limit is vinemap's own
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            w, h = im.size
+    except Exception:  # not something Pillow knows: the decoder says so next
+        return
+    finally:
+        Image.MAX_IMAGE_PIXELS = bomb
+    limit = _max_pixels()
+    if w * h > limit:
+        raise MapFormatError(f"{where}: image: {image_path} declares {w}x{h} pixels, over the limit of {limit} "
+                             f"(VINEMAP_MAX_PIXELS)")
+
+
 def _decode_image(data: bytes) -> np.ndarray | None:
     """cv2.imdecode with OpenCV's own error logging silenced."""
     logging_ = getattr(getattr(cv2, "utils", None), "logging", None)
@@ -709,6 +734,7 @@ def _load_pixels(where: str, image_path: Path) -> np.ndarray:
             f"{where}: image: {image_path} is a palette PNG, which ROS 1 reads as palette indices "
             "and nav2 as colours; save it as 8-bit grayscale"
         )
+    _check_declared_size(where, image_path, data)
     pixels = _decode_image(data)
     if pixels is None:
         raise MapFormatError(f"{where}: image: {image_path} is not a readable image")
@@ -782,6 +808,35 @@ _SIGNATURES = ((b"\x89PNG\r\n\x1a\n", "a PNG image"), (b"II*\x00", "a TIFF image
                (b"PK\x03\x04", "a ZIP archive (a .npz model?)"), (b"GIF8", "a GIF image"))
 
 
+#: a map YAML is a few hundred bytes; anything this size is not one
+MAX_YAML_BYTES = 1 << 20
+#: YAML aliases and nesting a map file may use (map_server files use none): bounds "billion laughs"
+MAX_YAML_ALIASES, MAX_YAML_DEPTH = 16, 32
+
+
+def _check_yaml_shape(where: str, text: bytes) -> None:
+    """Refuse YAML whose aliases or nesting could blow up when it is constructed (before constructing it)."""
+    aliases = 0
+    open_anchors: list = []  # the anchor (or None) of every collection still open
+    try:
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, yaml.AliasEvent):
+                aliases += 1
+                if aliases > MAX_YAML_ALIASES:
+                    raise MapFormatError(f"{where}: more than {MAX_YAML_ALIASES} YAML aliases (*name); a map YAML "
+                                         f"needs none")
+                if event.anchor in open_anchors:
+                    raise MapFormatError(f"{where}: the YAML alias *{event.anchor} refers to itself")
+            elif isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                open_anchors.append(event.anchor)
+                if len(open_anchors) > MAX_YAML_DEPTH:
+                    raise MapFormatError(f"{where}: YAML nested over {MAX_YAML_DEPTH} levels; a map YAML is flat")
+            elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                open_anchors.pop()
+    except yaml.YAMLError:
+        return  # reported, with its line, by the parse that follows
+
+
 def _binary_kind(data: bytes) -> str | None:
     """What a file that should be YAML is, when its first bytes say it is something else."""
     for sig, kind in _SIGNATURES:
@@ -853,7 +908,15 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
     yaml_path = Path(yaml_path)
     where = str(yaml_path)
     try:
-        text = yaml_path.read_bytes()
+        st = yaml_path.stat()
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError
+        if not stat.S_ISREG(st.st_mode):  # a FIFO would hang, /dev/zero would never end
+            raise MapFormatError(f"{where}: not a regular file (a device, FIFO or socket), so not a map YAML file")
+        if st.st_size > MAX_YAML_BYTES:
+            raise MapFormatError(f"{where}: {st.st_size} bytes, over the {MAX_YAML_BYTES}-byte limit for a map "
+                                 f"YAML file")
+        text = yaml_path.read_bytes()[: MAX_YAML_BYTES + 1]
     except FileNotFoundError:
         raise MapFormatError(f"{where}: map YAML file not found") from None
     except IsADirectoryError:
@@ -864,8 +927,11 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
     if kind:
         raise MapFormatError(f"{where}: this is {kind}, not a map YAML file; pass the map's NAME.yaml "
                              f"(vinemap build writes it beside NAME.pgm)")
+    _check_yaml_shape(where, text)
     try:
         doc = yaml.safe_load(text)
+    except RecursionError:
+        raise MapFormatError(f"{where}: YAML nested too deeply (or a self-referencing alias)") from None
     except yaml.YAMLError as exc:
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         mark = getattr(exc, "problem_mark", None)

@@ -144,6 +144,8 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
         meta = json.loads(data["metadata"].tobytes().decode())
     except (UnicodeDecodeError, json.JSONDecodeError):
         _fail(path, "model metadata is not valid JSON")
+    except RecursionError:
+        _fail(path, "model metadata is nested too deeply to be a vinemap model")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         _fail(path, "not a vinemap model file")
     if meta.get("format_version") != FORMAT_VERSION:
