@@ -22,9 +22,13 @@ def _write(path, members):
             zf.writestr(f"{name}.npy", b.getvalue())
 
 
-def _edit_meta(members, **changes):
+def _edit_meta(members, resign=False, **changes):
+    """Edit metadata values; with ``resign`` also recompute the checksum (a consistent forgery)."""
     meta = json.loads(members["metadata"].tobytes())
     meta.update(changes)
+    if resign:
+        meta["sha256"] = _checksum({k: members[k] for k in ("support_vectors", "dual_coef", "intercept", "sigmoid")},
+                                   meta)
     members["metadata"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     return members
 
@@ -71,11 +75,35 @@ def _bad_length(p):
     m = _members(p)
     m["support_vectors"] = np.ascontiguousarray(m["support_vectors"][:, :-1])
     # a consistent file (checksum recomputed) whose vectors do not fit the descriptor
-    _write(p, _edit_meta(m, n_features=m["support_vectors"].shape[1], sha256=_checksum(m)))
+    _write(p, _edit_meta(m, resign=True, n_features=m["support_vectors"].shape[1]))
 
 
 def _bad_classes(p):
-    _write(p, _edit_meta(_members(p), classes=["a", "b"]))
+    _write(p, _edit_meta(_members(p), resign=True, classes=["a", "b"]))
+
+
+def _edited_gamma(p):
+    _write(p, _edit_meta(_members(p), gamma=21.5))  # the test model has gamma 20
+
+
+def _edited_windows(p):
+    _write(p, _edit_meta(_members(p), windows=[64]))
+
+
+def _edited_smoothing(p):
+    _write(p, _edit_meta(_members(p), smooth_sigma=2.0))
+
+
+def _version_true(p):
+    _write(p, _edit_meta(_members(p), resign=True, format_version=True))
+
+
+def _version_1(p):
+    _write(p, _edit_meta(_members(p), resign=True, format_version=1))
+
+
+def _huge_gamma(p):
+    _write(p, _edit_meta(_members(p), resign=True, gamma=1e308))
 
 
 def _bad_pickle(p):
@@ -108,6 +136,12 @@ def _bad_deep_json(p):
     (_bad_version, "format version 99 is not supported"),
     (_bad_length, "inconsistent model: support vectors have shape"),
     (_bad_classes, "unknown class names"),
+    (_edited_gamma, "checksum mismatch: the model file \\(its arrays or its metadata\\) has been edited"),
+    (_edited_windows, "checksum mismatch"),
+    (_edited_smoothing, "checksum mismatch"),
+    (_version_true, "model format version True is not supported"),
+    (_version_1, "version 1 files leave their metadata outside the checksum"),
+    (_huge_gamma, "model gamma 1e\\+308 must be in \\(0, 1e\\+06\\]"),
     (_bad_pickle, "not a readable model file"),
     (_bad_missing_member, "missing 'sigmoid'"),
     (_bad_meta_type, "'gsd' has the wrong type"),

@@ -150,7 +150,7 @@ def model_wrong_version(tmp):
             data = zin.read(n)
             if n == "metadata.npy":
                 meta = json.loads(np.load(io.BytesIO(data)).tobytes())
-                meta["format_version"] = 2
+                meta["format_version"] = 3
                 b = io.BytesIO()
                 np.save(b, np.frombuffer(json.dumps(meta).encode(), np.uint8))
                 data = b.getvalue()
@@ -269,7 +269,7 @@ CASES = [
     ("model-corrupt", {"t": rgb, "m": bad_model}, ["segment", "{t}", "--model", "{m}", "-o", OUT], 1,
      "m.npz: not a readable model file"),
     ("model-version", {"t": rgb, "m": model_wrong_version}, ["build", "{t}", "--model", "{m}", "-o", OUT], 1,
-     "model format version 2 is not supported"),
+     "model format version 3 is not supported"),
     ("model-missing", {"t": rgb}, ["build", "{t}", "--model", "nope.npz", "-o", OUT], 1,
      "nope.npz: no such model file"),
     ("mask-size", {"m": mask_wrong_size}, ["evaluate", str(SAMPLE), "{m}"], 1,

@@ -8,7 +8,9 @@ Layout of a ``.npz`` model (a zip of ``.npy`` arrays, read with
     ``format_version``, ``descriptor``, ``windows``, ``classes``, ``gsd``
     (m/px), ``gamma``, ``smooth_sigma``, ``n_features``, ``info``
     (hyperparameters, training data, library versions) and ``sha256``, the
-    checksum of the arrays below (name, dtype, shape and bytes, in order).
+    checksum of the rest of the metadata (canonical JSON) and of the arrays
+    below (name, dtype, shape and bytes, in order): editing any value, gamma
+    or windows as much as the support vectors, is detected.
 ``support_vectors`` (S, D) float64, ``dual_coef`` (B, S) float64,
 ``intercept`` (B,) float64, ``sigmoid`` (B, 2) float64.
 
@@ -37,7 +39,7 @@ from .atomic import write_files_atomically
 __all__ = ["save_model", "load_model", "model_bytes", "default_model_path", "FORMAT", "FORMAT_VERSION"]
 
 FORMAT = "vinemap-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the checksum covers the metadata too (1 covered the arrays only)
 ARRAYS = ("support_vectors", "dual_coef", "intercept", "sigmoid")
 MAX_MEMBER_BYTES = 512 << 20
 DEFAULT_MODELS = {2: "vineyard-2class.npz", 4: "vineyard-4class.npz"}
@@ -48,8 +50,17 @@ def default_model_path(n_classes: int = 2) -> Path:
     return Path(str(resources.files("vinemap") / "data" / DEFAULT_MODELS[n_classes]))
 
 
-def _checksum(arrays: dict[str, np.ndarray]) -> str:
+#: the largest RBF gamma a model may have: the trained models' is ~35 (exp(-gamma * d2) of histograms)
+MAX_GAMMA = 1e6
+
+
+def _checksum(arrays: dict[str, np.ndarray], meta: dict | None = None) -> str:
+    """SHA-256 of the metadata (every key but ``sha256``, canonical JSON) and of the arrays."""
     h = hashlib.sha256()
+    if meta is not None:
+        rest = {k: v for k, v in meta.items() if k != "sha256"}
+        h.update(json.dumps(rest, sort_keys=True, separators=(",", ":"), allow_nan=False).encode())
+        h.update(b"\n")
     for name in ARRAYS:
         a = np.ascontiguousarray(arrays[name])
         h.update(f"{name}:{a.dtype.str}:{a.shape}\n".encode())
@@ -77,8 +88,8 @@ def model_bytes(model: SegmentationModel) -> bytes:
         "smooth_sigma": model.smooth_sigma,
         "n_features": int(svm.support_vectors.shape[1]),
         "info": model.info,
-        "sha256": _checksum(arrays),
     }
+    meta["sha256"] = _checksum(arrays, meta)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         members = {"metadata": np.frombuffer(json.dumps(meta, indent=1, sort_keys=True).encode(), np.uint8)}
@@ -148,9 +159,12 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
         _fail(path, "model metadata is nested too deeply to be a vinemap model")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         _fail(path, "not a vinemap model file")
-    if meta.get("format_version") != FORMAT_VERSION:
-        _fail(path, f"model format version {meta.get('format_version')!r} is not supported "
-                    f"(this vinemap reads version {FORMAT_VERSION}); retrain or upgrade vinemap")
+    version = meta.get("format_version")
+    if type(version) is not int or version != FORMAT_VERSION:
+        hint = (" (version 1 files leave their metadata outside the checksum)" if version == 1 and type(version) is int
+                else "")
+        _fail(path, f"model format version {version!r} is not supported (this vinemap reads version "
+                    f"{FORMAT_VERSION}){hint}; retrain the model or upgrade vinemap")
     required = {"descriptor": str, "windows": list, "classes": list, "gsd": (int, float), "gamma": (int, float),
                 "smooth_sigma": (int, float), "n_features": int, "info": dict, "sha256": str}
     for key, typ in required.items():
@@ -164,15 +178,21 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
             _fail(path, f"array '{n}' has dtype {a.dtype}, expected float64")
         if not np.all(np.isfinite(a)):
             _fail(path, f"array '{n}' holds non-finite values")
-    if _checksum(arrays) != meta["sha256"]:
-        _fail(path, "checksum mismatch: the model file has been edited or corrupted")
+    try:
+        expected = _checksum(arrays, meta)
+    except (TypeError, ValueError):  # NaN or infinity in the metadata: not something vinemap wrote
+        _fail(path, "model metadata holds values JSON cannot represent (NaN, infinity)")
+    if expected != meta["sha256"]:
+        _fail(path, "checksum mismatch: the model file (its arrays or its metadata) has been edited or corrupted")
     if not all(isinstance(w, int) and not isinstance(w, bool) and 3 <= w <= 1024 for w in meta["windows"]) \
             or not meta["windows"]:
         _fail(path, f"model windows {meta['windows']!r} must be whole numbers of pixels in 3..1024")
     if not (math.isfinite(meta["smooth_sigma"]) and 0 <= meta["smooth_sigma"] <= 64):
         _fail(path, f"model smooth_sigma {meta['smooth_sigma']!r} must be in 0..64 px")
-    if not (math.isfinite(meta["gsd"]) and meta["gsd"] > 0) or not (math.isfinite(meta["gamma"]) and meta["gamma"] > 0):
-        _fail(path, "model gsd and gamma must be finite and > 0")
+    if not (math.isfinite(meta["gsd"]) and 0 < meta["gsd"] <= 1000):
+        _fail(path, f"model gsd {meta['gsd']!r} must be in (0, 1000] m/px")
+    if not (math.isfinite(meta["gamma"]) and 0 < meta["gamma"] <= MAX_GAMMA):
+        _fail(path, f"model gamma {meta['gamma']!r} must be in (0, {MAX_GAMMA:g}]")
     if tuple(meta["classes"]) not in CLASS_SETS.values():
         _fail(path, f"unknown class names {meta['classes']}")
     if arrays["support_vectors"].ndim != 2 or arrays["support_vectors"].shape[1] != meta["n_features"]:
