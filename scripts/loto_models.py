@@ -25,7 +25,8 @@ def main() -> int:
 
     from vinemap.descriptors import pixel_bins
     from vinemap.io.image import read_mask, read_tile
-    from vinemap.io.model import save_model
+    from vinemap.errors import ModelError
+    from vinemap.io.model import load_model, save_model
     from vinemap.training import TrainingTile, train_model
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -45,8 +46,12 @@ def main() -> int:
     for i, held in enumerate(tiles):
         path = a.out / f"{held.name}.npz"
         if path.exists():
-            print(f"{path}: exists, kept", flush=True)
-            continue
+            try:
+                load_model(path)
+                print(f"{path}: exists, kept", flush=True)
+                continue
+            except ModelError as exc:  # e.g. an older model format: train it again
+                print(f"{path}: {exc}; training it again", flush=True)
         model, _ = train_model([t for j, t in enumerate(tiles) if j != i], n_classes=a.classes, gsd=0.25, **RECIPE)
         save_model(model, path, overwrite=True)
         print(f"{path}: trained without {held.name}", flush=True)

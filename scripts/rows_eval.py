@@ -44,8 +44,8 @@ def main() -> int:
     if not truths:
         print(f"no *.rows.json in {DATA / 'train'} (set VINEMAP_DATA)", file=sys.stderr)
         return 1
-    if not all((a.models / f"{t.name[:-len('.rows.json')]}.npz").is_file() for t in truths):
-        subprocess.run([sys.executable, str(ROOT / "scripts" / "loto_models.py"), "--out", str(a.models)], check=True)
+    # trains the held-out models that are missing (or of an older format), keeps the others
+    subprocess.run([sys.executable, str(ROOT / "scripts" / "loto_models.py"), "--out", str(a.models)], check=True)
     per_tile, parcels = {}, []
     totals = {"row_hit": [0, 0], "corridor_free": [0, 0], "corridor_passable": [0, 0], "pattern_area": [0, 0]}
     for tpath in truths:
