@@ -214,6 +214,9 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
 def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
     """Score a model on a tile with a label mask (every non-void pixel).
 
+    MASK: an 8-bit PNG the size of the tile, 0 other, 1 vineyard, 2 trees,
+    3 road, 255 void (not scored).
+
     Prints the confusion matrix, overall pixel accuracy, per-class TP / FP /
     FN, precision (the paper's per-class "accuracy", TP/(TP+FP)), recall and
     F1, and the 2-class view vineyard vs rest.
