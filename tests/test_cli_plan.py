@@ -360,3 +360,50 @@ def test_outputs_that_are_inputs_are_refused(tmp_path, which):
     assert r.exit_code == 2
     assert "this command reads; write the output elsewhere" in r.output
     assert target.read_bytes() == before
+
+
+def _two_rooms(tmp_path):
+    """Two free rooms split by a wall; 0.5 m cells, origin (0, 0): room A x < 5 m, room B x > 5.5 m."""
+    grid = np.zeros((20, 22), np.int8)
+    grid[:, 10] = 100
+    write_map(grid, MapMetadata("rooms.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "rooms")
+    return tmp_path / "rooms.yaml"
+
+
+def test_check_waypoints_must_be_free_and_mutually_reachable(tmp_path):
+    y = _two_rooms(tmp_path)
+    ok = tmp_path / "ok.csv"
+    ok.write_text("x,y\n1.25,1.25\n4.25,8.75\n")
+    r = CliRunner().invoke(main, ["check", str(y), "--pairs", "0", "--waypoints", str(ok)])
+    assert r.exit_code == 0, r.output
+    assert "waypoints" in r.output and "2/2 free and reachable" in r.output
+    bad = tmp_path / "bad.csv"
+    bad.write_text("1.25 1.25\n8.25 1.25\n5.25 3.0\n99 99\n")
+    r = CliRunner().invoke(main, ["check", str(y), "--pairs", "0", "--waypoints", str(bad)])
+    assert r.exit_code == 1
+    assert "waypoint 2 (8.25, 1.25) m: not reachable from waypoint 1" in r.output
+    assert "waypoint 3 (5.25, 3) m: blocked" in r.output
+    assert "waypoint 4 (99, 99) m: outside the map" in r.output
+    assert "3 of 4 waypoints are blocked or not reachable" in r.output
+
+
+def test_check_min_largest_share_and_json(tmp_path):
+    import json
+
+    y = _two_rooms(tmp_path)
+    r = CliRunner().invoke(main, ["check", str(y), "--pairs", "0", "--min-largest-share", "0.6", "--json"])
+    assert r.exit_code == 1
+    doc = json.loads(r.output[: r.output.rindex("}") + 1])
+    assert doc["ok"] is False and doc["width"] == 22 and doc["height"] == 20
+    assert doc["components"]["count"] == 2 and doc["components"]["largest_share"] == pytest.approx(11 / 21)
+    assert "under --min-largest-share 60%" in doc["failures"][0]
+    r = CliRunner().invoke(main, ["check", str(y), "--pairs", "0", "--min-largest-share", "0.5", "--json"])
+    assert r.exit_code == 0 and json.loads(r.output)["ok"] is True
+
+
+def test_check_bad_waypoints_file(tmp_path):
+    y = _two_rooms(tmp_path)
+    w = tmp_path / "w.csv"
+    w.write_text("x,y\n1,2\nthree,4\n")
+    r = CliRunner().invoke(main, ["check", str(y), "--waypoints", str(w)])
+    assert r.exit_code == 2 and "line 3: expected 'x,y' in map-frame metres" in r.output

@@ -9,7 +9,7 @@ import numpy as np
 
 from ._cli_common import echo_path, finite_float
 from .errors import NavigabilityError, NoPathError, OutputExistsError, VinemapError
-from .plan import OMPL_PLANNERS, PLANNERS, check_navigability, plan as plan_path
+from .plan import OMPL_PLANNERS, PLANNERS, _m, check_navigability, plan as plan_path
 
 __all__ = ["plan", "check", "COMMANDS"]
 
@@ -297,9 +297,16 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
               callback=finite_float("--corridor-factor", min_value=1),
               help="With --rows: a corridor is passable when A* joins its ends with a path at most this "
                    "times the mid-line's length.")
+@click.option("--waypoints", type=click.Path(dir_okay=False, path_type=Path), default=None, metavar="FILE",
+              help="CSV of map-frame points (x,y per line; a header line is allowed) that must all be free for "
+                   "the robot and mutually reachable, e.g. the farmyard and each parcel's entry.")
+@click.option("--min-largest-share", type=float, default=0.0, show_default=True,
+              callback=finite_float("--min-largest-share", min_value=0, max_value=1),
+              help="Smallest share of the free space that its largest component must hold (0: no requirement).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the text report.")
 @_common_options
-def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, corridor_factor, robot_radius, unknown,
-          seed, time_limit):
+def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, corridor_factor, waypoints,
+          min_largest_share, as_json, robot_radius, unknown, seed, time_limit):
     """Check that a robot can plan on a map: A* and OMPL must agree.
 
     Reports the shares of free / occupied / unknown cells and the connected
@@ -320,6 +327,7 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
     $ vinemap check maps/sample.yaml --rows maps/sample_rows.geojson --robot-radius 0.3
     $ vinemap check maps/sample.yaml --robot-radius 0.35 --pairs 50 --seed 3
     $ vinemap check maps/sample.yaml --unknown free --planner rrtconnect --planner bitstar --time 2
+    $ vinemap check maps/sample.yaml --waypoints stops.csv --min-largest-share 0.9 --json
     """
     if rows_path is None:
         from click.core import ParameterSource
@@ -338,14 +346,38 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
         from .io.vector import read_corridors
 
         corridors = read_corridors(rows_path)
+    stops = _read_waypoints(waypoints) if waypoints is not None else None
     report = check_navigability(occ.grid, resolution=meta.resolution, origin=meta.origin,
                                 robot_radius=robot_radius, pairs=pairs, seed=seed, unknown=unknown,
                                 length_factor=length_factor,
                                 planners=("astar",) + (tuple(dict.fromkeys(planners)) or ("rrtconnect",)),
                                 time_limit=time_limit)
-    click.echo(f"map: {map_yaml}")
-    click.echo(report.summary())
+    out = [] if as_json else None
+
+    def say(line):
+        if out is None:
+            click.echo(line)
+
+    say(f"map: {map_yaml}")
+    say(report.summary().rsplit("\n", 1)[0])  # the overall result line comes last, after every check
     failures = list(report.failures)
+    sizes = report.component_sizes
+    largest_share = float(sizes[0] / sizes.sum()) if len(sizes) else 0.0
+    if largest_share < min_largest_share:
+        failures.append(f"the largest free component holds {largest_share:.1%} of the free space, under "
+                        f"--min-largest-share {min_largest_share:.0%}")
+    stop_report = None
+    if stops is not None:
+        stop_report = _check_waypoints(occ, stops, robot_radius=robot_radius, unknown=unknown)
+        n_ok = sum(s["ok"] for s in stop_report)
+        say(f"waypoints ({waypoints}): {n_ok}/{len(stop_report)} free and reachable from waypoint 1")
+        for s in stop_report:
+            if not s["ok"]:
+                say(f"  waypoint {s['index']} ({_m(s['x'])}, {_m(s['y'])}) m: {s['reason']}")
+        if n_ok < len(stop_report):
+            failures.append(f"{len(stop_report) - n_ok} of {len(stop_report)} waypoints are blocked or not "
+                            f"reachable from waypoint 1")
+    results = None
     if corridors is not None:
         from .rows import corridor_check
 
@@ -353,19 +385,95 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
                                  robot_radius=robot_radius, length_factor=corridor_factor, unknown=unknown)
         n_ok = sum(r["passable"] for r in results)
         share = n_ok / len(results) if results else 0.0
-        click.echo(f"corridors ({rows_path}): {n_ok}/{len(results)} passable ({share:.1%}) for a "
-                   f"{robot_radius:g} m robot, path <= {corridor_factor:g} x mid-line")
+        say(f"corridors ({rows_path}): {n_ok}/{len(results)} passable ({share:.1%}) for a "
+            f"{robot_radius:g} m robot, path <= {corridor_factor:g} x mid-line")
         for r in [r for r in results if not r["passable"]][:10]:
-            click.echo(f"  parcel {r['parcel']} corridor {r['index']} ({r['length_m']:.1f} m): {r['reason']}")
+            say(f"  parcel {r['parcel']} corridor {r['index']} ({r['length_m']:.1f} m): {r['reason']}")
         if not results:
             failures.append(f"{rows_path} holds no corridors")
         elif share < min_passable:
             failures.append(f"{n_ok}/{len(results)} corridors passable ({share:.1%}), under --min-passable "
                             f"{min_passable:.0%}")
+    say("result: " + ("OK" if not failures else f"FAILED ({len(failures)} problem(s))"))
+    if as_json:
+        import json
+
+        h, w = report.shape
+        doc = {
+            "map": str(map_yaml), "ok": not failures, "failures": failures,
+            "width": w, "height": h, "resolution": report.resolution, "robot_radius": report.robot_radius,
+            "unknown": report.unknown,
+            "shares": {"free": report.free_share, "occupied": report.occupied_share, "unknown": report.unknown_share,
+                       "free_after_inflation": report.inflated_free_share},
+            "components": {"count": int(len(sizes)), "largest_cells": int(sizes[0]) if len(sizes) else 0,
+                           "largest_share": largest_share, "sizes": [int(s) for s in sizes[:20]]},
+            "pairs": [{"kind": p.kind, "start_cell": list(p.start_cell), "goal_cell": list(p.goal_cell),
+                       "length_m": p.length_m, "time_s": p.time_s, "ok": p.ok} for p in report.pairs],
+            "waypoints": stop_report,
+            "corridors": None if results is None else {
+                "passable": sum(r["passable"] for r in results), "count": len(results), "results": results},
+        }
+        click.echo(json.dumps(doc, indent=1, allow_nan=False))
     if failures:
         more = len(failures) - 1
         raise NavigabilityError(f"{map_yaml}: not navigable: {failures[0]}"
                                 + (f" (and {more} more problem(s))" if more else ""))
+
+
+def _read_waypoints(path: Path) -> np.ndarray:
+    """(K, 2) map-frame points from a CSV of x,y lines (a header line such as "x,y" is allowed)."""
+    from .errors import UsageError
+
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise VinemapError(f"{path}: cannot read the waypoints file ({type(exc).__name__})") from None
+    pts = []
+    for n, line in enumerate(lines, start=1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        parts = [p for p in text.replace(",", " ").split() if p]
+        try:
+            x, y = (float(v) for v in parts[:2])
+            if len(parts) < 2 or not (np.isfinite(x) and np.isfinite(y)):
+                raise ValueError
+        except ValueError:
+            if not pts and n == 1:
+                continue  # a header line
+            raise UsageError(f"{path}: line {n}: expected 'x,y' in map-frame metres, got {text[:60]!r}") from None
+        pts.append((x, y))
+    if not pts:
+        raise UsageError(f"{path}: no waypoints (expected lines of 'x,y' in map-frame metres)")
+    return np.asarray(pts, float)
+
+
+def _check_waypoints(occ, stops: np.ndarray, *, robot_radius: float, unknown: str) -> list[dict]:
+    """Each waypoint: inside the map, free for the robot, and in the same free component as waypoint 1."""
+    from .plan import free_components, free_space, xy_to_cell
+
+    meta = occ.metadata
+    free = free_space(occ.grid, robot_radius=robot_radius, resolution=meta.resolution, unknown=unknown)
+    labels, _ = free_components(free)
+    h, w = free.shape
+    rr, cc = xy_to_cell(stops[:, 0], stops[:, 1], resolution=meta.resolution, origin=meta.origin, shape=free.shape)
+    out, first = [], None
+    for i, (x, y, r, c) in enumerate(zip(stops[:, 0], stops[:, 1], rr, cc), start=1):
+        entry = {"index": i, "x": float(x), "y": float(y), "row": int(r), "col": int(c), "ok": False}
+        if not (0 <= r < h and 0 <= c < w):
+            entry["reason"] = "outside the map"
+        elif not free[r, c]:
+            entry["reason"] = f"blocked (an obstacle{'' if unknown == 'free' else ' or unknown cell'} within " \
+                              f"the robot radius {robot_radius:g} m)"
+        else:
+            label = int(labels[r, c])
+            if first is None:
+                first = label
+            entry["ok"] = label == first
+            if not entry["ok"]:
+                entry["reason"] = "not reachable from waypoint 1 (another connected component of free space)"
+        out.append(entry)
+    return out
 
 
 COMMANDS = [plan, check]
