@@ -407,3 +407,23 @@ def test_check_bad_waypoints_file(tmp_path):
     w.write_text("x,y\n1,2\nthree,4\n")
     r = CliRunner().invoke(main, ["check", str(y), "--waypoints", str(w)])
     assert r.exit_code == 2 and "line 3: expected 'x,y' in map-frame metres" in r.output
+
+
+def test_plan_writes_geojson_in_the_maps_crs(tmp_path):
+    import json
+
+    from conftest import ROOT
+
+    args = ["plan", str(ROOT / "maps" / "sample_tile.yaml"), "--start", "419760.625", "4623920.625", "--goal",
+            "419935.625", "4623825.625"]
+    r = CliRunner().invoke(main, args + ["-o", str(tmp_path / "p.geojson")])
+    assert r.exit_code == 0, r.output
+    CliRunner().invoke(main, args + ["-o", str(tmp_path / "p.csv")])
+    doc = json.loads((tmp_path / "p.geojson").read_text())
+    assert doc["crs"]["properties"]["name"] == "urn:ogc:def:crs:EPSG::25830"
+    xy = np.asarray(doc["features"][0]["geometry"]["coordinates"])
+    csv = np.loadtxt(tmp_path / "p.csv", delimiter=",", skiprows=1)
+    assert np.allclose(xy, csv, atol=1e-6)
+    assert xy[0].tolist() == pytest.approx([419760.625, 4623920.625])
+    pyogrio = pytest.importorskip("pyogrio")
+    assert pyogrio.read_info(tmp_path / "p.geojson")["crs"] == "EPSG:25830"

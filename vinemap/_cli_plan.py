@@ -167,6 +167,23 @@ def _refuse_lonlat(occ, points: dict) -> None:
                               f"-t_srs {crs if isinstance(crs, str) and crs else 'THE_MAP_CRS'}), or pixels with --pixels")
 
 
+def _path_geojson(result, meta) -> bytes:
+    """The path as a GeoJSON LineString in the map's CRS (named the way GDAL does), for QGIS next to the map."""
+    import json
+
+    from .io.vector import crs_urn
+
+    fc = {"type": "FeatureCollection", "name": result.planner}
+    urn = crs_urn(meta.extras.get("crs") if isinstance(meta.extras.get("crs"), str) else None)
+    if urn:
+        fc["crs"] = {"type": "name", "properties": {"name": urn}}
+    fc["features"] = [{"type": "Feature",
+                       "properties": {"planner": result.planner, "length_m": round(result.length_m, 3)},
+                       "geometry": {"type": "LineString",
+                                    "coordinates": np.round(result.path_xy, 6).tolist()}}]
+    return (json.dumps(fc, allow_nan=False) + "\n").encode()
+
+
 def _csv_bytes(path_xy: np.ndarray) -> bytes:
     lines = ["x,y"] + [f"{x:.6f},{y:.6f}" for x, y in path_xy]
     return ("\n".join(lines) + "\n").encode("ascii")
@@ -185,8 +202,9 @@ def _csv_bytes(path_xy: np.ndarray) -> bytes:
               help="Grid A*, an OMPL planner, or 'both' (astar and rrtconnect).")
 @_common_options
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write the path as CSV (header x,y; map-frame metres).  With --planner both, "
-                   "one file per planner: NAME_astar.csv, NAME_rrtconnect.csv.")
+              help="Write the path as CSV (header x,y; map-frame metres), or as a GeoJSON LineString in the "
+                   "map's CRS when the name ends in .geojson.  With --planner both, one file per planner: "
+                   "NAME_astar.csv, NAME_rrtconnect.csv.")
 @click.option("--overlay", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write a PNG of the path(s) drawn on the map.")
 @click.option("--overlay-image", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -253,7 +271,8 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
     if errors:
         raise NoPathError("; ".join(errors))
 
-    files = [(csv_paths[r.planner], _csv_bytes(r.path_xy)) for r in results if r.planner in csv_paths]
+    files = [(csv_paths[r.planner], _path_geojson(r, meta) if csv_paths[r.planner].suffix.lower() == ".geojson"
+              else _csv_bytes(r.path_xy)) for r in results if r.planner in csv_paths]
     paths = {r.planner: r.path_xy for r in results}
     if overlay is not None or overlay_image is not None:
         from .io.image import encode_png
