@@ -7,7 +7,7 @@ import yaml
 from click.testing import CliRunner
 from PIL import Image
 
-from conftest import SAMPLE
+from conftest import ROOT, SAMPLE
 from vinemap.cli import main
 from vinemap.io.mapfile import read_map
 from vinemap.io.model import save_model
@@ -193,3 +193,33 @@ def test_verbose_before_or_after_the_subcommand(tmp_path, where):
     r = CliRunner().invoke(cli, args)
     assert r.exit_code == 0, r.output
     assert "INFO: " in r.output and "segmented 800x800 px" in r.output
+
+
+def test_local_frame_records_the_datum(tmp_path):
+    """--local-frame: origin (0, 0), the corner's CRS coordinates as `datum`; overlays and GeoJSON still land
+    in the right place."""
+    import json
+
+    from conftest import SAMPLE
+    from vinemap.cli import main as cli
+
+    r = CliRunner().invoke(cli, ["build", str(SAMPLE), "-o", str(tmp_path), "--local-frame"])
+    assert r.exit_code == 0, r.output
+    m = read_map(tmp_path / "sample_tile.yaml")
+    assert m.metadata.origin == (0.0, 0.0, 0.0)
+    assert m.metadata.extras["datum"] == {"x": 419745.5, "y": 4623815.75, "crs": "EPSG:25830"}
+    plain = read_map(ROOT / "maps" / "sample_tile.yaml")
+    assert (m.grid == plain.grid).all()
+    # the same path in both frames: local = CRS - datum
+    args = ["--robot-radius", "0.35", "-o"]
+    r1 = CliRunner().invoke(cli, ["plan", str(tmp_path / "sample_tile.yaml"), "--start", "15.125", "104.875",
+                                  "--goal", "190.125", "9.875"] + args + [str(tmp_path / "local.geojson"),
+                                  "--overlay-image", str(tmp_path / "local.png")])
+    r2 = CliRunner().invoke(cli, ["plan", str(ROOT / "maps" / "sample_tile.yaml"), "--start", "419760.625",
+                                  "4623920.625", "--goal", "419935.625", "4623825.625"] + args
+                            + [str(tmp_path / "utm.geojson"), "--overlay-image", str(tmp_path / "utm.png")])
+    assert r1.exit_code == 0 and r2.exit_code == 0, r1.output + r2.output
+    a = json.loads((tmp_path / "local.geojson").read_text())["features"][0]["geometry"]["coordinates"]
+    b = json.loads((tmp_path / "utm.geojson").read_text())["features"][0]["geometry"]["coordinates"]
+    assert np.allclose(a, b)
+    assert (tmp_path / "local.png").read_bytes() == (tmp_path / "utm.png").read_bytes()

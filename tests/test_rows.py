@@ -483,3 +483,16 @@ def test_row_stage_on_the_real_tiles_with_held_out_models(pnoa_dir, tmp_path_fac
     assert pooled["corridor_free"] >= 0.90
     assert pooled["corridor_passable"] >= 0.90
     assert pooled["pattern_area_share"] >= 0.90
+
+
+def test_check_rows_on_a_local_frame_map(tmp_path):
+    """The row GeoJSON stays in the CRS; check --rows shifts it by the map's datum."""
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--rows", "--local-frame"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "sample_tile_rows.geojson").read_text())
+    assert doc["crs"]["properties"]["name"] == "urn:ogc:def:crs:EPSG::25830"
+    r = CliRunner().invoke(main, ["check", str(tmp_path / "sample_tile.yaml"), "--rows",
+                                  str(tmp_path / "sample_tile_rows.geojson"), "--robot-radius", "0.3"])
+    assert r.exit_code == 0, r.output
+    n_ok, n = (int(v) for v in r.output.split("corridors (")[1].split(": ")[1].split(" ")[0].split("/"))
+    assert n >= 50 and n_ok / n >= 0.9

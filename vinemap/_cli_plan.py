@@ -102,14 +102,24 @@ def _map_to_px(grid_shape, resolution, origin):
     return to_px
 
 
+def _datum(meta) -> tuple[float, float]:
+    """The CRS coordinates of the map frame's (0, 0) with build --local-frame (else (0, 0))."""
+    d = meta.extras.get("datum")
+    if isinstance(d, dict) and all(isinstance(d.get(k), (int, float)) and not isinstance(d.get(k), bool)
+                                   for k in ("x", "y")):
+        return float(d["x"]), float(d["y"])
+    return 0.0, 0.0
+
+
 def _source_to_px(meta, grid_shape, image_shape):
     """Map-frame metres -> source-image pixels: via its `transform` extra, else by proportion."""
     t = meta.extras.get("transform")
+    dx, dy = _datum(meta)
     if isinstance(t, (list, tuple)) and len(t) == 6 and all(isinstance(v, (int, float)) for v in t):
         a, b, c, d, e, f = (float(v) for v in t)
         if b == 0 and d == 0 and a != 0 and e != 0:
             def to_px(xy):
-                xy = np.asarray(xy, float)
+                xy = np.asarray(xy, float) + [dx, dy]  # the transform is in the CRS
                 return np.column_stack([(xy[:, 1] - f) / e, (xy[:, 0] - c) / a])
 
             return to_px
@@ -179,8 +189,8 @@ def _path_geojson(result, meta) -> bytes:
         fc["crs"] = {"type": "name", "properties": {"name": urn}}
     fc["features"] = [{"type": "Feature",
                        "properties": {"planner": result.planner, "length_m": round(result.length_m, 3)},
-                       "geometry": {"type": "LineString",
-                                    "coordinates": np.round(result.path_xy, 6).tolist()}}]
+                       "geometry": {"type": "LineString",  # CRS coordinates: map frame + datum
+                                    "coordinates": np.round(result.path_xy + _datum(meta), 6).tolist()}}]
     return (json.dumps(fc, allow_nan=False) + "\n").encode()
 
 
@@ -365,6 +375,9 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
         from .io.vector import read_corridors
 
         corridors = read_corridors(rows_path)
+        dx, dy = _datum(meta)  # the row file is in the CRS; a --local-frame map is shifted by its datum
+        for cor in corridors:
+            cor["xy"] = cor["xy"] - [dx, dy]
     stops = _read_waypoints(waypoints) if waypoints is not None else None
     report = check_navigability(occ.grid, resolution=meta.resolution, origin=meta.origin,
                                 robot_radius=robot_radius, pairs=pairs, seed=seed, unknown=unknown,

@@ -321,6 +321,10 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
 @click.option("--min-confidence", type=float, default=0.5, show_default=True,
               callback=finite_float("--min-confidence", min_value=0, max_value=1),
               help="4-class model: pixels whose top class probability is lower are unknown.")
+@click.option("--local-frame", is_flag=True,
+              help="Map origin (0, 0) at the map's lower-left corner, with that corner's CRS coordinates "
+                   "recorded in the YAML as `datum` (for a local map frame, e.g. robot_localization's "
+                   "navsat_transform): map-frame x, y = CRS x, y - datum.")
 @click.option("--rows", "with_rows", is_flag=True,
               help="Row-level map: vine rows occupied, inter-row corridors free; also writes NAME_rows.geojson "
                    "(parcels, rows, corridors) and NAME_rows.png.")
@@ -330,7 +334,8 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
 @jobs_option
 @overwrite_option
 def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
-          map_resolution, occupied_classes, free_classes, min_confidence, with_rows, row_width, jobs, overwrite):
+          map_resolution, occupied_classes, free_classes, min_confidence, local_frame, with_rows, row_width, jobs,
+          overwrite):
     """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.pgm) and pictures.
 
     The vineyard probability of a cell is its occupancy probability (vine rows
@@ -360,7 +365,7 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
         raise click.BadParameter(f"--free-thresh == {free_thresh}, must be < --occupied-thresh ({occupied_thresh}).",
                                  param_hint="--free-thresh")
     opts = MapOptions(occupied_thresh=occupied_thresh, free_thresh=free_thresh, min_area=min_area,
-                      resolution=resolution, origin=tuple(origin) if origin else None,
+                      resolution=resolution, origin=tuple(origin) if origin else None, local_frame=local_frame,
                       map_resolution=map_resolution,
                       occupied_classes=tuple(c.strip() for c in occupied_classes.split(",") if c.strip()),
                       free_classes=tuple(c.strip() for c in free_classes.split(",") if c.strip()),

@@ -103,6 +103,7 @@ class MapOptions:
     resolution: float | None = None  # m/px override
     origin: tuple[float, float] | None = None
     map_resolution: float | None = None
+    local_frame: bool = False  # map origin (0, 0); the corner's CRS coordinates kept as `datum`
     occupied_classes: tuple[str, ...] = ("vineyard", "trees")
     free_classes: tuple[str, ...] = ("road", "other")
     min_confidence: float = 0.5
@@ -300,7 +301,13 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     if crs:
         extras["crs"] = crs
     extras["transform"] = [float(v) for v in transform]
-    meta = MapMetadata(image="map.pgm", resolution=float(res), origin=(float(ox), float(oy), 0.0),
+    origin = (float(ox), float(oy), 0.0)
+    if opts.local_frame:
+        # a local map frame (robot_localization's navsat_transform style): the map's lower-left corner is
+        # (0, 0) and its CRS coordinates are the recorded datum; map frame = CRS - datum
+        extras["datum"] = {"x": float(ox), "y": float(oy), "crs": crs}
+        origin = (0.0, 0.0, 0.0)
+    meta = MapMetadata(image="map.pgm", resolution=float(res), origin=origin,
                        occupied_thresh=0.65, free_thresh=0.196, extras=extras)
     geojson = None
     if row_result is not None:
