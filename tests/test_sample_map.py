@@ -97,3 +97,23 @@ def test_row_map_rebuild_gives_the_same_bytes(tmp_path):
     assert r.exit_code == 0, r.output
     for name in ROW_NAMES:
         assert (tmp_path / name).read_bytes() == (MAPS / "rows" / name).read_bytes(), name
+
+
+def test_ros_examples_match_the_files_vinemap_writes():
+    """docs/ros: the nav2 params and the ROS 1 launch file name a map vinemap wrote, at its resolution."""
+    import xml.etree.ElementTree as ET
+
+    params = yaml.safe_load((ROOT / "docs" / "ros" / "nav2_params.yaml").read_text())
+    map_yaml = ROOT / params["map_server"]["ros__parameters"]["yaml_filename"]
+    m = read_map(map_yaml)
+    assert m.metadata.mode == "trinary" and m.metadata.negate == 0
+    costmap = params["global_costmap"]["global_costmap"]["ros__parameters"]
+    assert costmap["resolution"] == m.metadata.resolution
+    assert costmap["track_unknown_space"] is True
+    assert params["planner_server"]["ros__parameters"]["GridBased"]["allow_unknown"] is False
+    launch = ET.parse(ROOT / "docs" / "ros" / "map_server.launch").getroot()
+    nodes = {n.get("type"): n for n in launch.iter("node")}
+    assert nodes["map_server"].get("args") == "$(arg map)"
+    assert launch.find("arg").get("default").endswith("maps/sample_tile.yaml")
+    radius = yaml.safe_load(nodes["move_base"].find("rosparam").text)["robot_radius"]
+    assert radius == costmap["robot_radius"]
