@@ -232,7 +232,6 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         ``grid`` (H, W) int8 in image order, ``metadata`` and ``pictures``.
     """
     check_map_options(source, model, opts, rows)
-    row_options = rows
     res, (ox, oy), crs, transform = _georeference(source, opts, model, warn=True)
     H, W = source.height, source.width
     f = max(1, math.ceil(max(H, W) / PREVIEW_MAX))
@@ -247,7 +246,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         strips = segment_strips(source.read_rows, (H, W), model, n_jobs=n_jobs, strip_rows=f * math.ceil(strip_rows / f),
                                 progress=progress)
     grid = np.empty((H, W), np.int8)
-    vine = np.zeros((H, W), bool) if row_options is not None else None
+    vine = np.zeros((H, W), bool) if rows is not None else None
     ph, pw = -(-H // f), -(-W // f)
     pics = {k: np.empty((ph, pw, 3), np.uint8) for k in ("vineyard", "classes", "overlay")}
     any_valid = False
@@ -259,11 +258,11 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         grid[a:b] = _occupancy(seg, opts, labels, confidence)
         if vine is not None:
             vine[a:b] = _vineyard(seg, opts, labels, confidence)
-        rows = slice(a // f, a // f + -(-(b - a) // f))
+        pic_rows = slice(a // f, a // f + -(-(b - a) // f))
         classes = class_map_image(labels[::f, ::f], seg.classes)
-        pics["vineyard"][rows] = heatmap(seg.vineyard[::f, ::f])
-        pics["classes"][rows] = classes
-        pics["overlay"][rows] = overlay(st.image[::f, ::f], classes)
+        pics["vineyard"][pic_rows] = heatmap(seg.vineyard[::f, ::f])
+        pics["classes"][pic_rows] = classes
+        pics["overlay"][pic_rows] = overlay(st.image[::f, ::f], classes)
     if not any_valid:
         raise VinemapError(f"{source.path}: no valid pixels (all no-data or fully transparent)")
     min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
@@ -271,11 +270,11 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     log.info("%s: segmented %dx%d px; %.1f%% of the cells occupied, %.1f%% unknown", source.path, W, H,
              100.0 * np.count_nonzero(grid > 0) / grid.size, 100.0 * np.count_nonzero(grid < 0) / grid.size)
     row_result = None
-    if row_options is not None:
+    if rows is not None:
         from .rows import detect_rows
 
         image, valid = (source.image, source.valid) if isinstance(source, Tile) else source.read_rows(0, H)
-        row_result = detect_rows(image, vine & (grid > 0), grid, resolution=res, options=row_options, n_jobs=n_jobs,
+        row_result = detect_rows(image, vine & (grid > 0), grid, resolution=res, options=rows, n_jobs=n_jobs,
                                  valid=valid)
         grid = row_result.grid
         pats = [q.pattern for q in row_result.parcels]

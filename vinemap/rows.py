@@ -920,9 +920,7 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
                 unclear[y0:y1, x0:x1] |= bmask & vin_w
                 continue
             pid = len(parcels) + 1
-            full_mask = np.zeros((h, w), bool)
-            full_mask[y0:y1, x0:x1] = pmask
-            labels_all[r0:r1, c0:c1][full_mask] = pid
+            labels_all[r0 + y0:r0 + y1, c0 + x0:c0 + x1][pmask] = pid
             parcel = Parcel(pid, seg_id, "unclear", (r0 + y0, c0 + x0, r0 + y1, c0 + x1), pmask)
             parcel.measured_share = share
             parcels.append(parcel)
