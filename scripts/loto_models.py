@@ -32,6 +32,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--classes", type=int, default=2, choices=(2, 4))
+    ap.add_argument("--windows", type=int, nargs="+", default=None, help="override the recipe's windows (px)")
     a = ap.parse_args()
     tiles = []
     for mpath in sorted((DATA / "train").glob("*_mask.png")):
@@ -52,7 +53,8 @@ def main() -> int:
                 continue
             except ModelError as exc:  # e.g. an older model format: train it again
                 print(f"{path}: {exc}; training it again", flush=True)
-        model, _ = train_model([t for j, t in enumerate(tiles) if j != i], n_classes=a.classes, gsd=0.25, **RECIPE)
+        recipe = dict(RECIPE, windows=tuple(a.windows)) if a.windows else RECIPE
+        model, _ = train_model([t for j, t in enumerate(tiles) if j != i], n_classes=a.classes, gsd=0.25, **recipe)
         save_model(model, path, overwrite=True)
         print(f"{path}: trained without {held.name}", flush=True)
     return 0

@@ -1,6 +1,12 @@
-"""Train the two shipped default models on the four real PNOA training tiles.
+"""Train the shipped default models on the four real PNOA training tiles.
 
-    python scripts/train_default_models.py            # writes vinemap/data/vineyard-{2,4}class.npz
+    python scripts/train_default_models.py            # vinemap/data/vineyard-{2,4}class.npz + traversability.npz
+    python scripts/train_default_models.py --fusion-only --cache DIR   # only the traversability stage
+
+The traversability stage (``vinemap/traversability.py``) is trained on the
+features of every tile computed with a 2-class SVM trained on the *other*
+three (kept in ``--cache``, shared with ``scripts/map_eval.py``), and is
+bound to the shipped 2-class SVM by its fingerprint.
 
 Equivalent to ``vinemap train`` on every ``train/NAME.png:train/NAME_mask.png``
 pair of ``$VINEMAP_DATA`` (default ``../shared/data/pnoa``) with the recipe
@@ -30,7 +36,37 @@ RECIPE = {
 }
 
 
+def train_fusion(cache: Path) -> None:
+    import numpy as np
+
+    from map_eval import fusion_samples, load_tiles, svm
+    from vinemap.io.model import default_model_path, load_model
+    from vinemap.traversability import fit_fusion, save_traversability, svm_fingerprint, default_traversability_path
+
+    tiles = load_tiles()
+    Xs, ys = [], []
+    for j, (n, t, m) in enumerate(tiles):
+        X, y = fusion_samples(t, m, svm(cache, tiles, (n,), n_classes=2), seed=j)
+        Xs.append(X)
+        ys.append(y)
+    shipped = load_model(default_model_path(2))
+    fus = fit_fusion(np.concatenate(Xs), np.concatenate(ys), svm_sha256=svm_fingerprint(shipped),
+                     info={"training": {"tiles": [n for n, _, _ in tiles], "features_from": "leave-one-tile-out SVMs"}})
+    path = save_traversability(fus, default_traversability_path(), overwrite=True)
+    print(f"{path}: {len(fus.ensemble.roots)} trees, {fus.ensemble.feature.size} nodes")
+
+
 def main() -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cache", type=Path, default=ROOT / ".cache" / "loto", help="folder for the held-out SVMs")
+    ap.add_argument("--fusion-only", action="store_true", help="keep the SVMs, train the traversability stage")
+    a = ap.parse_args()
+    if a.fusion_only:
+        a.cache.mkdir(parents=True, exist_ok=True)
+        train_fusion(a.cache)
+        return 0
     from vinemap.descriptors import pixel_bins
     from vinemap.io.image import read_mask, read_tile
     from vinemap.io.model import default_model_path, save_model
@@ -57,6 +93,8 @@ def main() -> int:
         print(f"{path}: {model.svm.support_vectors.shape[0]} support vectors, "
               f"C={model.info['hyperparameters']['C']}, gamma={model.info['hyperparameters']['gamma']:.4g}, "
               f"held-out block accuracy {report['test_accuracy']:.3f}")
+    a.cache.mkdir(parents=True, exist_ok=True)
+    train_fusion(a.cache)
     return 0
 
 

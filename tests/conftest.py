@@ -11,6 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pnoa"))
 SAMPLE = ROOT / "vinemap" / "data" / "sample_tile.png"
+SAMPLE_MASK = ROOT / "vinemap" / "data" / "sample_tile_mask.png"
 
 
 @pytest.fixture(scope="session")

@@ -67,4 +67,4 @@ def test_build_twice_is_byte_identical(tmp_path):
         r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--overwrite"])
         assert r.exit_code == 0, r.output
         outs.append({p.name: p.read_bytes() for p in tmp_path.iterdir()})
-    assert outs[0] == outs[1] and len(outs[0]) == 6  # YAML included
+    assert outs[0] == outs[1] and len(outs[0]) == 7  # YAML included

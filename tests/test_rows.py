@@ -320,7 +320,7 @@ def test_build_rows_writes_the_files(sample_rows):
     names = sorted(p.name for p in sample_rows.iterdir())
     assert names == sorted(["sample_tile.yaml", "sample_tile.pgm", "sample_tile_vineyard.png",
                             "sample_tile_classes.png", "sample_tile_overlay.png", "sample_tile_occupancy.png",
-                            "sample_tile_rows.png", "sample_tile_rows.geojson"])
+                            "sample_tile_rows.png", "sample_tile_rows.geojson", "sample_tile_obstacles.png"])
 
 
 def test_row_map_reads_as_a_map_server_map(sample_rows):

@@ -19,7 +19,8 @@ __all__ = ["COMMANDS"]
 # ---------------------------------------------------------------- shared options
 model_option = click.option(
     "--model", "model_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-    help="Model file (.npz), or a shipped model by name: vineyard-2class (the default), vineyard-4class.")
+    help="Model file (.npz), or a shipped model by name: vineyard-2class, vineyard-4class (default of segment: "
+         "vineyard-2class; of build and evaluate: the traversability map, see build --help).")
 overwrite_option = click.option("--overwrite", is_flag=True, help="Replace existing output files.")
 gsd_option = click.option(
     "--resolution", type=float, default=None, callback=finite_float("--resolution", min_value=0, min_inclusive=False),
@@ -73,6 +74,35 @@ def _refuse_existing(paths, overwrite: bool) -> None:
 
 
 # ---------------------------------------------------------------- train
+def _map_models(model_path, vineyard_only: bool):
+    """(SVM model, traversability stage or None) for build/evaluate.
+
+    Default: the shipped 2-class SVM and traversability stage; --vineyard-only:
+    the shipped 2-class model's vineyard map; --model: that model, mapped by
+    its classes.
+    """
+    if vineyard_only:
+        if model_path is not None:
+            raise UsageError("--vineyard-only uses the shipped 2-class model; give --model or --vineyard-only, "
+                             "not both")
+        return load_model(None, n_classes=2), None
+    if model_path is not None:
+        return load_model(model_path), None
+    from .traversability import load_traversability
+
+    return load_model(None, n_classes=2), load_traversability()
+
+
+vineyard_only_option = click.option(
+    "--vineyard-only", is_flag=True,
+    help="The vineyard map of the shipped 2-class model (vineyard occupied, everything else free) instead of "
+         "the default traversability map (vines and trees occupied, tracks and open land free).")
+tolerance_option = click.option(
+    "--tolerance", type=float, default=2.0, show_default=True,
+    callback=finite_float("--tolerance", min_value=0, min_inclusive=False),
+    help="Boundary tolerance of the map scores (m).")
+
+
 def _parse_pair(value: str) -> tuple[Path, Path]:
     if ":" not in value:
         raise click.BadParameter(f"{value!r}: expected TILE:MASK")
@@ -210,8 +240,10 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
 @click.option("--rows-truth", type=click.Path(dir_okay=False, path_type=Path), default=None, metavar="NAME.rows.json",
               help="Also build the row-level map (build --rows, default options) and score it against these "
                    "hand-drawn row centrelines.")
+@vineyard_only_option
+@tolerance_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
+def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only, tolerance, as_json):
     """Score a model on a tile with a label mask (every non-void pixel).
 
     MASK: an 8-bit PNG the size of the tile, 0 other, 1 vineyard, 2 trees,
@@ -220,6 +252,14 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
     Prints the confusion matrix, overall pixel accuracy, per-class TP / FP /
     FN, precision (the paper's per-class "accuracy", TP/(TP+FP)), recall and
     F1, and the 2-class view vineyard vs rest.
+
+    It also builds the map exactly as ``vinemap build`` does with the same
+    model options and scores its cells (key ``map`` in --json), unknown
+    counted as wrong: vineyard_occupied, trees_occupied, roads_free,
+    other_free (shares of the mask's cells of each class), and boundary_f
+    (with precision and recall): the edges of occupied cells against the
+    edges of the mask's vineyard and trees, within --tolerance metres
+    (boundary_f_vineyard: against vineyard edges alone).
 
     With --rows-truth it builds the row-level map as ``build --rows`` does
     and scores it (key ``rows`` in --json): per labelled parcel the azimuth
@@ -235,10 +275,10 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
     $ vinemap evaluate tile.tif tile_mask.png --rows-truth tile.rows.json --json
     $ vinemap evaluate tile.png tile_mask.png --model vineyard-4class --json
     """
-    from .evaluate import score_labels
-    from .pipeline import segment_tile
+    from .evaluate import score_labels, score_map
+    from .pipeline import MapOptions, build_map, segment_tile
 
-    model = load_model(model_path)
+    model, fusion = _map_models(model_path, vineyard_only)
     t = read_tile(tile)
     truth = read_mask(mask, t.image.shape[:2])
     rows_doc = None
@@ -251,13 +291,17 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
     result = score_labels(truth, seg.labels, seg.classes)
     if result["pixels"] == 0:
         raise VinemapError(f"{mask}: no pixels to score (the mask is all void, or the tile all no-data)")
+    with _use_jobs(jobs):
+        built = build_map(t, model, MapOptions(resolution=resolution), gsd=resolution, n_jobs=jobs,
+                          traversability=fusion)
+    result["map"] = score_map(built.grid, truth, resolution=built.metadata.resolution, tolerance_m=tolerance)
+    result["map"]["kind"] = "vineyard" if fusion is None else "traversability"
     if rows_doc is not None:
-        from .pipeline import MapOptions, build_map
         from .rows import RowOptions, score_rows
 
         with _use_jobs(jobs):
             built = build_map(t, model, MapOptions(resolution=resolution), gsd=resolution, n_jobs=jobs,
-                              rows=RowOptions())
+                              rows=RowOptions(), traversability=fusion)
         result["rows"] = score_rows(built.rows, rows_doc, resolution=built.metadata.resolution, mask=truth)
     if as_json:
         click.echo(json.dumps(result, indent=1))
@@ -275,6 +319,14 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
     v = result["vineyard"]
     click.echo(f"vineyard vs rest: accuracy {v['accuracy']:.4f}  precision {v['precision']:.3f}  "
                f"recall {v['recall']:.3f}  F1 {v['f1']:.3f}")
+    mp = result["map"]
+
+    def share(key):
+        return "n/a" if mp[key] is None else f"{mp[key]:.3f}"
+
+    click.echo(f"map ({mp['kind']}, unknown counted wrong): vineyard occupied {share('vineyard_occupied')}, trees "
+               f"occupied {share('trees_occupied')}, roads free {share('roads_free')}, other free "
+               f"{share('other_free')}, boundary F at {tolerance:g} m {mp['boundary_f']:.3f}")
     if "rows" in result:
         r = result["rows"]
 
@@ -328,19 +380,25 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, as_json):
 @click.option("--rows", "with_rows", is_flag=True,
               help="Row-level map: vine rows occupied, inter-row corridors free; also writes NAME_rows.geojson "
                    "(parcels, rows, corridors) and NAME_rows.png.")
+@vineyard_only_option
 @click.option("--row-width", type=float, default=None,
               callback=finite_float("--row-width", min_value=0, min_inclusive=False),
               help="With --rows: width of the occupied band of a vine row (m; default: measured from the image).")
 @jobs_option
 @overwrite_option
 def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
-          map_resolution, occupied_classes, free_classes, min_confidence, local_frame, with_rows, row_width, jobs,
-          overwrite):
+          map_resolution, occupied_classes, free_classes, min_confidence, local_frame, with_rows, vineyard_only,
+          row_width, jobs, overwrite):
     """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.pgm) and pictures.
 
-    The vineyard probability of a cell is its occupancy probability (vine rows
-    are obstacles at this stage, other land is traversable): >= --occupied-thresh
-    is occupied (PGM 0), <= --free-thresh free (254), in between unknown (205).
+    The default map is a traversability map: vines and trees are occupied
+    (PGM 0), tracks, roads and open land free (254), no-data unknown (205).
+    It fuses the shipped SVM's vineyard probability with local colour,
+    dark-plant and row-periodicity cues on 1 m cells (NAME_obstacles.png
+    shows the obstacle probability).  With --vineyard-only, or a --model, the
+    map comes from the model alone: a 2-class model's vineyard probability
+    >= --occupied-thresh is occupied, <= --free-thresh free, in between
+    unknown; a 4-class model's --occupied-classes / --free-classes.
     Resolution and origin come from the GeoTIFF transform, or a world file
     (.pgw/.jgw/.wld) beside a PNG/JPEG, or --resolution/--origin; the origin is
     the raster's lower-left corner in its CRS, yaw 0.  The YAML keeps `crs` and
@@ -378,18 +436,20 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
 
         row_opts = RowOptions(row_width=row_width)
     name = _output_name(name, tile)
-    model = load_model(model_path)
+    model, fusion = _map_models(model_path, vineyard_only)
     source = open_raster(tile)
     try:
         check_map_options(source, model, opts, row_opts)
         out_dir = check_writable_dir(out_dir)
         suffixes = [".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"]
+        if fusion is not None:
+            suffixes.append("_obstacles.png")
         if with_rows:
             suffixes += ["_rows.png", "_rows.geojson"]
         _refuse_existing([out_dir / f"{name}{suffix}" for suffix in suffixes], overwrite)
         with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
             built = build_map(source, model, opts, gsd=resolution, n_jobs=jobs, progress=progress, rows=row_opts,
-                              name=name)
+                              name=name, traversability=fusion)
     finally:
         if hasattr(source, "close"):
             source.close()

@@ -89,3 +89,100 @@ def score_labels(truth: np.ndarray, predicted: np.ndarray, classes: tuple[str, .
         "classes": per_class,
         "confusion": {"labels": list(classes), "matrix": C.tolist()},
     }
+
+
+#: mask labels a ground robot must not drive into, and those it may drive on
+OBSTACLE_LABELS = (1, 2)  # vineyard, trees
+
+
+def _edges(binary: np.ndarray, labelled: np.ndarray) -> np.ndarray:
+    """Pixels of ``binary`` with a 4-neighbour on the other side, both labelled."""
+    e = np.zeros(binary.shape, bool)
+    for a, b in (((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
+                 ((slice(None), slice(None, -1)), (slice(None), slice(1, None)))):
+        d = (binary[a] != binary[b]) & labelled[a] & labelled[b]
+        e[a] |= d
+        e[b] |= d
+    return e
+
+
+def boundary_f(truth_obstacle: np.ndarray, predicted_obstacle: np.ndarray, labelled: np.ndarray,
+               tolerance_px: float) -> dict:
+    """Boundary precision, recall and F-score with a distance tolerance.
+
+    An edge pixel is one whose 4-neighbour lies on the other side, both
+    pixels labelled (void and no-data make no edges).  Precision is the share
+    of predicted edge pixels within ``tolerance_px`` of a true edge pixel,
+    recall the share of true edge pixels within ``tolerance_px`` of a
+    predicted one.
+
+    Examples
+    --------
+    >>> t = np.zeros((20, 20), bool); t[:, 10:] = True
+    >>> p = np.zeros((20, 20), bool); p[:, 12:] = True
+    >>> lab = np.ones((20, 20), bool)
+    >>> boundary_f(t, p, lab, 2)["f"], boundary_f(t, p, lab, 1)["f"]
+    (1.0, 0.5)
+    """
+    import cv2
+
+    te = _edges(np.asarray(truth_obstacle, bool), labelled)
+    pe = _edges(np.asarray(predicted_obstacle, bool), labelled)
+    nt, npred = int(te.sum()), int(pe.sum())
+    if nt == 0 or npred == 0:
+        return {"precision": float(nt == 0 and npred == 0), "recall": float(nt == 0), "f": float(nt == npred == 0),
+                "true_edge_px": nt, "predicted_edge_px": npred}
+    # distance (px) to the nearest edge pixel of the other map
+    dt = cv2.distanceTransform((~te).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dp = cv2.distanceTransform((~pe).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    prec = float(np.count_nonzero(dt[pe] <= tolerance_px) / npred)
+    rec = float(np.count_nonzero(dp[te] <= tolerance_px) / nt)
+    return {"precision": prec, "recall": rec, "f": _ratio(2 * prec * rec, prec + rec),
+            "true_edge_px": nt, "predicted_edge_px": npred}
+
+
+def score_map(grid: np.ndarray, truth: np.ndarray, *, resolution: float, tolerance_m: float = 2.0,
+              obstacle_labels: tuple[int, ...] = OBSTACLE_LABELS) -> dict:
+    """Score an occupancy grid (image order, same size as the mask) as a robot drives it.
+
+    Shares of labelled cells that the map gets right, unknown counted as
+    wrong: ``vineyard_occupied`` (mask 1), ``trees_occupied`` (2),
+    ``roads_free`` (3), ``other_free`` (0); ``boundary_f`` (with
+    ``boundary_precision``, ``boundary_recall``): occupied cells' edges
+    against the edges of the mask's obstacle labels (``obstacle_labels``,
+    vineyard and trees), within ``tolerance_m``; ``boundary_f_vineyard``:
+    the same against vineyard edges alone, the edges of occupied cells
+    labelled trees left out.  ``cells`` counts the labelled cells per label.
+
+    Examples
+    --------
+    >>> truth = np.array([[1, 1, 0, 3], [2, 2, 0, 255]], np.uint8)
+    >>> grid = np.array([[100, -1, 0, 0], [100, 0, 100, 100]], np.int8)
+    >>> s = score_map(grid, truth, resolution=1.0)
+    >>> s["vineyard_occupied"], s["trees_occupied"], s["roads_free"], s["other_free"]
+    (0.5, 0.5, 1.0, 0.5)
+    """
+    grid = np.asarray(grid)
+    truth = np.asarray(truth)
+    if grid.shape != truth.shape:
+        raise ValueError(f"mask shape {truth.shape} differs from the map's {grid.shape}")
+    occ, free = grid == 100, grid == 0
+    out = {}
+    cells = {}
+    for key, label, want in (("vineyard_occupied", 1, occ), ("trees_occupied", 2, occ),
+                             ("roads_free", 3, free), ("other_free", 0, free)):
+        m = truth == label
+        n = int(m.sum())
+        cells[key.split("_")[0]] = n
+        out[key] = float(np.count_nonzero(want & m) / n) if n else None
+    labelled = truth != VOID
+    tol = float(tolerance_m) / float(resolution)
+    b = boundary_f(np.isin(truth, obstacle_labels), occ, labelled, tol)
+    out.update(boundary_f=b["f"], boundary_precision=b["precision"], boundary_recall=b["recall"],
+               true_edge_px=b["true_edge_px"], predicted_edge_px=b["predicted_edge_px"])
+    # vineyard edges alone: occupied edges within trees are not counted against the map
+    vb = boundary_f(truth == 1, occ & (truth != 2), labelled & (truth != 2), tol)
+    out["boundary_f_vineyard"] = vb["f"]
+    out["tolerance_m"] = float(tolerance_m)
+    out["cells"] = cells
+    return out

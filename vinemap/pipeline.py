@@ -6,7 +6,7 @@ import logging
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -17,7 +17,7 @@ from .io.atomic import check_writable_dir, write_files_atomically
 from .io.image import MAX_PIXELS, Tile, encode_png
 from .io.mapfile import MapMetadata, encode_pgm, map_yaml_text
 from .model import SegmentationModel
-from .occupancy import downsample_occupancy, occupancy_from_classes, occupancy_from_probability, remove_specks
+from .occupancy import FREE, OCCUPIED, UNKNOWN, downsample_occupancy, occupancy_from_classes, occupancy_from_probability, remove_specks
 from .render import class_map_image, heatmap, occupancy_image, overlay
 from .segment import Segmentation, StripResult, default_jobs, segment_image, segment_strips
 
@@ -32,11 +32,13 @@ def _resize(a: np.ndarray, shape: tuple[int, int], interpolation) -> np.ndarray:
 
 
 def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = None, n_jobs: int | None = None,
-                 progress=None) -> Segmentation:
+                 progress=None, extra=None):
     """Segment a tile, resampling it to the model's GSD when its own is known and differs.
 
     ``gsd`` (m/px) overrides the tile's georeference.  Probabilities are
-    returned at the tile's own size.
+    returned at the tile's own size.  With ``extra``, a function
+    ``extra(image, valid, segmentation) -> (h, w) float32`` called at the
+    model's GSD, returns ``(segmentation, extra map at the tile's size)``.
     """
     gsd = gsd if gsd is not None else tile.gsd
     image, valid = tile.image, tile.valid
@@ -54,16 +56,21 @@ def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = No
         small_valid = _resize(valid.astype(np.uint8), shape, cv2.INTER_NEAREST).astype(bool)
         _check_window(tile, small.shape, model)
         seg = segment_image(small, model, valid=small_valid, n_jobs=n_jobs, progress=progress)
+        maps = list(seg.probabilities)
+        if extra is not None:
+            maps.append(extra(small, small_valid, seg))
         # resize p * valid and valid, then divide: no-data does not pull neighbours towards 0
         weight = _resize(small_valid.astype(np.float32), (H, W), cv2.INTER_LINEAR)
         prob = np.stack([_resize(np.where(small_valid, p, 0).astype(np.float32), (H, W), cv2.INTER_LINEAR)
-                         for p in seg.probabilities])
+                         for p in maps])
         with np.errstate(invalid="ignore", divide="ignore"):
             prob /= weight
         prob[:, ~valid | (weight <= 0)] = np.nan
-        return Segmentation(prob.astype(np.float32), seg.classes, valid)
+        out = Segmentation(prob[: len(seg.probabilities)].astype(np.float32), seg.classes, valid)
+        return (out, prob[-1].astype(np.float32)) if extra is not None else out
     _check_window(tile, image.shape, model)
-    return segment_image(image, model, valid=valid, n_jobs=n_jobs, progress=progress)
+    seg = segment_image(image, model, valid=valid, n_jobs=n_jobs, progress=progress)
+    return (seg, extra(image, valid, seg)) if extra is not None else seg
 
 
 def _check_window(tile, shape, model: SegmentationModel) -> None:
@@ -195,6 +202,14 @@ def _occupancy(seg: Segmentation, opts: MapOptions, labels: np.ndarray, confiden
                                   min_confidence=opts.min_confidence, valid=seg.valid)
 
 
+def _whole(strips: list[StripResult], H: int) -> StripResult:
+    """The strips of a raster joined into one."""
+    if len(strips) == 1:
+        return strips[0]
+    return StripResult((0, H), np.concatenate([s.image for s in strips]), np.concatenate([s.valid for s in strips]),
+                       np.concatenate([s.probabilities for s in strips], axis=1))
+
+
 #: pictures of rasters larger than this (pixels on a side) are subsampled to fit
 PREVIEW_MAX = 8192
 
@@ -212,7 +227,7 @@ class BuiltMap:
 
 def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None,
               n_jobs: int | None = None, progress=None, strip_rows: int = 2048, rows=None,
-              name: str = "map") -> BuiltMap:
+              name: str = "map", traversability=None) -> BuiltMap:
     """Segment a raster strip by strip and turn it into an occupancy grid and pictures.
 
     ``source`` is a :class:`~vinemap.io.image.Tile` or an open
@@ -226,6 +241,11 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     the result carries the rows and their GeoJSON; the tile is then held in
     memory whole.
 
+    With ``traversability`` (a :class:`~vinemap.traversability.TraversabilityModel`
+    trained on ``model``'s vineyard probability) the map is the traversability map:
+    cells whose fused obstacle probability reaches the stage's threshold are
+    occupied, the others free; the tile is held in memory whole.
+
     Returns
     -------
     BuiltMap
@@ -236,15 +256,33 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     H, W = source.height, source.width
     f = max(1, math.ceil(max(H, W) / PREVIEW_MAX))
     own_gsd = gsd if gsd is not None else source.gsd
+    if traversability is not None:
+        from .traversability import svm_fingerprint
+
+        if svm_fingerprint(model) != traversability.svm_sha256:
+            raise VinemapError("the traversability stage was trained on another SVM model: use it with the "
+                               "model it names, or build a vineyard-only map (--vineyard-only)")
+        model = replace(model, smooth_sigma=0.0)  # the stage reads the SVM's unsmoothed probabilities
+    pobs_full = None
     if own_gsd is not None and abs(own_gsd / model.gsd - 1.0) > 0.01:
         tile = source if isinstance(source, Tile) else Tile(*source.read_rows(0, H), source.transform,
                                                              source.crs, source.path)
-        seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs, progress=progress)
+        if traversability is None:
+            seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs, progress=progress)
+        else:
+            from .traversability import obstacle_probability
+
+            seg, pobs_full = segment_tile(
+                tile, model, gsd=own_gsd, n_jobs=n_jobs, progress=progress,
+                extra=lambda im, va, sg: obstacle_probability(im, sg.vineyard, traversability,
+                                                              resolution=model.gsd, valid=va))
         strips = [StripResult((0, H), tile.image, seg.valid, seg.probabilities)]
     else:
         _check_window(source, (H, W), model)
         strips = segment_strips(source.read_rows, (H, W), model, n_jobs=n_jobs, strip_rows=f * math.ceil(strip_rows / f),
                                 progress=progress)
+    if traversability is not None:
+        strips = [_whole(list(strips), H)]
     grid = np.empty((H, W), np.int8)
     vine = np.zeros((H, W), bool) if rows is not None else None
     ph, pw = -(-H // f), -(-W // f)
@@ -255,9 +293,21 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         any_valid = any_valid or bool(st.valid.any())
         seg = Segmentation(st.probabilities, model.classes, st.valid)
         labels, confidence = seg.labels_and_confidence()
-        grid[a:b] = _occupancy(seg, opts, labels, confidence)
+        if traversability is None:
+            grid[a:b] = _occupancy(seg, opts, labels, confidence)
+        else:
+            from .traversability import obstacle_probability
+
+            pobs = pobs_full if pobs_full is not None else obstacle_probability(
+                st.image, seg.vineyard, traversability, resolution=model.gsd, valid=st.valid)
+            grid[a:b] = np.where(pobs >= np.float32(traversability.threshold), OCCUPIED, FREE)
+            grid[a:b][~st.valid] = UNKNOWN
+            pics["obstacles"] = heatmap(pobs[::f, ::f])
         if vine is not None:
-            vine[a:b] = _vineyard(seg, opts, labels, confidence)
+            if traversability is None:
+                vine[a:b] = _vineyard(seg, opts, labels, confidence)
+            else:  # obstacles the SVM calls vineyard
+                vine[a:b] = (grid[a:b] > 0) & (np.nan_to_num(seg.vineyard, nan=0.0) >= 0.5)
         pic_rows = slice(a // f, a // f + -(-(b - a) // f))
         classes = class_map_image(labels[::f, ::f], seg.classes)
         pics["vineyard"][pic_rows] = heatmap(seg.vineyard[::f, ::f])
@@ -330,7 +380,8 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
     meta = MapMetadata(image=pgm_name, resolution=meta.resolution, origin=meta.origin, negate=0,
                        occupied_thresh=meta.occupied_thresh, free_thresh=meta.free_thresh, mode="trinary",
                        extras=extras)
-    files = [(out_dir / f"{name}_{k}.png", pngs[k]) for k in ("vineyard", "classes", "overlay", "occupancy", "rows")
+    files = [(out_dir / f"{name}_{k}.png", pngs[k]) for k in ("vineyard", "obstacles", "classes", "overlay", "occupancy",
+                                                               "rows")
              if k in pngs]
     if built.geojson is not None:
         from .io.vector import encode_geojson

@@ -1,0 +1,109 @@
+"""Cost of the traversability stage (the default map), with a plain reference for its tree ensemble.
+
+    python benchmarks/bench_map.py --json results/bench_map.json
+
+On a 5 MP raster made by mirroring the shipped sample tile (PNOA 2020 © IGN
+España / ITACyL), best of 3 after a warm-up:
+1. the SVM's dense vineyard probability (the shipped 2-class model, unsmoothed);
+2. the stage's features (:func:`vinemap.traversability.traversability_features`);
+3. the tree ensemble on every 1 m cell: the compiled kernel against a plain
+   NumPy traversal (one vectorised step per tree level), whose scores must agree;
+4. ``build_map`` whole, default (traversability) and ``--vineyard-only``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def plain_decision(ens, X: np.ndarray) -> np.ndarray:
+    """The reference: every tree walked level by level with NumPy fancy indexing, float64 compares."""
+    X = np.asarray(X, np.float64)
+    s = np.full(X.shape[0], ens.baseline)
+    rows = np.arange(X.shape[0])
+    for r in ens.roots:
+        node = np.full(X.shape[0], r, np.int64)
+        while True:
+            f = ens.feature[node]
+            inner = f >= 0
+            if not inner.any():
+                break
+            go_left = X[rows, np.where(inner, f, 0)] <= ens.threshold[node]
+            node = np.where(inner, np.where(go_left, ens.left[node], ens.right[node]), node)
+        s += ens.value[node]
+    return s
+
+
+def best(fn, repeats=3):
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return min(times), float(np.median(times)), out
+
+
+def main() -> int:
+    from bench_dense import mosaic
+
+    from vinemap.io.image import Tile, read_tile
+    from vinemap.io.model import load_model
+    from vinemap.pipeline import MapOptions, build_map
+    from vinemap.segment import segment_image
+    from vinemap.traversability import load_traversability, traversability_features
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--megapixels", type=float, default=5.0)
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args()
+    image = mosaic(read_tile(ROOT / "vinemap" / "data" / "sample_tile.png").image, a.megapixels)
+    mp = image.shape[0] * image.shape[1] / 1e6
+    model = load_model(None, n_classes=2)
+    fus = load_traversability()
+    res = {"megapixels": mp, "python": platform.python_version()}
+    t, tm, seg = best(lambda: segment_image(image, replace(model, smooth_sigma=0.0)))
+    res["svm_s_per_mp"], res["svm_s_per_mp_median"] = t / mp, tm / mp
+    t, tm, X = best(lambda: traversability_features(image, seg.vineyard, cell=fus.cell))
+    res["features_s_per_mp"], res["features_s_per_mp_median"] = t / mp, tm / mp
+    F, h, w = X.shape
+    rows = X.reshape(F, -1).T.copy()
+    t, tm, fast = best(lambda: fus.ensemble.decision(rows))
+    res["ensemble_s_per_mp"], res["ensemble_cells"] = t / mp, int(rows.shape[0])
+    t0 = time.perf_counter()
+    ref = plain_decision(fus.ensemble, rows)
+    res["ensemble_plain_s_per_mp"] = (time.perf_counter() - t0) / mp
+    res["ensemble_max_abs_diff"] = float(np.abs(ref - fast).max())
+    res["ensemble_ratio"] = res["ensemble_plain_s_per_mp"] / res["ensemble_s_per_mp"]
+    tile = Tile(image, np.ones(image.shape[:2], bool), None, None, Path("mosaic.png"))
+    t, tm, _ = best(lambda: build_map(tile, model, MapOptions(), traversability=fus))
+    res["build_map_default_s"], res["build_map_default_s_median"] = t, tm
+    t, tm, _ = best(lambda: build_map(tile, model, MapOptions()))
+    res["build_map_vineyard_only_s"], res["build_map_vineyard_only_s_median"] = t, tm
+    print(f"{mp:.1f} MP, 2-class SVM ({model.svm.support_vectors.shape[0]} support vectors), "
+          f"{len(fus.ensemble.roots)} trees on {rows.shape[0]} cells")
+    print(f"  SVM dense vineyard probability  {res['svm_s_per_mp']:.3f} s/MP")
+    print(f"  traversability features         {res['features_s_per_mp']:.3f} s/MP")
+    print(f"  tree ensemble: compiled {res['ensemble_s_per_mp']:.4f} s/MP, plain {res['ensemble_plain_s_per_mp']:.3f} "
+          f"s/MP ({res['ensemble_ratio']:.0f}x), max |d score| {res['ensemble_max_abs_diff']:.2e}")
+    print(f"  build_map: default {res['build_map_default_s']:.2f} s, --vineyard-only "
+          f"{res['build_map_vineyard_only_s']:.2f} s (best of 3)")
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(res, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,202 @@
+"""The traversability stage: the tree ensemble, its file format, the features, the map scores and the CLI."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from conftest import SAMPLE
+from vinemap.cli import main
+from vinemap.errors import ModelError, VinemapError
+from vinemap.evaluate import boundary_f, score_map
+from vinemap.traversability import (FEATURES, TraversabilityModel, TreeEnsemble, default_traversability_path,
+                                    fit_fusion, load_traversability, save_traversability, svm_fingerprint,
+                                    traversability_bytes, traversability_features)
+
+
+def _fitted(n=2000, f=5, seed=0):
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(n, f)).astype(np.float32)
+    y = ((X[:, 0] + 0.5 * X[:, 1] ** 2 - X[:, 2] * X[:, 3]) > 0.3).astype(int)
+    return HistGradientBoostingClassifier(max_iter=30, max_depth=5, random_state=0).fit(X, y), X
+
+
+def test_ensemble_matches_sklearn():
+    clf, X = _fitted()
+    ens = TreeEnsemble.from_sklearn(clf)
+    ens.validate(X.shape[1])
+    Xt = np.random.default_rng(1).normal(size=(5000, X.shape[1])).astype(np.float32)
+    np.testing.assert_allclose(ens.decision(Xt), clf.decision_function(Xt), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ens.probability(Xt), clf.predict_proba(Xt)[:, 1], atol=1e-6)
+
+
+def _model():
+    clf, _ = _fitted(f=len(FEATURES))
+    return TraversabilityModel(TreeEnsemble.from_sklearn(clf), svm_sha256="ab" * 32, threshold=0.55,
+                               info={"note": "test"})
+
+
+def test_file_round_trip_is_exact(tmp_path):
+    m = _model()
+    p = save_traversability(m, tmp_path / "t.npz")
+    back = load_traversability(p)
+    for k, v in m.ensemble.arrays().items():
+        np.testing.assert_array_equal(getattr(back.ensemble, k), v)
+    assert back.ensemble.baseline == m.ensemble.baseline
+    assert (back.cell, back.threshold, back.svm_sha256, back.info) == (4, 0.55, "ab" * 32, {"note": "test"})
+    assert traversability_bytes(back) == p.read_bytes()  # deterministic bytes
+
+
+def _rewrite(src, dst, edit):
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for name in zin.namelist():
+            data = zin.read(name)
+            zout.writestr(name, edit(name, data))
+
+
+def test_edited_file_is_refused(tmp_path):
+    import io
+
+    p = save_traversability(_model(), tmp_path / "t.npz")
+
+    def bump_threshold(name, data):
+        if name != "threshold.npy":
+            return data
+        a = np.load(io.BytesIO(data))
+        a[0] += 1.0
+        b = io.BytesIO()
+        np.save(b, a)
+        return b.getvalue()
+
+    _rewrite(p, tmp_path / "edited.npz", bump_threshold)
+    with pytest.raises(ModelError, match="checksum mismatch"):
+        load_traversability(tmp_path / "edited.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(ModelError, match="not a readable traversability model"):
+        load_traversability(tmp_path / "junk.npz")
+
+
+def test_malformed_trees_are_refused():
+    ens = _model().ensemble
+    inner = int(np.flatnonzero(ens.feature >= 0)[1])
+    left = ens.left.copy()
+    left[inner] = inner  # a cycle
+    bad = TreeEnsemble(ens.feature, ens.threshold, left, ens.right, ens.value, ens.roots, ens.baseline)
+    with pytest.raises(ValueError, match="not after its parent"):
+        bad.validate(len(FEATURES))
+    feat = ens.feature.copy()
+    feat[inner] = len(FEATURES)
+    with pytest.raises(ValueError, match="split feature outside"):
+        TreeEnsemble(feat, ens.threshold, ens.left, ens.right, ens.value, ens.roots, ens.baseline).validate(
+            len(FEATURES))
+
+
+def test_features_shape_and_cells():
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (203, 130, 3), dtype=np.uint8)
+    p = rng.random((203, 130)).astype(np.float32)
+    p[:3] = np.nan
+    X = traversability_features(img, p)
+    assert X.shape == (len(FEATURES), 51, 33) and X.dtype == np.float32
+    assert np.isfinite(X).all()
+    # the first feature is the vineyard probability averaged over each 4 x 4 cell (NaN as 0)
+    q = np.nan_to_num(p)
+    assert X[0, 10, 7] == pytest.approx(q[40:44, 28:32].mean(), abs=1e-6)
+
+
+def test_fit_fusion_learns_a_separable_cue():
+    rng = np.random.default_rng(0)
+    labels = rng.integers(0, 4, 4000).astype(np.uint8)
+    X = rng.normal(size=(4000, len(FEATURES))).astype(np.float32)
+    X[:, 5] += np.where(np.isin(labels, (1, 2)), 3.0, -3.0)
+    m = fit_fusion(X, labels)
+    p = m.ensemble.probability(X)
+    assert ((p >= m.threshold) == np.isin(labels, (1, 2))).mean() > 0.99
+    assert m.threshold == 0.55 and m.info["n_samples"] == 4000
+
+
+def test_shipped_stage_is_bound_to_the_shipped_svm():
+    from vinemap.io.model import load_model
+
+    t = load_traversability()
+    assert t.svm_sha256 == svm_fingerprint(load_model(None, n_classes=2))
+    assert t.svm_sha256 != svm_fingerprint(load_model(None, n_classes=4))
+    assert default_traversability_path().name == "traversability.npz"
+
+
+def test_another_svm_is_refused():
+    from vinemap.io.image import read_tile
+    from vinemap.io.model import load_model
+    from vinemap.pipeline import MapOptions, build_map
+
+    with pytest.raises(VinemapError, match="trained on another SVM"):
+        build_map(read_tile(SAMPLE), load_model(None, n_classes=4), MapOptions(), traversability=load_traversability())
+
+
+# ------------------------------------------------------------------ map scores
+def test_boundary_f_tolerance():
+    t = np.zeros((30, 30), bool)
+    t[:, 15:] = True
+    lab = np.ones((30, 30), bool)
+    # edges are the pixels on both sides of a boundary: 2 px wide
+    for shift, tol, want in ((0, 0.5, 1.0), (3, 1, 0.0), (3, 2, 0.5), (3, 3, 1.0)):
+        p = np.zeros((30, 30), bool)
+        p[:, 15 + shift:] = True
+        assert boundary_f(t, p, lab, tol)["f"] == want
+    # edges against void are not edges
+    lab[:, 14:16] = False
+    assert boundary_f(t, t, lab, 1)["true_edge_px"] == 0
+
+
+def test_score_map_counts_unknown_as_wrong():
+    truth = np.array([[1, 1, 2, 2], [3, 3, 0, 0]], np.uint8)
+    grid = np.array([[100, -1, 100, 0], [0, -1, -1, 0]], np.int8)
+    s = score_map(grid, truth, resolution=0.25)
+    assert (s["vineyard_occupied"], s["trees_occupied"], s["roads_free"], s["other_free"]) == (0.5, 0.5, 0.5, 0.5)
+    assert s["cells"] == {"vineyard": 2, "trees": 2, "roads": 2, "other": 2}
+    with pytest.raises(ValueError, match="differs from the map"):
+        score_map(grid[:1], truth, resolution=0.25)
+
+
+# ------------------------------------------------------------------ CLI
+def test_build_default_is_the_traversability_map(tmp_path):
+    from vinemap.io.mapfile import read_map
+
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "t")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "t" / "sample_tile_obstacles.png").is_file()
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "v"), "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    assert not (tmp_path / "v" / "sample_tile_obstacles.png").exists()
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "m"), "--model", "vineyard-2class"])
+    assert r.exit_code == 0, r.output
+    t, v, m = (read_map(tmp_path / d / "sample_tile.yaml").grid for d in "tvm")
+    np.testing.assert_array_equal(v, m)  # --vineyard-only == the shipped 2-class model's map
+    assert (t == -1).sum() == 0 and (t != v).mean() > 0.01  # no unknown cells; another map
+
+
+def test_vineyard_only_and_model_conflict(tmp_path):
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--vineyard-only", "--model",
+                                  "vineyard-4class"])
+    assert r.exit_code == 2 and "--vineyard-only" in r.output
+    assert not any(tmp_path.iterdir())
+
+
+def test_evaluate_json_has_the_map_scores():
+    from conftest import SAMPLE_MASK
+
+    r = CliRunner().invoke(main, ["evaluate", str(SAMPLE), str(SAMPLE_MASK), "--json", "--tolerance", "1.5"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.output)["map"]
+    for k in ("vineyard_occupied", "trees_occupied", "roads_free", "other_free", "boundary_f"):
+        assert 0.0 <= m[k] <= 1.0
+    assert m["tolerance_m"] == 1.5 and m["kind"] == "traversability"
+    r = CliRunner().invoke(main, ["evaluate", str(SAMPLE), str(SAMPLE_MASK), "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    assert "map (vineyard, unknown counted wrong)" in r.output

@@ -1,0 +1,447 @@
+"""The default map: what a ground robot must not drive into (vines, trees), from the SVM and image cues.
+
+The SVM on hLBP colour descriptors gives every pixel a vineyard probability
+over a 12 m window.  That window is too wide for a map's edges (a 4 m track
+between two vineyards sits in windows that are mostly vineyard) and the
+2-class SVM knows nothing of trees.  This stage fuses, on a grid of
+``cell`` x ``cell`` pixels (1 m at 0.25 m/px):
+
+- the SVM's vineyard probability (unsmoothed) and its means over 5 and 15 m;
+- local colour and brightness: means of luminance, greenness and chroma over
+  1.5, 3.5 and 10.5 m, luminance over 15.5 and 30.5 m, greenness over 30.5 m,
+  local contrast over 2.5 m;
+- dark-plant cues: the share of pixels darker than their 15.5 m background
+  over 2.5, 6.5 and 15.5 m, and of those in blobs that survive an opening
+  with a 2.5 m disk (tree crowns, not vine rows) over 2.5 and 6.5 m;
+- band-pass texture energy over 3.5 and 8.5 m and a bright-ridge response;
+- row periodicity: the 16 m cells whose 32 m window has a spectral peak at a
+  vine-row period (2.2-4.4 m) or an orchard period (4.4-9 m), their share
+  over 16.5 m, and the orientation coherence and energy of the band-passed
+  image over 8.5 m;
+
+with a gradient-boosted tree ensemble trained on the labelled tiles
+(``scripts/train_default_models.py``: obstacle = vineyard or trees, free =
+road or other; every feature of a training tile comes from an SVM that never
+saw that tile).  The image cues are computed on the image averaged 2 x 2; the
+obstacle probability is upsampled to the pixel grid and thresholded.  The
+ensemble is stored as plain arrays (feature, threshold, children, leaf
+values) and evaluated by a compiled kernel; nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import ModelError, ModelNotFoundError
+
+__all__ = ["FEATURES", "TreeEnsemble", "TraversabilityModel", "traversability_features", "obstacle_probability",
+           "save_traversability", "load_traversability", "default_traversability_path"]
+
+#: feature names, in the order of :func:`traversability_features`
+FEATURES = (
+    "p_vineyard", "p_vineyard_5m", "p_vineyard_15m", "dark15.5", "green30.5", "L30.5",
+    "L1.5", "green1.5", "chroma1.5", "L3.5", "green3.5", "chroma3.5", "L10.5", "green10.5", "chroma10.5", "L15.5",
+    "dark2.5", "dark6.5", "blob2.5", "blob6.5", "texture3.5", "texture8.5", "ridge", "std2.5",
+    "rows_cell", "rows_share", "orchard_cell", "orchard_share", "coherence", "log_energy",
+)
+
+FORMAT = "vinemap-traversability"
+FORMAT_VERSION = 1
+ARRAYS = ("feature", "threshold", "left", "right", "value", "roots")
+DEFAULT_FILE = "traversability.npz"
+
+
+def default_traversability_path() -> Path:
+    from importlib import resources
+
+    return Path(str(resources.files("vinemap") / "data" / DEFAULT_FILE))
+
+
+# ------------------------------------------------------------------ features
+def _box(a, k):
+    return cv2.boxFilter(a, -1, (k, k), borderType=cv2.BORDER_REFLECT)
+
+
+def _gauss(a, s):
+    return cv2.GaussianBlur(a, (0, 0), s, borderType=cv2.BORDER_REFLECT)
+
+
+def _down(a: np.ndarray, cell: int, shape: tuple[int, int]) -> np.ndarray:
+    if cell == 1:
+        return np.ascontiguousarray(a, np.float32)
+    H, W = a.shape
+    h, w = shape
+    a = np.asarray(a, np.float32)
+    if h * cell != H or w * cell != W:
+        a = cv2.copyMakeBorder(a, 0, h * cell - H, 0, w * cell - W, cv2.BORDER_REPLICATE)
+    return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA)  # whole-factor INTER_AREA: block means
+
+
+def coarse_shape(shape: tuple[int, int], cell: int) -> tuple[int, int]:
+    return -(-shape[0] // cell), -(-shape[1] // cell)
+
+
+def traversability_features(image: np.ndarray, p_vineyard: np.ndarray, *, resolution: float = 0.25,
+                            cell: int = 4) -> np.ndarray:
+    """(len(FEATURES), h, w) float32 features on the grid of ``cell`` x ``cell`` pixel blocks.
+
+    ``p_vineyard`` is the SVM's vineyard probability at full resolution (NaN
+    where not valid); ``image`` is the RGB tile.  The image cues are computed
+    on the image averaged 2 x 2 (window sizes below are in those pixels).
+    """
+    from .rows import RowOptions, periodic_windows
+
+    img = np.asarray(image)
+    H, W = img.shape[:2]
+    shape = coarse_shape((H, W), cell)
+    half = cell // 2 if cell % 2 == 0 else cell
+    f = 2 if half != cell else 1  # the image cues' decimation
+    h2, w2 = shape[0] * half, shape[1] * half
+    big = img
+    if (h2 * f, w2 * f) != (H, W):
+        big = cv2.copyMakeBorder(img, 0, h2 * f - H, 0, w2 * f - W, cv2.BORDER_REPLICATE)
+    small = cv2.resize(big, (w2, h2), interpolation=cv2.INTER_AREA) if f > 1 else big
+    rgb = small.astype(np.float32) * np.float32(1 / 255)
+    R, G, B = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    L = 0.299 * R + 0.587 * G + 0.114 * B
+    green = G - 0.5 * (R + B)
+    chroma = np.maximum(np.maximum(R, G), B) - np.minimum(np.minimum(R, G), B)
+    del rgb, R, G, B
+
+    def down(a):
+        return _down(a, half, shape)
+
+    pv = _down(np.nan_to_num(p_vineyard, nan=0.0).astype(np.float32), cell, shape)
+    out = [pv, _box(pv, 5), _box(pv, 15)]
+    for k in (3, 7, 21):
+        for a in (L, green, chroma):
+            out.append(down(_box(a, k)))
+    Lbg = _box(L, 31)
+    out.append(down(Lbg))
+    dark = (L < Lbg - np.float32(0.06)).astype(np.float32)
+    blob = cv2.morphologyEx(dark, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    out += [down(_box(dark, k)) for k in (5, 13)]
+    out += [down(_box(blob, k)) for k in (5, 13)]
+    out += [down(_box(dark, 31)), down(_box(green, 61)), down(_box(L, 61))]
+    band = _gauss(L, 0.75) - _gauss(L, 2.5)
+    out += [down(np.sqrt(_box(band * band, k))) for k in (7, 17)]
+    out.append(down(_gauss(L, 2.0) - _gauss(L, 6.0)))
+    m1, m2 = _box(L, 5), _box(L * L, 5)
+    out.append(down(np.sqrt(np.maximum(m2 - m1 * m1, 0))))
+    grey = L * np.float32(255)
+    for lo, hi in ((2.2, 4.4), (4.4, 9.0)):
+        cells, _ = periodic_windows(grey, resolution * f, RowOptions(min_spacing=lo, max_spacing=hi))
+        c = cells.astype(np.float32)
+        out += [down(c), down(_box(c, 33))]
+    b = _gauss(L, 1.0) - _gauss(L, 3.0)
+    bx, by = cv2.Sobel(b, cv2.CV_32F, 1, 0), cv2.Sobel(b, cv2.CV_32F, 0, 1)
+    jxx, jyy, jxy = _box(bx * bx, 17), _box(by * by, 17), _box(bx * by, 17)
+    tr = jxx + jyy
+    out.append(down(np.sqrt((jxx - jyy) ** 2 + 4 * jxy ** 2) / (tr + np.float32(1e-6))))
+    out.append(down(np.log(tr + np.float32(1e-6))))
+    X = np.stack(out)
+    assert X.shape[0] == len(FEATURES)
+    X[~np.isfinite(X)] = 0.0
+    return X
+
+
+# ------------------------------------------------------------------ tree ensemble
+@dataclass(frozen=True)
+class TreeEnsemble:
+    """A boosted ensemble of binary trees as arrays: the raw score is ``baseline + sum of leaf values``.
+
+    Node ``i`` of the flat arrays goes to ``left[i]`` when ``x[feature[i]] <=
+    threshold[i]``, else ``right[i]``; a leaf has ``feature == -1`` and its
+    ``value``.  ``roots`` holds each tree's root node.
+    """
+
+    feature: np.ndarray  # (N,) int32
+    threshold: np.ndarray  # (N,) float64
+    left: np.ndarray  # (N,) int32
+    right: np.ndarray  # (N,) int32
+    value: np.ndarray  # (N,) float64
+    roots: np.ndarray  # (T,) int32
+    baseline: float
+
+    @classmethod
+    def from_sklearn(cls, clf) -> "TreeEnsemble":
+        """From a fitted binary :class:`sklearn.ensemble.HistGradientBoostingClassifier` (numeric features)."""
+        feats, thr, lefts, rights, vals, roots = [], [], [], [], [], []
+        n = 0
+        for (pred,) in clf._predictors:
+            nodes = pred.nodes
+            if np.any(nodes["is_categorical"]):
+                raise ValueError("categorical splits are not supported")
+            roots.append(n)
+            leaf = nodes["is_leaf"].astype(bool)
+            feats.append(np.where(leaf, -1, nodes["feature_idx"]).astype(np.int32))
+            thr.append(nodes["num_threshold"].astype(np.float64))
+            lefts.append(np.where(leaf, -1, nodes["left"].astype(np.int64) + n).astype(np.int32))
+            rights.append(np.where(leaf, -1, nodes["right"].astype(np.int64) + n).astype(np.int32))
+            vals.append(nodes["value"].astype(np.float64))
+            n += len(nodes)
+        return cls(np.concatenate(feats), np.concatenate(thr), np.concatenate(lefts), np.concatenate(rights),
+                   np.concatenate(vals), np.asarray(roots, np.int32),
+                   float(np.ravel(clf._baseline_prediction)[0]))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: getattr(self, k) for k in ARRAYS}
+
+    def validate(self, n_features: int) -> None:
+        """Raise ValueError unless every tree is well formed (children inside, no cycles, features in range)."""
+        N = self.feature.shape[0]
+        for k in ARRAYS:
+            a = getattr(self, k)
+            if a.ndim != 1:
+                raise ValueError(f"{k} should be 1-D")
+        if not (self.threshold.shape[0] == self.left.shape[0] == self.right.shape[0] == self.value.shape[0] == N):
+            raise ValueError("node arrays differ in length")
+        if not np.all(np.isfinite(self.threshold)) or not np.all(np.isfinite(self.value)):
+            raise ValueError("non-finite threshold or leaf value")
+        inner = self.feature >= 0
+        if np.any(self.feature[inner] >= n_features) or np.any(self.feature < -1):
+            raise ValueError(f"split feature outside 0..{n_features - 1}")
+        idx = np.arange(N)
+        for child in (self.left, self.right):
+            # children come after their parent: every path ends, no cycle
+            if np.any((child[inner] <= idx[inner]) | (child[inner] >= N)):
+                raise ValueError("a child node index is not after its parent or is out of range")
+        if self.roots.size == 0 or np.any((self.roots < 0) | (self.roots >= N)):
+            raise ValueError("tree roots out of range")
+
+    def decision(self, X: np.ndarray) -> np.ndarray:
+        """Raw scores of the rows of ``X`` (M, F) float32."""
+        X = np.ascontiguousarray(X, np.float32)
+        return _ensemble_kernel()(X, self.feature, np.ascontiguousarray(self.threshold, np.float64), self.left,
+                                  self.right, self.value, self.roots, float(self.baseline))
+
+    def probability(self, X: np.ndarray) -> np.ndarray:
+        z = self.decision(X)
+        return (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
+
+
+_KERNEL = None
+
+
+def _ensemble_kernel():
+    global _KERNEL
+    if _KERNEL is None:
+        import numba
+
+        @numba.njit(parallel=True, cache=True, nogil=True)
+        def kernel(X, feature, threshold, left, right, value, roots, baseline):  # pragma: no cover - compiled
+            M = X.shape[0]
+            out = np.empty(M, np.float64)
+            for i in numba.prange(M):
+                s = baseline
+                for r in roots:
+                    n = r
+                    while feature[n] >= 0:
+                        if X[i, feature[n]] <= threshold[n]:
+                            n = left[n]
+                        else:
+                            n = right[n]
+                    s += value[n]
+                out[i] = s
+            return out
+
+        _KERNEL = kernel
+    return _KERNEL
+
+
+# ------------------------------------------------------------------ model
+@dataclass(frozen=True)
+class TraversabilityModel:
+    """The fusion stage: a tree ensemble over :data:`FEATURES` on ``cell``-pixel blocks."""
+
+    ensemble: TreeEnsemble
+    cell: int = 4
+    gsd: float = 0.25
+    svm_sha256: str = ""  # :func:`svm_fingerprint` of the SVM model whose probabilities it was trained on
+    threshold: float = 0.5  # obstacle probability at or above which a cell is occupied
+    features: tuple[str, ...] = FEATURES
+    info: dict = field(default_factory=dict)
+
+
+def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: TraversabilityModel, *,
+                         resolution: float = 0.25, valid: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) float32 probability that a pixel is an obstacle (vines, trees); NaN where not valid."""
+    H, W = image.shape[:2]
+    X = traversability_features(image, p_vineyard, resolution=resolution, cell=model.cell)
+    F, h, w = X.shape
+    p = model.ensemble.probability(X.reshape(F, -1).T).reshape(h, w)
+    c = model.cell
+    if c > 1:
+        # cell centres -> pixel centres, bilinear
+        up = cv2.resize(p, (w * c, h * c), interpolation=cv2.INTER_LINEAR)[:H, :W]
+    else:
+        up = p
+    up = np.ascontiguousarray(up, np.float32)
+    if valid is not None:
+        up[~valid] = np.nan
+    return up
+
+
+def _checksum(arrays: dict[str, np.ndarray], meta: dict) -> str:
+    h = hashlib.sha256()
+    rest = {k: v for k, v in meta.items() if k != "sha256"}
+    h.update(json.dumps(rest, sort_keys=True, separators=(",", ":"), allow_nan=False).encode())
+    h.update(b"\n")
+    for name in ARRAYS:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{a.dtype.str}:{a.shape}\n".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+_DTYPES = {"feature": np.int32, "threshold": np.float64, "left": np.int32, "right": np.int32,
+           "value": np.float64, "roots": np.int32}
+
+
+def traversability_bytes(model: TraversabilityModel) -> bytes:
+    arrays = {k: np.ascontiguousarray(v, _DTYPES[k]) for k, v in model.ensemble.arrays().items()}
+    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "cell": int(model.cell), "gsd": float(model.gsd),
+            "svm_sha256": model.svm_sha256, "threshold": float(model.threshold),
+            "baseline": float(model.ensemble.baseline), "features": list(model.features), "info": model.info}
+    meta["sha256"] = _checksum(arrays, meta)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        members = {"metadata": np.frombuffer(json.dumps(meta, indent=1, sort_keys=True).encode(), np.uint8)}
+        members.update(arrays)
+        for name, arr in members.items():
+            zi = zipfile.ZipInfo(f"{name}.npy", date_time=(2020, 1, 1, 0, 0, 0))
+            zi.compress_type = zipfile.ZIP_DEFLATED
+            b = io.BytesIO()
+            np.save(b, arr, allow_pickle=False)
+            zf.writestr(zi, b.getvalue())
+    return buf.getvalue()
+
+
+def save_traversability(model: TraversabilityModel, path, *, overwrite: bool = False) -> Path:
+    from .io.atomic import write_files_atomically
+
+    return write_files_atomically([(path, traversability_bytes(model))], overwrite=overwrite)[0]
+
+
+MAX_MEMBER_BYTES = 64 << 20
+
+
+def load_traversability(path=None) -> TraversabilityModel:
+    """Load and validate a fusion-stage file (the shipped one when ``path`` is None); ModelError on any problem."""
+    path = Path(path) if path is not None else default_traversability_path()
+    if not path.is_file():
+        raise ModelNotFoundError(f"{path}: no such traversability model file")
+
+    def fail(msg):
+        raise ModelError(f"{path}: {msg}")
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            arrays = {}
+            for n in ("metadata",) + ARRAYS:
+                if f"{n}.npy" not in names:
+                    fail(f"not a vinemap traversability model (no {n}.npy)")
+                if zf.getinfo(f"{n}.npy").file_size > MAX_MEMBER_BYTES:
+                    fail(f"{n}.npy is larger than {MAX_MEMBER_BYTES >> 20} MiB")
+                arrays[n] = np.load(io.BytesIO(zf.read(f"{n}.npy")), allow_pickle=False)
+    except ModelError:
+        raise
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        fail(f"not a readable traversability model ({exc})")
+    try:
+        meta = json.loads(arrays.pop("metadata").tobytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        fail(f"metadata is not JSON ({exc})")
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        fail(f"not a {FORMAT} file")
+    if meta.get("format_version") != FORMAT_VERSION:
+        fail(f"format_version {meta.get('format_version')!r}, this vinemap reads {FORMAT_VERSION}")
+    for k, dt in _DTYPES.items():
+        if arrays[k].dtype != dt:
+            fail(f"{k} has dtype {arrays[k].dtype}, expected {np.dtype(dt)}")
+    if meta.get("sha256") != _checksum(arrays, meta):
+        fail("checksum mismatch: the file was edited or damaged")
+    if list(meta.get("features", [])) != list(FEATURES):
+        fail("its features differ from this vinemap's")
+    cell, thr = meta.get("cell"), meta.get("threshold")
+    if not isinstance(cell, int) or not 1 <= cell <= 64:
+        fail(f"cell == {cell!r}, must be an integer in 1..64")
+    if not isinstance(thr, float) or not 0.0 < thr < 1.0:
+        fail(f"threshold == {thr!r}, must be in (0, 1)")
+    ens = TreeEnsemble(baseline=float(meta["baseline"]), **arrays)
+    try:
+        ens.validate(len(FEATURES))
+    except ValueError as exc:
+        fail(str(exc))
+    return TraversabilityModel(ens, cell, float(meta["gsd"]), str(meta.get("svm_sha256", "")), thr, FEATURES,
+                               meta.get("info", {}))
+
+
+# ------------------------------------------------------------------ training
+#: the fusion recipe (chosen by leave-one-tile-out on the four training tiles; see the README)
+RECIPE = {"cell": 4, "max_iter": 100, "max_depth": 6, "learning_rate": 0.1, "per_class": 10000, "threshold": 0.55,
+          "seed": 0}
+
+
+def training_samples(image: np.ndarray, mask: np.ndarray, p_vineyard: np.ndarray, *, cell: int = 4,
+                     per_class: int = 10000, rng: np.random.Generator | None = None,
+                     resolution: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """Feature rows and mask labels of up to ``per_class`` labelled cells per class (a cell's label: its centre pixel)."""
+    rng = rng or np.random.default_rng(0)
+    X = traversability_features(image, p_vineyard, resolution=resolution, cell=cell)
+    F, h, w = X.shape
+    lab = np.full((h, w), 255, np.uint8)
+    cy, cx = np.arange(h) * cell + cell // 2, np.arange(w) * cell + cell // 2
+    inside_y, inside_x = cy < mask.shape[0], cx < mask.shape[1]
+    lab[np.ix_(inside_y, inside_x)] = mask[np.ix_(cy[inside_y], cx[inside_x])]
+    flat = lab.ravel()
+    idx = []
+    for c in range(4):
+        where = np.flatnonzero(flat == c)
+        if where.size:
+            idx.append(rng.choice(where, min(where.size, per_class), replace=False))
+    idx = np.sort(np.concatenate(idx)) if idx else np.zeros(0, np.int64)
+    return X.reshape(F, -1)[:, idx].T.copy(), flat[idx].copy()
+
+
+def fit_fusion(X: np.ndarray, labels: np.ndarray, *, recipe: dict | None = None, svm_sha256: str = "",
+               info: dict | None = None) -> TraversabilityModel:
+    """Fit the tree ensemble: obstacle = mask labels 1 (vineyard) and 2 (trees); every class weighs the same."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    r = dict(RECIPE, **(recipe or {}))
+    y = np.isin(labels, (1, 2)).astype(int)
+    w = np.zeros(len(labels))
+    for c in np.unique(labels):
+        k = labels == c
+        w[k] = 1.0 / k.sum()
+    w *= len(labels) / w.sum()
+    clf = HistGradientBoostingClassifier(max_iter=r["max_iter"], max_depth=r["max_depth"],
+                                         learning_rate=r["learning_rate"], early_stopping=False,
+                                         random_state=r["seed"]).fit(X, y, sample_weight=w)
+    ens = TreeEnsemble.from_sklearn(clf)
+    return TraversabilityModel(ens, int(r["cell"]), 0.25, svm_sha256, float(r["threshold"]), FEATURES,
+                               dict(info or {}, recipe=r, n_samples=int(len(y))))
+
+
+def svm_fingerprint(model) -> str:
+    """SHA-256 of an SVM model's arrays: ties a fusion stage to the SVM it was trained on."""
+    h = hashlib.sha256()
+    svm = model.svm
+    for a in (svm.support_vectors, svm.dual_coef, svm.intercept, svm.sigmoid):
+        a = np.ascontiguousarray(a, np.float64)
+        h.update(f"{a.shape}\n".encode())
+        h.update(a.tobytes())
+    h.update(json.dumps([float(svm.gamma), list(model.windows), list(model.classes), model.descriptor]).encode())
+    return h.hexdigest()
