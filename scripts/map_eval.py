@@ -95,6 +95,28 @@ def error_picture(image, mask, grid, path, width=1600):
     cv2.imwrite(str(path), small[:, :, ::-1])
 
 
+def fold_models(cache: Path, tiles, held: str):
+    """The default recipe without tile ``held``: (2-class SVM, fusion stage), SVMs trained when missing.
+
+    The fusion stage is fitted every time (it is cheap) on the other tiles' features, each from an
+    SVM that saw neither that tile nor ``held``; it is also saved as ``fusion-without-HELD.npz``.
+    """
+    from vinemap.traversability import fit_fusion, save_traversability, svm_fingerprint
+
+    model = svm(cache, tiles, (held,), n_classes=2)
+    Xs, ys = [], []
+    for j, (n, t, m) in enumerate(tiles):
+        if n == held:
+            continue
+        inner = svm(cache, tiles, tuple(sorted((held, n))), n_classes=2)
+        X, y = fusion_samples(t, m, inner, seed=j)
+        Xs.append(X)
+        ys.append(y)
+    fus = fit_fusion(np.concatenate(Xs), np.concatenate(ys), svm_sha256=svm_fingerprint(model))
+    save_traversability(fus, cache / f"fusion-without-{held}.npz", overwrite=True)
+    return model, fus
+
+
 def pooled(scores: list[dict]) -> dict:
     out = {}
     for k in KEYS[:4]:
@@ -114,37 +136,35 @@ def pooled(scores: list[dict]) -> dict:
 def main() -> int:
     from vinemap.evaluate import score_map
     from vinemap.pipeline import MapOptions, build_map
-    from vinemap.traversability import fit_fusion, svm_fingerprint
-
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cache", type=Path, required=True, help="folder for the held-out models")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--tolerance", type=float, default=2.0, help="boundary tolerance (m)")
+    ap.add_argument("--no-baselines", action="store_true",
+                    help="score only the default map (not --vineyard-only and the 4-class SVM)")
     ap.add_argument("--pictures", type=Path, default=None,
                     help="write NAME_map.png per held-out tile: orthophoto | labels | map errors")
     a = ap.parse_args()
     a.cache.mkdir(parents=True, exist_ok=True)
     tiles = load_tiles()
     names = [n for n, _, _ in tiles]
-    results = {"default": [], "vineyard-2class": [], "svm-4class": []}
+    results = {"default": []} if a.no_baselines else {"default": [], "vineyard-2class": [], "svm-4class": []}
     per_tile = []
     for i, (held, tile, mask) in enumerate(tiles):
-        model = svm(a.cache, tiles, (held,), n_classes=2)
-        Xs, ys = [], []
-        for j, (n, t, m) in enumerate(tiles):
-            if n == held:
-                continue
-            inner = svm(a.cache, tiles, tuple(sorted((held, n))), n_classes=2)
-            X, y = fusion_samples(t, m, inner, seed=j)
-            Xs.append(X)
-            ys.append(y)
-        fus = fit_fusion(np.concatenate(Xs), np.concatenate(ys), svm_sha256=svm_fingerprint(model))
+        model, fus = fold_models(a.cache, tiles, held)
         row = {"tile": held}
         built = build_map(tile, model, MapOptions(), traversability=fus)
         row["default"] = score_map(built.grid, mask, resolution=0.25, tolerance_m=a.tolerance)
         if a.pictures:
             a.pictures.mkdir(parents=True, exist_ok=True)
             error_picture(tile.image, mask, built.grid, a.pictures / f"{held}_map.png")
+        if a.no_baselines:
+            for k in results:
+                results[k].append(row[k])
+            per_tile.append(row)
+            print(f"{held}: default " + " ".join("-" if row["default"][q] is None else f"{row['default'][q]:.3f}"
+                                                 for q in KEYS), flush=True)
+            continue
         row["vineyard-2class"] = score_map(build_map(tile, model, MapOptions()).grid, mask, resolution=0.25,
                                            tolerance_m=a.tolerance)
         four = svm(a.cache, tiles, (held,), n_classes=4)

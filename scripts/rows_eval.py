@@ -1,11 +1,15 @@
 """Score the row stage on the three real vineyard tiles, with held-out segmentation.
 
-    python scripts/rows_eval.py --models ~/.cache/vinemap-loto --json results/rows.json [--pictures docs/]
+    python scripts/rows_eval.py --models DIR --json results/rows.json [--pictures docs/]   # DIR: map_eval.py's --cache
+    python scripts/rows_eval.py --vineyard-only --models ~/.cache/vinemap-loto --json results/rows-vineyard-only.json
 
 For each tile with hand-drawn rows (``$VINEMAP_DATA/train/NAME.rows.json``):
 the map is built exactly as ``vinemap build NAME.tif --rows`` builds it, but
-with the shipped recipe trained on the *other* tiles (``scripts/loto_models.py``,
-trained here first when missing), so the segmentation never saw the tile.
+with the shipped recipe trained on the *other* tiles, so the segmentation never
+saw the tile: the held-out 2-class SVMs and fusion stage of
+``scripts/map_eval.py`` (SVMs trained into ``--models`` when missing, the
+same folder as its ``--cache``), or with ``--vineyard-only`` the held-out
+2-class SVMs of ``scripts/loto_models.py`` (trained first when missing).
 The row map is then scored with ``vinemap.rows.score_rows`` (the same code as
 ``vinemap evaluate --rows-truth``).  Pooled figures sum the per-tile counts;
 medians run over all labelled parcels.  The row stage's own settings were
@@ -39,13 +43,22 @@ def main() -> int:
     ap.add_argument("--models", type=Path, required=True, help="folder of the leave-one-tile-out models")
     ap.add_argument("--json", type=Path, help="write the scores here")
     ap.add_argument("--pictures", type=Path, help="write NAME_rows.png pictures here")
+    ap.add_argument("--vineyard-only", action="store_true",
+                    help="score build --rows --vineyard-only instead of the default build --rows")
     a = ap.parse_args()
     truths = sorted((DATA / "train").glob("*.rows.json"))
     if not truths:
         print(f"no *.rows.json in {DATA / 'train'} (set VINEMAP_DATA)", file=sys.stderr)
         return 1
-    # trains the held-out models that are missing (or of an older format), keeps the others
-    subprocess.run([sys.executable, str(ROOT / "scripts" / "loto_models.py"), "--out", str(a.models)], check=True)
+    if a.vineyard_only:
+        # trains the held-out models that are missing (or of an older format), keeps the others
+        subprocess.run([sys.executable, str(ROOT / "scripts" / "loto_models.py"), "--out", str(a.models)], check=True)
+    if not a.vineyard_only:
+        sys.path.insert(0, str(ROOT / "scripts"))
+        from map_eval import fold_models, load_tiles
+
+        a.models.mkdir(parents=True, exist_ok=True)
+        all_tiles = load_tiles()
     per_tile, parcels = {}, []
     totals = {"row_hit": [0, 0], "corridor_free": [0, 0], "corridor_passable": [0, 0], "pattern_area": [0, 0]}
     for tpath in truths:
@@ -53,7 +66,11 @@ def main() -> int:
         source = open_raster(DATA / "train" / f"{name}.tif")
         mask = read_mask(DATA / "train" / f"{name}_mask.png", (source.height, source.width))
         t0 = time.perf_counter()
-        built = build_map(source, load_model(a.models / f"{name}.npz"), MapOptions(), rows=RowOptions(), name=name)
+        if a.vineyard_only:
+            model, fusion = load_model(a.models / f"{name}.npz"), None
+        else:
+            model, fusion = fold_models(a.models, all_tiles, name)
+        built = build_map(source, model, MapOptions(), rows=RowOptions(), name=name, traversability=fusion)
         seconds = time.perf_counter() - t0
         s = score_rows(built.rows, read_rows_truth(tpath), resolution=built.metadata.resolution, mask=mask)
         for k in ("row_hit", "corridor_free", "corridor_passable"):

@@ -24,6 +24,12 @@ def pnoa_dir() -> Path:
 
 
 @pytest.fixture(scope="session")
+def loto_cache(tmp_path_factory) -> Path:
+    """One folder for the held-out SVMs that scripts/map_eval.py and scripts/rows_eval.py train."""
+    return tmp_path_factory.mktemp("loto_cache")
+
+
+@pytest.fixture(scope="session")
 def sample_image() -> np.ndarray:
     from vinemap.io.image import read_tile
 

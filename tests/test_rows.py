@@ -466,13 +466,13 @@ def test_row_options_errors_are_one_line(tmp_path, args, message):
 # --------------------------------------------------------------------------- real tiles (held-out segmentation)
 @pytest.mark.slow
 @pytest.mark.realdata
-def test_row_stage_on_the_real_tiles_with_held_out_models(pnoa_dir, tmp_path_factory):
+def test_row_stage_on_the_real_tiles_with_held_out_models(pnoa_dir, loto_cache, tmp_path_factory):
     """The README's row figures: leave-one-tile-out segmentation, then the row stage, on the 3 vineyard tiles."""
     import subprocess
     import sys
 
     out = tmp_path_factory.mktemp("rows_eval")
-    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "rows_eval.py"), "--models", str(out / "models"),
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "rows_eval.py"), "--models", str(loto_cache),
                         "--json", str(out / "rows.json")], capture_output=True, text=True,
                        env={**__import__("os").environ, "VINEMAP_DATA": str(pnoa_dir)})
     assert r.returncode == 0, r.stderr[-2000:]

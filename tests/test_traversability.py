@@ -118,7 +118,7 @@ def test_fit_fusion_learns_a_separable_cue():
     m = fit_fusion(X, labels)
     p = m.ensemble.probability(X)
     assert ((p >= m.threshold) == np.isin(labels, (1, 2))).mean() > 0.99
-    assert m.threshold == 0.55 and m.info["n_samples"] == 4000
+    assert m.threshold == 0.6 and m.info["n_samples"] == 4000
 
 
 def test_shipped_stage_is_bound_to_the_shipped_svm():
@@ -200,3 +200,29 @@ def test_evaluate_json_has_the_map_scores():
     r = CliRunner().invoke(main, ["evaluate", str(SAMPLE), str(SAMPLE_MASK), "--vineyard-only"])
     assert r.exit_code == 0, r.output
     assert "map (vineyard, unknown counted wrong)" in r.output
+
+
+@pytest.mark.slow
+@pytest.mark.realdata
+def test_default_map_on_the_real_tiles_held_out(pnoa_dir, loto_cache, tmp_path):
+    """The README's map table, default rows: the whole recipe retrained without each tile, then scored.
+
+    The floors sit a little under the figures the README reports (the recipe is deterministic, so
+    the run reproduces them on one machine); they catch a map that gets worse.
+    """
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    out = tmp_path / "map.json"
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "map_eval.py"), "--cache", str(loto_cache),
+                        "--no-baselines", "--json", str(out)], capture_output=True, text=True,
+                       env={**__import__("os").environ, "VINEMAP_DATA": str(pnoa_dir)})
+    assert r.returncode == 0, r.stderr[-2000:]
+    pooled = json.loads(out.read_text())["pooled"]["default"]
+    assert pooled["vineyard_occupied"] >= 0.89
+    assert pooled["trees_occupied"] >= 0.59
+    assert pooled["roads_free"] >= 0.79
+    assert pooled["other_free"] >= 0.88
+    assert pooled["boundary_f"] >= 0.50

@@ -206,8 +206,9 @@ def _whole(strips: list[StripResult], H: int) -> StripResult:
     """The strips of a raster joined into one."""
     if len(strips) == 1:
         return strips[0]
+    raw = None if strips[0].unsmoothed is None else np.concatenate([s.unsmoothed for s in strips], axis=1)
     return StripResult((0, H), np.concatenate([s.image for s in strips]), np.concatenate([s.valid for s in strips]),
-                       np.concatenate([s.probabilities for s in strips], axis=1))
+                       np.concatenate([s.probabilities for s in strips], axis=1), raw)
 
 
 #: pictures of rasters larger than this (pixels on a side) are subsampled to fit
@@ -257,34 +258,34 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     f = max(1, math.ceil(max(H, W) / PREVIEW_MAX))
     own_gsd = gsd if gsd is not None else source.gsd
     if traversability is not None:
-        from .traversability import svm_fingerprint
+        from .traversability import obstacle_probability, svm_fingerprint
 
         if svm_fingerprint(model) != traversability.svm_sha256:
             raise VinemapError("the traversability stage was trained on another SVM model: use it with the "
                                "model it names, or build a vineyard-only map (--vineyard-only)")
-        model = replace(model, smooth_sigma=0.0)  # the stage reads the SVM's unsmoothed probabilities
     pobs_full = None
     if own_gsd is not None and abs(own_gsd / model.gsd - 1.0) > 0.01:
         tile = source if isinstance(source, Tile) else Tile(*source.read_rows(0, H), source.transform,
                                                              source.crs, source.path)
         if traversability is None:
             seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs, progress=progress)
-        else:
-            from .traversability import obstacle_probability
-
+        else:  # the stage reads the unsmoothed probabilities (at the model's GSD); the rest, the model's
             seg, pobs_full = segment_tile(
-                tile, model, gsd=own_gsd, n_jobs=n_jobs, progress=progress,
+                tile, replace(model, smooth_sigma=0.0), gsd=own_gsd, n_jobs=n_jobs, progress=progress,
                 extra=lambda im, va, sg: obstacle_probability(im, sg.vineyard, traversability,
                                                               resolution=model.gsd, valid=va))
         strips = [StripResult((0, H), tile.image, seg.valid, seg.probabilities)]
     else:
         _check_window(source, (H, W), model)
-        strips = segment_strips(source.read_rows, (H, W), model, n_jobs=n_jobs, strip_rows=f * math.ceil(strip_rows / f),
-                                progress=progress)
+        strips = segment_strips(source.read_rows, (H, W), model, n_jobs=n_jobs,
+                                strip_rows=f * math.ceil(strip_rows / f), progress=progress,
+                                unsmoothed=traversability is not None)
     if traversability is not None:
         strips = [_whole(list(strips), H)]
     grid = np.empty((H, W), np.int8)
+    # the row stage refines the vineyard map (the model's own), whichever map is written
     vine = np.zeros((H, W), bool) if rows is not None else None
+    vine_grid = (grid if traversability is None else np.empty((H, W), np.int8)) if rows is not None else None
     ph, pw = -(-H // f), -(-W // f)
     pics = {k: np.empty((ph, pw, 3), np.uint8) for k in ("vineyard", "classes", "overlay")}
     any_valid = False
@@ -293,21 +294,24 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         any_valid = any_valid or bool(st.valid.any())
         seg = Segmentation(st.probabilities, model.classes, st.valid)
         labels, confidence = seg.labels_and_confidence()
+        if traversability is None or vine_grid is not None:
+            occ = _occupancy(seg, opts, labels, confidence)
         if traversability is None:
-            grid[a:b] = _occupancy(seg, opts, labels, confidence)
+            grid[a:b] = occ
         else:
-            from .traversability import obstacle_probability
-
-            pobs = pobs_full if pobs_full is not None else obstacle_probability(
-                st.image, seg.vineyard, traversability, resolution=model.gsd, valid=st.valid)
+            if pobs_full is not None:
+                pobs = pobs_full
+            else:
+                raw = Segmentation(st.unsmoothed, model.classes, st.valid)
+                pobs = obstacle_probability(st.image, raw.vineyard, traversability, resolution=model.gsd,
+                                            valid=st.valid)
             grid[a:b] = np.where(pobs >= np.float32(traversability.threshold), OCCUPIED, FREE)
             grid[a:b][~st.valid] = UNKNOWN
             pics["obstacles"] = heatmap(pobs[::f, ::f])
+            if vine_grid is not None:
+                vine_grid[a:b] = occ
         if vine is not None:
-            if traversability is None:
-                vine[a:b] = _vineyard(seg, opts, labels, confidence)
-            else:  # obstacles the SVM calls vineyard
-                vine[a:b] = (grid[a:b] > 0) & (np.nan_to_num(seg.vineyard, nan=0.0) >= 0.5)
+            vine[a:b] = _vineyard(seg, opts, labels, confidence)
         pic_rows = slice(a // f, a // f + -(-(b - a) // f))
         classes = class_map_image(labels[::f, ::f], seg.classes)
         pics["vineyard"][pic_rows] = heatmap(seg.vineyard[::f, ::f])
@@ -317,6 +321,8 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         raise VinemapError(f"{source.path}: no valid pixels (all no-data or fully transparent)")
     min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
     grid = remove_specks(grid, min_cells)
+    if vine_grid is not None:
+        vine_grid = grid if traversability is None else remove_specks(vine_grid, min_cells)
     log.info("%s: segmented %dx%d px; %.1f%% of the cells occupied, %.1f%% unknown", source.path, W, H,
              100.0 * np.count_nonzero(grid > 0) / grid.size, 100.0 * np.count_nonzero(grid < 0) / grid.size)
     row_result = None
@@ -324,9 +330,12 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         from .rows import detect_rows
 
         image, valid = (source.image, source.valid) if isinstance(source, Tile) else source.read_rows(0, H)
-        row_result = detect_rows(image, vine & (grid > 0), grid, resolution=res, options=rows, n_jobs=n_jobs,
-                                 valid=valid)
-        grid = row_result.grid
+        row_result = detect_rows(image, vine & (vine_grid > 0), vine_grid, resolution=res, options=rows,
+                                 n_jobs=n_jobs, valid=valid)
+        if traversability is None:
+            grid = row_result.grid
+        else:  # the row stage's grid inside its vineyard blocks, the traversability map elsewhere
+            grid = np.where(row_result.parcel_labels > 0, row_result.grid, grid)
         pats = [q.pattern for q in row_result.parcels]
         log.info("row stage: %d parcels (%d rows, %d grid, %d unclear), %d row lines, %d corridors",
                  len(pats), pats.count("rows"), pats.count("grid"), pats.count("unclear"), len(row_result.rows),

@@ -334,7 +334,8 @@ def probabilities_from_decisions(decision: np.ndarray, model: SegmentationModel)
 
 def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]], shape: tuple[int, int],
                    model: SegmentationModel, *, n_jobs: int | None = None, strip_rows: int = 2048,
-                   progress: Callable[[int, int], None] | None = None) -> Iterator[StripResult]:
+                   progress: Callable[[int, int], None] | None = None,
+                   unsmoothed: bool = False) -> Iterator[StripResult]:
     """Dense segmentation of a raster read strip by strip.
 
     Each strip of ``strip_rows`` rows is processed with the halo its results
@@ -354,6 +355,9 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
     n_jobs, progress
         See :func:`decision_maps`; ``progress`` counts the whole raster.
     strip_rows : int
+    unsmoothed : bool
+        Also give each strip's probabilities without the model's smoothing
+        (``StripResult.unsmoothed``), from the same decisions.
 
     Yields
     ------
@@ -391,10 +395,17 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
         dec = decision_maps(None, model, bins=bins, rows=(d0 - b0, d1 - b0), row0=b0, n_jobs=n_jobs,
                             progress=report)
         prob = probabilities_from_decisions(dec, model)[:, a - d0:b - d0]
+        raw = None
+        if unsmoothed:
+            raw = sigmoid_probabilities(np.asarray(dec[:, a - d0:b - d0], np.float32), model.svm.sigmoid,
+                                        len(model.classes), axis=0).astype(np.float32)
         strip_valid = np.asarray(valid[a - i0:b - i0], bool)
         if not strip_valid.all():
             prob[:, ~strip_valid] = np.nan
-        yield StripResult((a, b), rgb[a - i0:b - i0], strip_valid, np.ascontiguousarray(prob))
+            if raw is not None:
+                raw[:, ~strip_valid] = np.nan
+        yield StripResult((a, b), rgb[a - i0:b - i0], strip_valid, np.ascontiguousarray(prob),
+                          None if raw is None else np.ascontiguousarray(raw))
         done_before += (d1 - d0) * W * n_blocks
 
 
@@ -406,6 +417,7 @@ class StripResult:
     image: np.ndarray
     valid: np.ndarray
     probabilities: np.ndarray
+    unsmoothed: np.ndarray | None = None  # without the model's smoothing (segment_strips(unsmoothed=True))
 
 
 def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndarray | None = None,

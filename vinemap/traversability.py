@@ -390,7 +390,7 @@ def load_traversability(path=None) -> TraversabilityModel:
 
 # ------------------------------------------------------------------ training
 #: the fusion recipe (chosen by leave-one-tile-out on the four training tiles; see the README)
-RECIPE = {"cell": 4, "max_iter": 100, "max_depth": 6, "learning_rate": 0.1, "per_class": 10000, "threshold": 0.55,
+RECIPE = {"cell": 4, "max_iter": 50, "max_depth": 6, "learning_rate": 0.2, "per_class": 10000, "threshold": 0.6,
           "seed": 0}
 
 
