@@ -3,8 +3,9 @@
     python scripts/make_figures.py          # writes docs/pipeline.png and docs/*.png
 
 Runs the real commands (``vinemap build``, ``vinemap plan``) into a temporary
-folder and puts the sample tile, its vineyard probability heatmap, the class
-map, the occupancy map and a planned path drawn on the image side by side.
+folder and puts the sample tile, the SVM's vineyard probability, the fused
+obstacle probability, the occupancy map (the default traversability map) and a
+planned path drawn on the image side by side.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def main() -> int:
         panels = {
             "tile": cv2.imread(str(TILE)),
             "vineyard": cv2.imread(str(tmp / "sample_tile_vineyard.png")),
-            "classes": cv2.imread(str(tmp / "sample_tile_classes.png")),
+            "obstacles": cv2.imread(str(tmp / "sample_tile_obstacles.png")),
             "occupancy": cv2.cvtColor(cv2.imread(str(tmp / "sample_tile.pgm"), cv2.IMREAD_GRAYSCALE),
                                       cv2.COLOR_GRAY2BGR),
             "path": cv2.imread(str(tmp / "path.png")),

@@ -277,9 +277,11 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         strips = [StripResult((0, H), tile.image, seg.valid, seg.probabilities)]
     else:
         _check_window(source, (H, W), model)
-        strips = segment_strips(source.read_rows, (H, W), model, n_jobs=n_jobs,
-                                strip_rows=f * math.ceil(strip_rows / f), progress=progress,
-                                unsmoothed=traversability is not None)
+        # the fusion stage reads unsmoothed probabilities; the smoothed ones serve only the row stage
+        only_raw = traversability is not None and rows is None
+        strips = segment_strips(source.read_rows, (H, W), replace(model, smooth_sigma=0.0) if only_raw else model,
+                                n_jobs=n_jobs, strip_rows=f * math.ceil(strip_rows / f), progress=progress,
+                                unsmoothed=traversability is not None and not only_raw)
     if traversability is not None:
         strips = [_whole(list(strips), H)]
     grid = np.empty((H, W), np.int8)
@@ -302,7 +304,8 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
             if pobs_full is not None:
                 pobs = pobs_full
             else:
-                raw = Segmentation(st.unsmoothed, model.classes, st.valid)
+                raw = Segmentation(st.probabilities if st.unsmoothed is None else st.unsmoothed, model.classes,
+                                   st.valid)
                 pobs = obstacle_probability(st.image, raw.vineyard, traversability, resolution=model.gsd,
                                             valid=st.valid)
             grid[a:b] = np.where(pobs >= np.float32(traversability.threshold), OCCUPIED, FREE)
