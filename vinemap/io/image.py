@@ -7,7 +7,9 @@ Supported tiles
   Georeference from a world file beside the image (``.pgw`` / ``.jgw`` /
   ``.wld``, six lines ``a, d, b, e, c, f`` for the *centre* of the upper-left
   pixel) and its CRS from a ``.prj`` file (WKT or ``EPSG:code``), if present.
-* GeoTIFF (rasterio): 3 or 4 bands of 8 bits (a 4th band is alpha); the CRS
+* GeoTIFF (rasterio): 3 or 4 bands of 8 bits; bands 1-3 are RGB and a 4th band
+  is alpha only where GDAL says so (colour interpretation alpha), any other
+  4th band (e.g. near-infrared) is ignored; the CRS
   and affine transform come from the file; pixels that GDAL's dataset mask
   marks as no-data (internal mask, alpha 0, or the ``nodata`` value in all
   bands) are masked, not classified.
@@ -132,14 +134,14 @@ class GeoTiffRaster:
 
         window = Window(0, r0, self.width, r1 - r0)
         try:
-            data = self._ds.read(window=window)
+            # bands 1-3 are RGB; a 4th band is alpha only where GDAL says so, and GDAL's dataset mask
+            # then holds it (with nodata values and internal masks); any other 4th band (NIR) is ignored
+            data = self._ds.read(indexes=[1, 2, 3], window=window)
             mask = self._ds.dataset_mask(window=window) > 0
         except Exception as exc:  # truncated tiles fail only when their blocks are read
             raise ImageReadError(f"{self.path}: corrupt or truncated GeoTIFF (rows {r0}-{r1}: "
                                  f"{type(exc).__name__})") from None
-        if data.shape[0] == 4:
-            mask &= data[3] > 0
-        return np.ascontiguousarray(np.moveaxis(data[:3], 0, -1)), mask
+        return np.ascontiguousarray(np.moveaxis(data, 0, -1)), mask
 
     def close(self) -> None:
         self._ds.close()
@@ -242,6 +244,15 @@ def _what_it_is(path: Path) -> str:
     return " (expected an RGB GeoTIFF, PNG or JPEG tile)"
 
 
+def _png_bit_depth(path: Path) -> int | None:
+    """The bit depth in a PNG's IHDR chunk (Pillow reduces 16-bit RGB to 8 bits without saying so)."""
+    with open(path, "rb") as f:
+        head = f.read(26)
+    if len(head) < 26 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    return head[24]
+
+
 def _read_pillow(path: Path):
     from PIL import Image, UnidentifiedImageError
 
@@ -256,6 +267,9 @@ def _read_pillow(path: Path):
                 if mode == "P":
                     im = im.convert("RGBA" if "transparency" in im.info else "RGB")
                     mode = im.mode
+                if im.format == "PNG" and _png_bit_depth(path) == 16:
+                    raise ImageReadError(f"{path}: 16-bit PNG; vinemap reads 8-bit RGB and does not guess how to "
+                                         f"rescale 16 bits: convert it (e.g. gdal_translate -ot Byte -scale)")
                 if mode in ("I;16", "I;16B", "I;16L", "I", "F") or mode.startswith("I;16"):
                     raise ImageReadError(f"{path}: {mode} images (16-bit or float) are not supported; "
                                          f"convert the tile to 8-bit RGB")
