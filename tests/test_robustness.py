@@ -260,7 +260,7 @@ CASES = [
     ("grayscale", {"t": grayscale}, ["segment", "{t}", "-o", OUT], 1, "t.png: grayscale image (L)"),
     ("two-channel", {"t": two_channel}, ["segment", "{t}", "-o", OUT], 1, "t.png: grayscale image (LA)"),
     ("two-band-tif", {"t": two_band_tif}, ["build", "{t}", "-o", OUT], 1, "t.tif: 2-band raster"),
-    ("16-bit-png", {"t": sixteen_bit}, ["segment", "{t}", "-o", OUT], 1, "16-bit or float"),
+    ("16-bit-png", {"t": sixteen_bit}, ["segment", "{t}", "-o", OUT], 1, "t16.png: 16-bit PNG"),
     ("16-bit-tif", {"t": sixteen_bit_tif}, ["build", "{t}", "-o", OUT], 1, "band type ['uint16'] is not supported"),
     ("smaller-than-window", {"t": too_small}, ["build", "{t}", "-o", OUT], 1,
      "smaller than the 48x48 px descriptor window"),

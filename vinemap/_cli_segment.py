@@ -151,7 +151,7 @@ def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per
     parsed = [_parse_pair(p) for p in pairs]
     if output.exists() and not overwrite:
         raise UsageError(f"{output}: output exists; pass --overwrite to replace it")
-    check_writable_dir(output.parent)
+    check_writable_dir(output.parent, create=False)
     tiles, gsds = [], set()
     for tpath, mpath in parsed:
         tile = read_tile(tpath)
@@ -217,7 +217,7 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
     name = _output_name(name, tile)
     model = load_model(model_path)
     t = read_tile(tile)
-    out_dir = check_writable_dir(out_dir)
+    out_dir = check_writable_dir(out_dir, create=False)
     targets = {k: out_dir / f"{name}_{k}.png" for k in ("vineyard", "classes", "overlay")}
     _refuse_existing(targets.values(), overwrite)
     if not t.valid.any():
@@ -440,7 +440,7 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
     source = open_raster(tile)
     try:
         check_map_options(source, model, opts, row_opts)
-        out_dir = check_writable_dir(out_dir)
+        out_dir = check_writable_dir(out_dir, create=False)
         suffixes = [".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"]
         if fusion is not None:
             suffixes.append("_obstacles.png")
