@@ -168,3 +168,51 @@ def test_failed_build_leaves_no_empty_folder(tmp_path):
     r = CliRunner().invoke(main, ["build", str(p), "-o", str(out)])
     assert r.exit_code == 1 and "no valid pixels" in r.output
     assert not (tmp_path / "new").exists()
+
+
+def test_ctrl_c_during_the_renames_waits_for_them(tmp_path):
+    """SIGINT delivered while the renames run (worker threads alive, as in a build) is raised after the last one."""
+    import subprocess
+    import sys
+
+    for i in range(4):
+        (tmp_path / f"f{i}").write_bytes(b"old")
+    code = f"""
+import os, signal, threading, time
+import cv2, numpy as np
+cv2.setNumThreads(4)
+cv2.GaussianBlur(np.zeros((2000, 2000), np.float32), (0, 0), 5)  # OpenCV's worker threads now exist
+from vinemap.io import atomic
+real = os.replace
+n = [0]
+def replace(a, b):
+    n[0] += 1
+    if n[0] == 1:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.2)
+    real(a, b)
+atomic.os.replace = replace
+try:
+    atomic.write_files_atomically([(os.path.join({str(tmp_path)!r}, f"f{{i}}"), b"new") for i in range(4)],
+                                  overwrite=True)
+except KeyboardInterrupt:
+    print("interrupted after", n[0])
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert "interrupted after 4" in r.stdout, r.stdout + r.stderr
+    assert all((tmp_path / f"f{i}").read_bytes() == b"new" for i in range(4))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f0", "f1", "f2", "f3"]
+
+
+def test_same_folder_spelled_twice_is_locked_once(tmp_path):
+    (tmp_path / "maps").mkdir()
+    other = tmp_path / "maps" / ".." / "maps"
+    write_files_atomically([(tmp_path / "maps" / "a.pgm", b"p"), (other / "a.yaml", b"y")], lock_timeout=0.5)
+    assert (tmp_path / "maps" / "a.yaml").read_bytes() == b"y"
+
+
+def test_stale_cleanup_escapes_glob_characters(tmp_path):
+    keep = tmp_path / ".a.yaml.x.tmp"  # matched by the unescaped pattern ".[ab].yaml.*.tmp"
+    keep.write_bytes(b"another map's")
+    write_files_atomically([(tmp_path / "[ab].yaml", b"y")])
+    assert keep.exists()

@@ -226,3 +226,56 @@ def test_default_map_on_the_real_tiles_held_out(pnoa_dir, loto_cache, tmp_path):
     assert pooled["roads_free"] >= 0.79
     assert pooled["other_free"] >= 0.88
     assert pooled["boundary_f"] >= 0.50
+
+
+def _resave(src, dst, edit_meta=None, edit_arrays=None):
+    """Rewrite a stage file with edited metadata / arrays and a *recomputed* checksum (a crafted file)."""
+    import io
+
+    from vinemap import traversability as tv
+
+    with zipfile.ZipFile(src) as zf:
+        arrays = {n[:-4]: np.load(io.BytesIO(zf.read(n))) for n in zf.namelist()}
+    meta = json.loads(arrays.pop("metadata").tobytes())
+    if edit_arrays:
+        edit_arrays(arrays)
+    if edit_meta:
+        edit_meta(meta)
+    try:
+        meta["sha256"] = tv._checksum(arrays, meta)
+    except (ValueError, TypeError):
+        pass
+    with zipfile.ZipFile(dst, "w") as zf:
+        for name, arr in {"metadata": np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays}.items():
+            b = io.BytesIO()
+            np.save(b, arr)
+            zf.writestr(f"{name}.npy", b.getvalue())
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda m: m.pop("baseline"), "baseline == None"),
+    (lambda m: m.update(baseline="x"), "baseline == 'x'"),
+    (lambda m: m.update(gsd=float("nan")), "not JSON|gsd"),
+    (lambda m: m.update(features=5), "features differ|malformed"),
+    (lambda m: m.update(cell=True), "cell == True"),
+])
+def test_crafted_metadata_is_a_model_error(tmp_path, edit, message):
+    p = save_traversability(_model(), tmp_path / "t.npz")
+    _resave(p, tmp_path / "c.npz", edit_meta=edit)
+    with pytest.raises(ModelError, match=message):
+        load_traversability(tmp_path / "c.npz")
+
+
+def test_a_tree_too_deep_is_refused(tmp_path):
+    """A chain of 100 splits passes the shape checks; the depth limit refuses it before any cell is scored."""
+    n = 201
+    feature = np.full(n, -1, np.int32)
+    left = np.full(n, -1, np.int32)
+    right = np.full(n, -1, np.int32)
+    for i in range(100):  # node 2i splits into leaf 2i+1 and node 2i+2
+        feature[2 * i], left[2 * i], right[2 * i] = 0, 2 * i + 1, 2 * i + 2
+    ens = TreeEnsemble(feature, np.zeros(n), left, right, np.zeros(n), np.array([0], np.int32), 0.0)
+    with pytest.raises(ValueError, match="100 levels deep"):
+        ens.validate(len(FEATURES))
+    with pytest.raises(ValueError, match="X has shape"):
+        _model().ensemble.decision(np.zeros((3, 2), np.float32))

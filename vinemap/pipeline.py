@@ -309,7 +309,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
                 pobs = obstacle_probability(st.image, raw.vineyard, traversability, resolution=model.gsd,
                                             valid=st.valid)
             grid[a:b] = np.where(pobs >= np.float32(traversability.threshold), OCCUPIED, FREE)
-            grid[a:b][~st.valid] = UNKNOWN
+            grid[a:b][~st.valid | np.isnan(pobs)] = UNKNOWN  # NaN: no data to decide from (resampled edges)
             pics["obstacles"] = heatmap(pobs[::f, ::f])
             if vine_grid is not None:
                 vine_grid[a:b] = occ

@@ -218,10 +218,21 @@ class TreeEnsemble:
                 raise ValueError("a child node index is not after its parent or is out of range")
         if self.roots.size == 0 or np.any((self.roots < 0) | (self.roots >= N)):
             raise ValueError("tree roots out of range")
+        if self.roots.size > MAX_TREES or N > MAX_NODES:
+            raise ValueError(f"{self.roots.size} trees / {N} nodes, over the limits of {MAX_TREES} / {MAX_NODES}")
+        # depth of every node, in one forward pass (children come after their parents)
+        depth = np.zeros(N, np.int64)
+        for i in np.flatnonzero(inner):
+            depth[self.left[i]] = max(depth[self.left[i]], depth[i] + 1)
+            depth[self.right[i]] = max(depth[self.right[i]], depth[i] + 1)
+        if depth.max() > MAX_DEPTH:
+            raise ValueError(f"a tree is {int(depth.max())} levels deep, over the limit of {MAX_DEPTH}")
 
     def decision(self, X: np.ndarray) -> np.ndarray:
         """Raw scores of the rows of ``X`` (M, F) float32."""
         X = np.ascontiguousarray(X, np.float32)
+        if X.ndim != 2 or X.shape[1] <= int(self.feature.max(initial=-1)):
+            raise ValueError(f"X has shape {X.shape}; the trees split on feature {int(self.feature.max())}")
         return _ensemble_kernel()(X, self.feature, np.ascontiguousarray(self.threshold, np.float64), self.left,
                                   self.right, self.value, self.roots, float(self.baseline))
 
@@ -231,6 +242,8 @@ class TreeEnsemble:
 
 
 _KERNEL = None
+#: limits a model file must respect (the shipped stage: 50 trees, 3034 nodes, depth 6)
+MAX_TREES, MAX_NODES, MAX_DEPTH = 10_000, 2_000_000, 64
 
 
 def _ensemble_kernel():
@@ -359,10 +372,25 @@ def load_traversability(path=None) -> TraversabilityModel:
         raise
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
         fail(f"not a readable traversability model ({exc})")
+    if not all(isinstance(a, np.ndarray) for a in arrays.values()):
+        fail("a member is not a plain array")
     try:
-        meta = json.loads(arrays.pop("metadata").tobytes().decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        meta = json.loads(arrays.pop("metadata").tobytes().decode(), parse_constant=_no_constant)
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
         fail(f"metadata is not JSON ({exc})")
+    try:
+        return _from_loaded(meta, arrays, fail)
+    except ModelError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        fail(f"malformed metadata ({type(exc).__name__}: {exc})")
+
+
+def _no_constant(name):
+    raise ValueError(f"{name} is not allowed")
+
+
+def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         fail(f"not a {FORMAT} file")
     if meta.get("format_version") != FORMAT_VERSION:
@@ -375,7 +403,11 @@ def load_traversability(path=None) -> TraversabilityModel:
     if list(meta.get("features", [])) != list(FEATURES):
         fail("its features differ from this vinemap's")
     cell, thr = meta.get("cell"), meta.get("threshold")
-    if not isinstance(cell, int) or not 1 <= cell <= 64:
+    for key in ("baseline", "gsd"):
+        v = meta.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (key == "gsd" and v <= 0):
+            fail(f"{key} == {v!r}, must be a finite number" + (" > 0" if key == "gsd" else ""))
+    if isinstance(cell, bool) or not isinstance(cell, int) or not 1 <= cell <= 64:
         fail(f"cell == {cell!r}, must be an integer in 1..64")
     if not isinstance(thr, float) or not 0.0 < thr < 1.0:
         fail(f"threshold == {thr!r}, must be in (0, 1)")

@@ -30,16 +30,36 @@ __all__ = ["write_files_atomically", "check_writable_dir"]
 
 @contextlib.contextmanager
 def _signals_deferred():
-    """Hold SIGINT/SIGTERM while the renames run, so Ctrl-C cannot split a set of files."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+    """Hold SIGINT/SIGTERM while the renames run, so Ctrl-C cannot split a set of files.
+
+    Python runs signal handlers in the main thread whichever thread the signal
+    reaches (OpenCV, BLAS and numba keep worker threads), so a recording handler
+    defers the signal for the whole process; it is raised again afterwards.
+    """
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    held = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    received = []
+
+    def record(signum, frame):
+        received.append(signum)
+
+    old = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, record)
+    except (ValueError, OSError):  # not the main interpreter
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        yield
+        return
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        for sig in dict.fromkeys(received):
+            signal.raise_signal(sig)
 
 
 class _Terminated(BaseException):
@@ -82,7 +102,7 @@ def folder_lock(folder: Path, timeout: float = 120.0):
     deadline = time.monotonic() + timeout
     while True:
         try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
         except OSError as exc:
             raise VinemapError(f"{path}: cannot create the folder's lock file ({exc.strerror or exc})") from None
         try:
@@ -118,7 +138,9 @@ def folder_lock(folder: Path, timeout: float = 120.0):
 
 def _remove_stale_temporaries(target: Path) -> None:
     """Temporaries of ``target`` left by a killed run (the caller holds the folder's lock)."""
-    for stale in target.parent.glob(f".{target.name}.*.tmp"):
+    import glob
+
+    for stale in target.parent.glob(f".{glob.escape(target.name)}.*.tmp"):
         try:
             stale.unlink()
         except OSError:
@@ -177,7 +199,7 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
         for t in targets:
             if t.exists():
                 raise OutputExistsError(f"{t}: output exists; pass --overwrite to replace it")
-    folders = sorted({t.parent for t in targets})
+    folders = sorted({Path(os.path.realpath(t.parent)) for t in targets})
     for folder in folders:
         check_writable_dir(folder)
     try:
