@@ -279,3 +279,38 @@ def test_a_tree_too_deep_is_refused(tmp_path):
         ens.validate(len(FEATURES))
     with pytest.raises(ValueError, match="X has shape"):
         _model().ensemble.decision(np.zeros((3, 2), np.float32))
+
+
+def test_rows_on_a_resampled_tile_use_the_models_own_vineyard(tmp_path, monkeypatch):
+    """At 0.5 m/px the row stage gets the same vineyard mask with and without the traversability map."""
+    from PIL import Image
+
+    from vinemap import rows as rows_mod
+    from vinemap.io.image import read_tile
+    from vinemap.io.model import load_model
+    from vinemap.pipeline import MapOptions, build_map
+    from vinemap.rows import RowOptions
+
+    img = Image.open(SAMPLE).resize((400, 400), Image.BILINEAR)
+    p = tmp_path / "half.png"
+    img.save(p)
+    p.with_suffix(".pgw").write_text("0.5\n0\n0\n-0.5\n419745.75\n4624015.5\n")
+    seen = []
+    real = rows_mod.detect_rows
+
+    def spy(image, vineyard, grid, **kw):
+        seen.append(vineyard.copy())
+        return real(image, vineyard, grid, **kw)
+
+    monkeypatch.setattr(rows_mod, "detect_rows", spy)
+    tile, model = read_tile(p), load_model(None, n_classes=2)
+    opts = RowOptions(min_spacing=2.2)
+    build_map(tile, model, MapOptions(), rows=opts)
+    build_map(tile, model, MapOptions(), rows=opts, traversability=load_traversability())
+    np.testing.assert_array_equal(seen[0], seen[1])
+
+
+def test_vineyard_thresholds_with_the_default_map_warn(tmp_path):
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--occupied-thresh", "0.8"])
+    assert r.exit_code == 0, r.output
+    assert "the default traversability map uses its stage's threshold (0.6)" in r.output

@@ -437,6 +437,13 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
         row_opts = RowOptions(row_width=row_width)
     name = _output_name(name, tile)
     model, fusion = _map_models(model_path, vineyard_only)
+    if fusion is not None and (occupied_thresh, free_thresh, min_confidence) != (0.65, 0.196, 0.5):
+        import logging
+
+        logging.getLogger("vinemap").warning(
+            "--occupied-thresh/--free-thresh/--min-confidence shape the vineyard map (--vineyard-only, --model) "
+            "and the row stage's vineyard; the default traversability map uses its stage's threshold (%g)",
+            fusion.threshold)
     source = open_raster(tile)
     try:
         check_map_options(source, model, opts, row_opts)

@@ -269,11 +269,13 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
                                                              source.crs, source.path)
         if traversability is None:
             seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs, progress=progress)
-        else:  # the stage reads the unsmoothed probabilities (at the model's GSD); the rest, the model's
+        else:  # the stage reads the unsmoothed probabilities (at the model's GSD); the row stage, the model's
             seg, pobs_full = segment_tile(
                 tile, replace(model, smooth_sigma=0.0), gsd=own_gsd, n_jobs=n_jobs, progress=progress,
                 extra=lambda im, va, sg: obstacle_probability(im, sg.vineyard, traversability,
                                                               resolution=model.gsd, valid=va))
+            if rows is not None:
+                seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs)
         strips = [StripResult((0, H), tile.image, seg.valid, seg.probabilities)]
     else:
         _check_window(source, (H, W), model)
