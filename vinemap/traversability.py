@@ -306,15 +306,9 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
 
 
 def _checksum(arrays: dict[str, np.ndarray], meta: dict) -> str:
-    h = hashlib.sha256()
-    rest = {k: v for k, v in meta.items() if k != "sha256"}
-    h.update(json.dumps(rest, sort_keys=True, separators=(",", ":"), allow_nan=False).encode())
-    h.update(b"\n")
-    for name in ARRAYS:
-        a = np.ascontiguousarray(arrays[name])
-        h.update(f"{name}:{a.dtype.str}:{a.shape}\n".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
+    from .io.model import _checksum as checksum
+
+    return checksum(arrays, meta, ARRAYS)
 
 
 _DTYPES = {"feature": np.int32, "threshold": np.float64, "left": np.int32, "right": np.int32,
@@ -327,17 +321,9 @@ def traversability_bytes(model: TraversabilityModel) -> bytes:
             "svm_sha256": model.svm_sha256, "threshold": float(model.threshold),
             "baseline": float(model.ensemble.baseline), "features": list(model.features), "info": model.info}
     meta["sha256"] = _checksum(arrays, meta)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        members = {"metadata": np.frombuffer(json.dumps(meta, indent=1, sort_keys=True).encode(), np.uint8)}
-        members.update(arrays)
-        for name, arr in members.items():
-            zi = zipfile.ZipInfo(f"{name}.npy", date_time=(2020, 1, 1, 0, 0, 0))
-            zi.compress_type = zipfile.ZIP_DEFLATED
-            b = io.BytesIO()
-            np.save(b, arr, allow_pickle=False)
-            zf.writestr(zi, b.getvalue())
-    return buf.getvalue()
+    from .io.model import npz_bytes
+
+    return npz_bytes(meta, arrays)
 
 
 def save_traversability(model: TraversabilityModel, path, *, overwrite: bool = False) -> Path:

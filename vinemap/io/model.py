@@ -54,18 +54,33 @@ def default_model_path(n_classes: int = 2) -> Path:
 MAX_GAMMA = 1e6
 
 
-def _checksum(arrays: dict[str, np.ndarray], meta: dict | None = None) -> str:
-    """SHA-256 of the metadata (every key but ``sha256``, canonical JSON) and of the arrays."""
+def _checksum(arrays: dict[str, np.ndarray], meta: dict | None = None, names: tuple[str, ...] = ARRAYS) -> str:
+    """SHA-256 of the metadata (every key but ``sha256``, canonical JSON) and of the arrays ``names``."""
     h = hashlib.sha256()
     if meta is not None:
         rest = {k: v for k, v in meta.items() if k != "sha256"}
         h.update(json.dumps(rest, sort_keys=True, separators=(",", ":"), allow_nan=False).encode())
         h.update(b"\n")
-    for name in ARRAYS:
+    for name in names:
         a = np.ascontiguousarray(arrays[name])
         h.update(f"{name}:{a.dtype.str}:{a.shape}\n".encode())
         h.update(a.tobytes())
     return h.hexdigest()
+
+
+def npz_bytes(meta: dict, arrays: dict[str, np.ndarray]) -> bytes:
+    """Deterministic ``.npz`` bytes (fixed zip timestamps): ``metadata`` (UTF-8 JSON as uint8) and the arrays."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        members = {"metadata": np.frombuffer(json.dumps(meta, indent=1, sort_keys=True).encode(), np.uint8)}
+        members.update(arrays)
+        for name, arr in members.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(2020, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            b = io.BytesIO()
+            np.save(b, arr, allow_pickle=False)
+            zf.writestr(info, b.getvalue())
+    return buf.getvalue()
 
 
 def model_bytes(model: SegmentationModel) -> bytes:
@@ -90,17 +105,7 @@ def model_bytes(model: SegmentationModel) -> bytes:
         "info": model.info,
     }
     meta["sha256"] = _checksum(arrays, meta)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        members = {"metadata": np.frombuffer(json.dumps(meta, indent=1, sort_keys=True).encode(), np.uint8)}
-        members.update(arrays)
-        for name, arr in members.items():
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(2020, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            b = io.BytesIO()
-            np.save(b, arr, allow_pickle=False)
-            zf.writestr(info, b.getvalue())
-    return buf.getvalue()
+    return npz_bytes(meta, arrays)
 
 
 def save_model(model: SegmentationModel, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
