@@ -314,3 +314,14 @@ def test_vineyard_thresholds_with_the_default_map_warn(tmp_path):
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--occupied-thresh", "0.8"])
     assert r.exit_code == 0, r.output
     assert "the default traversability map uses its stage's threshold (0.6)" in r.output
+
+
+def test_overwrite_with_another_kind_of_map_removes_its_pictures(tmp_path):
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--rows"])
+    assert r.exit_code == 0, r.output
+    assert {"sample_tile_obstacles.png", "sample_tile_rows.geojson"} <= {p.name for p in tmp_path.iterdir()}
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--vineyard-only", "--overwrite"])
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["sample_tile.yaml", "sample_tile.pgm", "sample_tile_vineyard.png", "sample_tile_classes.png",
+         "sample_tile_overlay.png", "sample_tile_occupancy.png"])

@@ -402,4 +402,8 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
 
         files.append((out_dir / f"{name}_rows.geojson", encode_geojson(built.geojson)))
     files += [(out_dir / pgm_name, encode_pgm(built.grid)), (out_dir / f"{name}.yaml", map_yaml_text(meta).encode())]
-    return write_files_atomically(files, overwrite=overwrite)
+    # pictures and rows of another kind of map under this name would contradict the new map
+    written = {p.name for p, _ in files}
+    stale = [out_dir / f"{name}{suffix}" for suffix in ("_obstacles.png", "_rows.png", "_rows.geojson")
+             if f"{name}{suffix}" not in written] if overwrite else []
+    return write_files_atomically(files, overwrite=overwrite, remove=tuple(stale))

@@ -177,7 +177,7 @@ def check_writable_dir(folder: str | os.PathLike, *, create: bool = True) -> Pat
 
 
 def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, overwrite: bool = False,
-                           lock_timeout: float = 120.0) -> list[Path]:
+                           lock_timeout: float = 120.0, remove: tuple = ()) -> list[Path]:
     """Write ``(path, data)`` pairs so that readers see old files or new ones, never a mix.
 
     Parameters
@@ -188,6 +188,10 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
     overwrite : bool
         Replace existing files.  Without it an existing target raises
         :class:`~vinemap.errors.OutputExistsError` before anything is written.
+    remove : paths
+        Files of an earlier run that no longer belong with the new ones
+        (another kind of map's pictures): removed right after the renames,
+        with the same signal protection.
 
     Returns
     -------
@@ -212,7 +216,7 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
                         raise OutputExistsError(f"{t}: output exists; pass --overwrite to replace it")
             for t in targets:
                 _remove_stale_temporaries(t)
-            _write_and_rename(targets, [d for _, d in files])
+            _write_and_rename(targets, [d for _, d in files], [Path(r) for r in remove])
     except _Terminated:  # end as SIGTERM would have, now that no temporary or lock is left behind
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         os.kill(os.getpid(), signal.SIGTERM)
@@ -220,7 +224,7 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
     return targets
 
 
-def _write_and_rename(targets: list[Path], datas: list[bytes]) -> None:
+def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path]) -> None:
     temps: list[Path] = []
     target = targets[0]
     try:
@@ -236,6 +240,10 @@ def _write_and_rename(targets: list[Path], datas: list[bytes]) -> None:
         with _signals_deferred():
             for tmp, target in zip(temps, targets):
                 os.replace(tmp, target)
+            for old in remove:
+                target = old
+                with contextlib.suppress(FileNotFoundError):
+                    old.unlink()
     except BaseException as exc:
         for tmp in temps:
             try:
