@@ -18,7 +18,6 @@ on 2 cores); they are kept in DIR.
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import os
 import sys

@@ -115,8 +115,6 @@ def test_stale_temporaries_of_a_killed_run_are_removed(tmp_path):
 
 
 def test_a_second_writer_waits_for_the_lock_then_gives_up(tmp_path):
-    import fcntl
-
     from vinemap.io.atomic import LOCK_NAME, folder_lock
 
     with folder_lock(tmp_path):
@@ -127,7 +125,6 @@ def test_a_second_writer_waits_for_the_lock_then_gives_up(tmp_path):
     assert not (tmp_path / LOCK_NAME).exists()  # released and removed
     write_files_atomically([(tmp_path / "a.yaml", b"y")], lock_timeout=0.2)
     assert (tmp_path / "a.yaml").read_bytes() == b"y"
-    del fcntl
 
 
 def test_two_writers_do_not_interleave(tmp_path):

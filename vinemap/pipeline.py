@@ -17,7 +17,8 @@ from .io.atomic import check_writable_dir, write_files_atomically
 from .io.image import MAX_PIXELS, Tile, encode_png
 from .io.mapfile import MapMetadata, encode_pgm, map_yaml_text
 from .model import SegmentationModel
-from .occupancy import FREE, OCCUPIED, UNKNOWN, downsample_occupancy, occupancy_from_classes, occupancy_from_probability, remove_specks
+from .occupancy import (FREE, OCCUPIED, UNKNOWN, downsample_occupancy, occupancy_from_classes,
+                        occupancy_from_probability, remove_specks)
 from .render import class_map_image, heatmap, occupancy_image, overlay
 from .segment import Segmentation, StripResult, default_jobs, segment_image, segment_strips
 

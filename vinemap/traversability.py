@@ -34,7 +34,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
