@@ -28,6 +28,8 @@ def run(*args: str) -> None:
 
 
 def main() -> int:
+    from vinemap.io.mapfile import map_files
+
     docs = ROOT / "docs"
     docs.mkdir(exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
@@ -35,11 +37,12 @@ def main() -> int:
         run("build", str(TILE), "-o", str(tmp))
         run("plan", str(tmp / "sample_tile.yaml"), "--pixels", "--start", *START, "--goal", *GOAL,
             "--robot-radius", "0.5", "--planner", "both", "--overlay-image", str(tmp / "path.png"))
+        files = map_files(tmp / "sample_tile.yaml")
         panels = {
             "tile": cv2.imread(str(TILE)),
-            "vineyard": cv2.imread(str(tmp / "sample_tile_vineyard.png")),
-            "obstacles": cv2.imread(str(tmp / "sample_tile_obstacles.png")),
-            "occupancy": cv2.cvtColor(cv2.imread(str(tmp / "sample_tile.pgm"), cv2.IMREAD_GRAYSCALE),
+            "vineyard": cv2.imread(str(files["vineyard"])),
+            "obstacles": cv2.imread(str(files["obstacles"])),
+            "occupancy": cv2.cvtColor(cv2.imread(str(files["image"]), cv2.IMREAD_GRAYSCALE),
                                       cv2.COLOR_GRAY2BGR),
             "path": cv2.imread(str(tmp / "path.png")),
         }

@@ -28,6 +28,8 @@ CROPS = {"pnoa_0398_3-1_1": (230, 760, 110, 1010), "pnoa_0345_6-4_0": (1700, 219
 
 
 def main() -> int:
+    from vinemap.io.mapfile import map_files
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--models", type=Path, required=True)
     a = ap.parse_args()
@@ -43,14 +45,14 @@ def main() -> int:
                                      interpolation=cv2.INTER_AREA))
         cv2.imwrite(str(docs / "rows_tiles.png"), np.vstack(panels))
         # a corridor of the sample's row map, planned entry to exit
-        doc = json.loads((ROOT / "maps" / "rows" / "sample_tile_rows.geojson").read_text())
+        doc = json.loads(map_files(ROOT / "maps" / "rows" / "sample_tile.yaml")["rows_geojson"].read_text())
         cors = [f for f in doc["features"] if f["properties"]["kind"] == "corridor"]
         cor = max(cors, key=lambda f: f["properties"]["length_m"])
         (x0, y0), (x1, y1) = cor["geometry"]["coordinates"][0], cor["geometry"]["coordinates"][-1]
         subprocess.run(["vinemap", "plan", str(ROOT / "maps" / "rows" / "sample_tile.yaml"), "--start", str(x0), str(y0),
                         "--goal", str(x1), str(y1), "--robot-radius", "0.3", "--overlay-image", str(tmp / "path.png")],
                        check=True, stdout=subprocess.DEVNULL)
-        rows = cv2.imread(str(ROOT / "maps" / "rows" / "sample_tile_rows.png"))
+        rows = cv2.imread(str(map_files(ROOT / "maps" / "rows" / "sample_tile.yaml")["rows"]))
         path = cv2.imread(str(tmp / "path.png"))
         cv2.imwrite(str(docs / "rows_sample.png"), np.hstack([rows[120:520, 20:420], path[120:520, 20:420]]))
     print(docs / "rows_tiles.png")

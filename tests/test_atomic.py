@@ -213,3 +213,184 @@ def test_stale_cleanup_escapes_glob_characters(tmp_path):
     keep.write_bytes(b"another map's")
     write_files_atomically([(tmp_path / "[ab].yaml", b"y")])
     assert keep.exists()
+
+
+# ------------------------------------------------------------------ map sets: the YAML is the commit point
+def _set(tag):
+    """A map's files besides the YAML, each holding ``tag`` (the old map or the new one)."""
+    return [(".pgm", b"P5 " + tag * 50), ("_vineyard.png", b"png " + tag), ("_rows.geojson", b"{} " + tag)]
+
+
+def _yaml(names):
+    lines = [f"image: {names['.pgm']}"]
+    lines += ["files:"] + [f"  {s.strip('_').split('.')[0]}: {n}" for s, n in names.items() if s != ".pgm"]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def _which_map(folder):
+    """'old' or 'new': the map whose YAML the folder holds, after checking every file it names is whole and
+    of the same generation; the names of files the YAML does not name."""
+    import yaml
+
+    doc = yaml.safe_load((folder / "m.yaml").read_text())
+    named = [doc["image"], *doc["files"].values()]
+    kinds = set()
+    for n in named:
+        data = (folder / n).read_bytes()
+        kinds.add(data.split(b" ", 1)[1][:3])
+    assert len(kinds) == 1, f"the YAML names files of two maps: {named}"
+    others = sorted(p.name for p in folder.iterdir() if p.name not in named + ["m.yaml"])
+    return {b"old": "old", b"new": "new"}[kinds.pop()], others
+
+
+def _steps(folder):
+    """The os calls a map-set write makes (replace, unlink, fsync), counted on a dry run."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", _KILLER.format(folder=str(folder), kill_at=-1)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return int(r.stdout.split()[-1])
+
+
+_KILLER = """
+import os, signal
+from vinemap.io import atomic
+n = [0]
+def counted(f):
+    def g(*a, **k):
+        if n[0] == {kill_at}:
+            os.kill(os.getpid(), signal.SIGKILL)
+        n[0] += 1
+        return f(*a, **k)
+    return g
+for name in ("replace", "unlink", "fsync"):
+    setattr(atomic.os, name, counted(getattr(os, name)))
+import tests_atomic_sets as t
+atomic.write_map_set({folder!r}, "m", t.NEW, t.make_yaml, overwrite=True)
+print("steps", n[0])
+"""
+
+
+@pytest.fixture
+def old_map(tmp_path, monkeypatch):
+    import sys
+
+    folder = tmp_path / "maps"
+    atomic.write_map_set(folder, "m", _set(b"old"), _yaml)
+    # the subprocesses import the new map's files from here
+    helper = tmp_path / "tests_atomic_sets.py"
+    helper.write_text("import sys\nsys.path.insert(0, %r)\nfrom test_atomic import _set, _yaml as make_yaml\n"
+                      "NEW = _set(b'new')\n" % os.path.dirname(__file__))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), os.path.dirname(__file__)] + sys.path))
+    return folder
+
+
+def test_map_set_names_its_generation(old_map):
+    assert _which_map(old_map) == ("old", [])
+    names = sorted(p.name for p in old_map.iterdir())
+    tag = atomic.generation_tag(_set(b"old"))
+    assert names == sorted(["m.yaml", f"m.{tag}.pgm", f"m.{tag}_vineyard.png", f"m.{tag}_rows.geojson"])
+    with pytest.raises(OutputExistsError, match=r"m\.yaml: output exists"):
+        atomic.write_map_set(old_map, "m", _set(b"new"), _yaml)
+    atomic.write_map_set(old_map, "m", _set(b"new"), _yaml, overwrite=True)
+    assert _which_map(old_map) == ("new", [])  # the superseded generation is removed
+
+
+def test_map_set_killed_at_every_step_holds_the_old_map_or_the_new_one(old_map):
+    """SIGKILL at each write, fsync, rename and removal: the YAML always names whole files of one map; the next
+    write removes the orphans."""
+    import shutil
+    import signal
+    import subprocess
+    import sys
+
+    n = _steps(old_map.parent / "dry")  # a fresh folder: the same steps bar the removals
+    n += 3  # the old map's three files are removed after the commit
+    seen = []
+    for k in range(n):
+        folder = old_map.parent / f"k{k}"
+        shutil.copytree(old_map, folder)
+        r = subprocess.run([sys.executable, "-c", _KILLER.format(folder=str(folder), kill_at=k)],
+                           capture_output=True, text=True)
+        assert r.returncode == -signal.SIGKILL, (k, r.stderr)
+        which, others = _which_map(folder)
+        seen.append(which)
+        # besides the map the YAML names: only temporaries, files of the other generation and the lock file
+        # (its flock died with the process)
+        tags = {atomic.generation_tag(_set(b"old")), atomic.generation_tag(_set(b"new"))}
+        assert all((p.startswith(".m.") and p.endswith(".tmp")) or p == atomic.LOCK_NAME
+                   or p.split("_")[0].split(".")[1] in tags
+                   for p in others), (k, others)
+        # the next write of this map cleans up whatever the killed one left
+        atomic.write_map_set(folder, "m", _set(b"new"), _yaml, overwrite=True)
+        assert _which_map(folder) == ("new", [])
+    assert seen[0] == "old" and seen[-1] == "new" and "old" in seen and "new" in seen
+
+
+@pytest.mark.parametrize("call", ["replace", "fsync"])
+def test_map_set_failing_at_every_step_keeps_the_old_map(old_map, monkeypatch, call):
+    """A rename refused (EBUSY on a bind-mounted YAML, EPERM with chattr +i) or a write failing at any step:
+    the old map stays whole and nothing of the new one is left."""
+    import errno
+    import shutil
+
+    before = sorted(p.name for p in old_map.iterdir())
+    real = getattr(os, call)
+    outcomes = set()
+    for k in range(8 if call == "replace" else 6):
+        folder = old_map.parent / f"{call}{k}"
+        shutil.copytree(old_map, folder)
+        n = [0]
+
+        def failing(*a, k=k, **kw):
+            if n[0] == k:
+                raise OSError(errno.EBUSY, "Device or resource busy")
+            n[0] += 1
+            return real(*a, **kw)
+
+        monkeypatch.setattr(atomic.os, call, failing)
+        try:
+            atomic.write_map_set(folder, "m", _set(b"new"), _yaml, overwrite=True)
+            failed = False
+        except VinemapError as exc:
+            failed = True
+            assert "Device or resource busy" in str(exc) and ".tmp" not in str(exc)
+        finally:
+            monkeypatch.setattr(atomic.os, call, real)
+        which, others = _which_map(folder)
+        outcomes.add(failed)
+        if failed:
+            assert which == "old" and sorted(p.name for p in folder.iterdir()) == before, k
+        else:  # the commit went through (the failure hit an fsync of the folder or nothing at all)
+            assert which == "new" and others == [], k
+    assert outcomes == {True, False}
+
+
+def test_build_whose_yaml_cannot_be_replaced_keeps_the_old_map(tmp_path, monkeypatch):
+    """`vinemap build --overwrite` when the YAML's rename is refused (a bind-mounted YAML: EBUSY): the old
+    map, pictures included, is left exactly as it was, with a one-line error naming the YAML."""
+    import errno
+
+    from click.testing import CliRunner
+
+    from conftest import SAMPLE
+    from vinemap.cli import main
+
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    real = os.replace
+
+    def busy(src, dst):
+        if str(dst).endswith(".yaml"):
+            raise OSError(errno.EBUSY, "Device or resource busy")
+        return real(src, dst)
+
+    monkeypatch.setattr(atomic.os, "replace", busy)
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--rows", "--overwrite"])
+    assert r.exit_code == 1
+    assert r.output.strip().splitlines()[-1] == \
+        f"Error: {tmp_path / 'sample_tile.yaml'}: cannot write (Device or resource busy)"
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before

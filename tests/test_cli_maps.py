@@ -1,6 +1,7 @@
 """Tests of ``vinemap info`` (vinemap._cli_maps)."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -47,7 +48,7 @@ def test_info_json(sample_map):
     assert s["extent_m"] == [5.0, 2.0]
     assert s["shares"] == {"free": 0.7, "occupied": 0.2, "unknown": 0.1}
     assert s["crs"] == "EPSG:25830"
-    assert s["image"] == "sample.pgm"
+    assert re.fullmatch(r"sample\.[0-9a-f]{8}\.pgm", s["image"]) and s["files"] == {}
 
 
 def test_info_without_crs(tmp_path):

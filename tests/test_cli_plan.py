@@ -352,8 +352,8 @@ def test_usage_errors_show_the_subcommands_usage(tmp_path):
 @pytest.mark.parametrize("which", ["yaml", "pgm"])
 def test_outputs_that_are_inputs_are_refused(tmp_path, which):
     grid = np.zeros((8, 8), np.int8)
-    write_map(grid, MapMetadata("i.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "i")
-    target = tmp_path / f"i.{which}"
+    yaml_path, pgm_path = write_map(grid, MapMetadata("i.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "i")
+    target = {"yaml": yaml_path, "pgm": pgm_path}[which]
     before = target.read_bytes()
     r = CliRunner().invoke(main, ["plan", str(tmp_path / "i.yaml"), "--pixels", "--start", "1", "1", "--goal", "6",
                                   "6", "--overlay", str(target), "--overwrite"])

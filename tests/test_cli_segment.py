@@ -1,4 +1,5 @@
 import json
+import re
 import warnings
 
 import numpy as np
@@ -67,7 +68,11 @@ def test_build_map_georeferenced_and_consistent(tmp_path, model_file, crop_tile)
     assert r.exit_code == 0, r.output
     assert r.output.split()[-1].endswith("crop.yaml")  # YAML written (and printed) last
     doc = yaml.safe_load((out / "crop.yaml").read_text())
-    assert doc["image"] == "crop.pgm" and doc["resolution"] == 0.25
+    assert re.fullmatch(r"crop\.[0-9a-f]{8}\.pgm", doc["image"]) and doc["resolution"] == 0.25
+    # the YAML names every file of the map, all beside it, all of one generation (tag)
+    assert set(doc["files"]) == {"vineyard", "classes", "overlay", "occupancy"}
+    assert {p.name for p in out.iterdir()} == {"crop.yaml", doc["image"], *doc["files"].values()}
+    assert {n.split("_")[0] for n in doc["files"].values()} == {doc["image"][: -len(".pgm")]}
     assert doc["origin"] == [1000.0, 2050.0 - 200 * 0.25, 0.0]
     m = read_map(out / "crop.yaml")
     assert m.shape == (200, 240)

@@ -1,5 +1,8 @@
 """Tests of vinemap.io.mapfile: map_server YAML + PGM writing and reading."""
 
+import dataclasses
+import hashlib
+import re
 import struct
 import tempfile
 import zlib
@@ -376,8 +379,11 @@ def test_pgm_bytes_header_and_values():
 def test_written_files_are_map_saver_style(tmp_path):
     grid = np.array([[O, F, U], [F, F, O]], np.int8)
     yaml_path, pgm_path = write_map(grid, UTM, tmp_path / "tile")
-    assert (yaml_path, pgm_path) == (tmp_path / "tile.yaml", tmp_path / "tile.pgm")
     data = pgm_path.read_bytes()
+    # the PGM's name carries its generation tag: the first 8 hex digits of the SHA-256 of its bytes
+    tag = hashlib.sha256(b".pgm\0%d\0" % len(data) + data).hexdigest()[:8]
+    assert (yaml_path, pgm_path) == (tmp_path / "tile.yaml", tmp_path / f"tile.{tag}.pgm")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"tile.{tag}.pgm", "tile.yaml"]
     lines = data.split(b"\n", 4)
     assert lines[0] == b"P5"
     assert lines[1].startswith(b"# CREATOR: ")
@@ -387,7 +393,7 @@ def test_written_files_are_map_saver_style(tmp_path):
 
     text = yaml_path.read_text()
     assert text == (
-        "image: tile.pgm\n"
+        f"image: tile.{tag}.pgm\n"
         "mode: trinary\n"
         "resolution: 0.05\n"
         "origin: [419595.5, 4623566.5, 0.0]\n"
@@ -396,7 +402,7 @@ def test_written_files_are_map_saver_style(tmp_path):
         "free_thresh: 0.196\n"
     )
     doc = yaml.safe_load(text)
-    assert doc == {"image": "tile.pgm", "mode": "trinary", "resolution": 0.05,
+    assert doc == {"image": f"tile.{tag}.pgm", "mode": "trinary", "resolution": 0.05,
                    "origin": [419595.5, 4623566.5, 0.0], "negate": 0,
                    "occupied_thresh": 0.65, "free_thresh": 0.196}
     assert type(doc["negate"]) is int
@@ -414,10 +420,10 @@ def test_yaml_numbers_keep_every_digit_without_exponent(value):
 def test_extras_written_after_standard_keys(tmp_path):
     meta = MapMetadata("m.pgm", 0.5, (1.0, 2.0, 0.0),
                        extras={"crs": "EPSG:25830", "transform": (0.5, 0.0, 1.0, 0.0, -0.5, 3.0)})
-    yaml_path, _ = write_map(np.zeros((2, 2), np.int8), meta, tmp_path / "m")
+    yaml_path, pgm = write_map(np.zeros((2, 2), np.int8), meta, tmp_path / "m")
     text = yaml_path.read_text()
     assert text.endswith("free_thresh: 0.196\ncrs: EPSG:25830\ntransform: [0.5, 0.0, 1.0, 0.0, -0.5, 3.0]\n")
-    assert read_map(yaml_path).metadata == meta
+    assert read_map(yaml_path).metadata == dataclasses.replace(meta, image=pgm.name)
 
 
 @pytest.mark.parametrize(
@@ -430,9 +436,9 @@ def test_extras_written_after_standard_keys(tmp_path):
 )
 def test_extras_round_trip(tmp_path, extras):
     meta = MapMetadata("m.pgm", 0.5, (1.0, 2.0, 0.0), extras=extras)
-    yaml_path, _ = write_map(np.zeros((2, 2), np.int8), meta, tmp_path / "m")
+    yaml_path, pgm = write_map(np.zeros((2, 2), np.int8), meta, tmp_path / "m")
     assert read_map(yaml_path).metadata.extras == extras
-    assert yaml_path.read_text().startswith("image: m.pgm\nmode: trinary\n")
+    assert yaml_path.read_text().startswith(f"image: {pgm.name}\nmode: trinary\n")
 
 
 def test_round_trip_known_grid(tmp_path):
@@ -440,15 +446,15 @@ def test_round_trip_known_grid(tmp_path):
     grid[0, :] = O
     grid[:, 3] = U
     grid[7, 8] = O
-    yaml_path, _ = write_map(grid, UTM, tmp_path / "tile")
+    yaml_path, pgm_path = write_map(grid, UTM, tmp_path / "tile")
     m = read_map(yaml_path)
     np.testing.assert_array_equal(m.grid, grid)
     assert m.metadata.origin == (419595.5, 4623566.5, 0.0)
-    assert m.metadata.image == "tile.pgm"
-    # written again from what was read: the same bytes
+    assert m.metadata.image == pgm_path.name
+    # written again from what was read: the same bytes under the same names
     yaml2, pgm2 = write_map(m.grid, m.metadata, tmp_path / "again" / "tile")
     assert yaml2.read_bytes() == yaml_path.read_bytes()
-    assert pgm2.read_bytes() == (tmp_path / "tile.pgm").read_bytes()
+    assert pgm2.name == pgm_path.name and pgm2.read_bytes() == pgm_path.read_bytes()
 
 
 def test_identical_input_gives_identical_bytes(tmp_path):
@@ -461,7 +467,7 @@ def test_identical_input_gives_identical_bytes(tmp_path):
 
 def test_stem_suffix_is_dropped(tmp_path):
     yaml_path, pgm_path = write_map(np.zeros((1, 1), np.int8), UTM, tmp_path / "tile.yaml")
-    assert (yaml_path.name, pgm_path.name) == ("tile.yaml", "tile.pgm")
+    assert yaml_path.name == "tile.yaml" and re.fullmatch(r"tile\.[0-9a-f]{8}\.pgm", pgm_path.name)
 
 
 @settings(max_examples=40, deadline=None)
@@ -501,7 +507,7 @@ def test_existing_outputs_not_overwritten(tmp_path):
     with pytest.raises(OutputExistsError):
         write_map(np.full((3, 3), O, np.int8), UTM, tmp_path / "m")
     assert (yaml_path.read_bytes(), pgm_path.read_bytes()) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.pgm", "m.yaml"]  # no temporaries left
+    assert sorted(p.name for p in tmp_path.iterdir()) == [pgm_path.name, "m.yaml"]  # no temporaries left
 
     pgm_path.unlink()  # only the YAML exists: still refused, nothing written
     with pytest.raises(OutputExistsError):

@@ -316,11 +316,22 @@ def sample_rows(tmp_path_factory):
     return out
 
 
+def rows_file(folder):
+    from vinemap.io.mapfile import map_files
+
+    return map_files(folder / "sample_tile.yaml")["rows_geojson"]
+
+
 def test_build_rows_writes_the_files(sample_rows):
-    names = sorted(p.name for p in sample_rows.iterdir())
-    assert names == sorted(["sample_tile.yaml", "sample_tile.pgm", "sample_tile_vineyard.png",
-                            "sample_tile_classes.png", "sample_tile_overlay.png", "sample_tile_occupancy.png",
-                            "sample_tile_rows.png", "sample_tile_rows.geojson", "sample_tile_obstacles.png"])
+    from vinemap.io.mapfile import map_files
+
+    files = map_files(sample_rows / "sample_tile.yaml")
+    assert sorted(files) == sorted(["image", "vineyard", "classes", "overlay", "occupancy", "rows", "rows_geojson",
+                                    "obstacles"])
+    assert sorted(p.name for p in sample_rows.iterdir()) == sorted(["sample_tile.yaml"] + [p.name for p in
+                                                                                          files.values()])
+    tag = files["image"].name.split(".")[1]
+    assert files["rows_geojson"].name == f"sample_tile.{tag}_rows.geojson"
 
 
 def test_row_map_reads_as_a_map_server_map(sample_rows):
@@ -330,7 +341,7 @@ def test_row_map_reads_as_a_map_server_map(sample_rows):
     plain = read_map(ROOT / "maps" / "sample_tile.yaml")
     assert m.metadata.origin == plain.metadata.origin and m.metadata.resolution == 0.25
     assert set(np.unique(m.grid)) <= {-1, 0, 100}
-    raw = (sample_rows / "sample_tile.pgm").read_bytes()
+    raw = (sample_rows / m.metadata.image).read_bytes()
     assert raw.startswith(b"P5\n") and set(np.frombuffer(raw[-800 * 800:], np.uint8)) <= {0, 205, 254}
     # the row map frees corridors inside the vineyard that the plain map blocks
     assert (m.grid == 0).sum() > (plain.grid == 0).sum()
@@ -340,7 +351,7 @@ def test_geojson_reads_back_in_gdal_with_its_crs(sample_rows):
     pyogrio = pytest.importorskip("pyogrio", reason="pyogrio (GDAL) is in the test extra")
     from pyogrio.raw import read
 
-    path = sample_rows / "sample_tile_rows.geojson"
+    path = rows_file(sample_rows)
     info = pyogrio.read_info(path)
     assert info["crs"] == "EPSG:25830"
     meta, _, geometry, fields = read(path)
@@ -392,7 +403,7 @@ def test_rows_line_up_with_the_map(sample_rows):
     from vinemap.plan import xy_to_cell
 
     m = read_map(sample_rows / "sample_tile.yaml")
-    doc = json.loads((sample_rows / "sample_tile_rows.geojson").read_text())
+    doc = json.loads(rows_file(sample_rows).read_text())
     hits = {"row": [], "corridor": []}
     for f in doc["features"]:
         kind = f["properties"]["kind"]
@@ -406,7 +417,7 @@ def test_rows_line_up_with_the_map(sample_rows):
 
 def test_check_rows_passes_on_the_sample(sample_rows):
     r = CliRunner().invoke(main, ["check", str(sample_rows / "sample_tile.yaml"), "--rows",
-                                  str(sample_rows / "sample_tile_rows.geojson"), "--robot-radius", "0.3"])
+                                  str(rows_file(sample_rows)), "--robot-radius", "0.3"])
     assert r.exit_code == 0, r.output
     n_ok, n = (int(v) for v in r.output.split("corridors (")[1].split(": ")[1].split(" ")[0].split("/"))
     assert n >= 50 and n_ok / n >= 0.9
@@ -423,7 +434,7 @@ def test_check_rows_fails_under_min_passable(sample_rows, tmp_path):
     grid[:, ::40] = 100  # walls across everything
     meta = MapMetadata("sample_tile.pgm", m.metadata.resolution, m.metadata.origin)
     write_map(grid, meta, tmp_path / "sample_tile")
-    shutil.copy(sample_rows / "sample_tile_rows.geojson", tmp_path)
+    shutil.copy(rows_file(sample_rows), tmp_path / "sample_tile_rows.geojson")
     r = CliRunner().invoke(main, ["check", str(tmp_path / "sample_tile.yaml"), "--rows",
                                   str(tmp_path / "sample_tile_rows.geojson"), "--pairs", "0",
                                   "--robot-radius", "0.3"])
@@ -489,10 +500,10 @@ def test_check_rows_on_a_local_frame_map(tmp_path):
     """The row GeoJSON stays in the CRS; check --rows shifts it by the map's datum."""
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--rows", "--local-frame"])
     assert r.exit_code == 0, r.output
-    doc = json.loads((tmp_path / "sample_tile_rows.geojson").read_text())
+    doc = json.loads(rows_file(tmp_path).read_text())
     assert doc["crs"]["properties"]["name"] == "urn:ogc:def:crs:EPSG::25830"
     r = CliRunner().invoke(main, ["check", str(tmp_path / "sample_tile.yaml"), "--rows",
-                                  str(tmp_path / "sample_tile_rows.geojson"), "--robot-radius", "0.3"])
+                                  str(rows_file(tmp_path)), "--robot-radius", "0.3"])
     assert r.exit_code == 0, r.output
     n_ok, n = (int(v) for v in r.output.split("corridors (")[1].split(": ")[1].split(" ")[0].split("/"))
     assert n >= 50 and n_ok / n >= 0.9

@@ -166,14 +166,15 @@ def test_score_map_counts_unknown_as_wrong():
 
 # ------------------------------------------------------------------ CLI
 def test_build_default_is_the_traversability_map(tmp_path):
-    from vinemap.io.mapfile import read_map
+    from vinemap.io.mapfile import map_files, read_map
 
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "t")])
     assert r.exit_code == 0, r.output
-    assert (tmp_path / "t" / "sample_tile_obstacles.png").is_file()
+    assert map_files(tmp_path / "t" / "sample_tile.yaml")["obstacles"].is_file()
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "v"), "--vineyard-only"])
     assert r.exit_code == 0, r.output
-    assert not (tmp_path / "v" / "sample_tile_obstacles.png").exists()
+    assert "obstacles" not in map_files(tmp_path / "v" / "sample_tile.yaml")
+    assert not any("obstacles" in p.name for p in (tmp_path / "v").iterdir())
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "m"), "--model", "vineyard-2class"])
     assert r.exit_code == 0, r.output
     t, v, m = (read_map(tmp_path / d / "sample_tile.yaml").grid for d in "tvm")
@@ -317,11 +318,15 @@ def test_vineyard_thresholds_with_the_default_map_warn(tmp_path):
 
 
 def test_overwrite_with_another_kind_of_map_removes_its_pictures(tmp_path):
+    from vinemap.io.mapfile import map_files
+
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--rows"])
     assert r.exit_code == 0, r.output
-    assert {"sample_tile_obstacles.png", "sample_tile_rows.geojson"} <= {p.name for p in tmp_path.iterdir()}
+    old = map_files(tmp_path / "sample_tile.yaml")
+    assert {"obstacles", "rows_geojson"} <= set(old) and all(p.is_file() for p in old.values())
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--vineyard-only", "--overwrite"])
     assert r.exit_code == 0, r.output
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        ["sample_tile.yaml", "sample_tile.pgm", "sample_tile_vineyard.png", "sample_tile_classes.png",
-         "sample_tile_overlay.png", "sample_tile_occupancy.png"])
+    new = map_files(tmp_path / "sample_tile.yaml")
+    assert sorted(new) == ["classes", "image", "occupancy", "overlay", "vineyard"]
+    # the superseded generation is gone: only the YAML and the files it names are left
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["sample_tile.yaml"] + [p.name for p in new.values()])

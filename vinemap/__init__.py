@@ -31,6 +31,7 @@ _API = {
     "score_labels": "evaluate",
     "Tile": "io.image", "read_mask": "io.image", "read_tile": "io.image",
     "MapMetadata": "io.mapfile", "OccupancyMap": "io.mapfile", "read_map": "io.mapfile", "write_map": "io.mapfile",
+    "map_files": "io.mapfile",
     "default_model_path": "io.model", "load_model": "io.model", "save_model": "io.model",
     "downsample_occupancy": "occupancy", "occupancy_from_classes": "occupancy",
     "occupancy_from_probability": "occupancy",

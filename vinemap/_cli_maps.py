@@ -47,6 +47,14 @@ def _summary(path: Path, allow_outside: bool) -> dict:
     }
     if other:
         summary["shares"]["intermediate"] = other / cells  # scale / raw maps
+    from .io.mapfile import map_files
+
+    files = map_files(m)
+    files.pop("image")
+    summary["files"] = {k: v.name for k, v in files.items()}
+    missing = [v.name for v in files.values() if not v.is_file()]
+    if missing:
+        summary["missing_files"] = missing
     return summary
 
 
@@ -85,6 +93,11 @@ def info(map_yaml: Path, as_json: bool, allow_outside: bool) -> None:
     for key, share in s["shares"].items():
         lines.append(f"{key + ':':<13}{100 * share:.1f} %")
     lines.append(f"crs:         {s['crs'] if s['crs'] is not None else '(none)'}")
+    if s["files"]:
+        lines.append("files:       (named by the YAML, beside it)")
+    for key, name in s["files"].items():
+        gone = " (missing)" if name in s.get("missing_files", ()) else ""
+        lines.append(f"  {key + ':':<14}{name}{gone}")
     click.echo("\n".join(lines))
 
 

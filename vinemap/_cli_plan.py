@@ -8,7 +8,7 @@ import click
 import numpy as np
 
 from ._cli_common import echo_path, finite_float
-from .errors import NavigabilityError, NoPathError, OutputExistsError, VinemapError
+from .errors import MapFormatError, NavigabilityError, NoPathError, OutputExistsError, VinemapError
 from .plan import OMPL_PLANNERS, PLANNERS, _m, check_navigability, plan as plan_path
 
 __all__ = ["plan", "check", "COMMANDS"]
@@ -306,6 +306,10 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
 
 
 # --------------------------------------------------------------------------- check
+#: --rows without a file: the row file the map's YAML names
+_FROM_YAML = Path("@the-map-yaml-s-row-file")
+
+
 @click.command("check")
 @click.argument("map_yaml", metavar="MAP.yaml", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--pairs", type=click.IntRange(min=0), default=None,
@@ -317,8 +321,9 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
               callback=finite_float("--length-factor", min_value=1),
               help="Largest allowed OMPL / A* path length ratio.")
 @click.option("--rows", "rows_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              metavar="NAME_rows.geojson",
-              help="Also plan along every corridor of this row file (build --rows), entry to exit.")
+              is_flag=False, flag_value=_FROM_YAML, metavar="[ROWS.geojson]",
+              help="Also plan along every corridor of the map's row file (build --rows; the one its YAML "
+                   "names, or this file), entry to exit.")
 @click.option("--min-passable", type=float, default=0.9, show_default=True,
               callback=finite_float("--min-passable", min_value=0, max_value=1),
               help="With --rows: smallest share of passable corridors.")
@@ -353,7 +358,7 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
 
     \b
     $ vinemap check maps/sample.yaml
-    $ vinemap check maps/sample.yaml --rows maps/sample_rows.geojson --robot-radius 0.3
+    $ vinemap check maps/sample.yaml --rows --robot-radius 0.3      # the rows build --rows wrote
     $ vinemap check maps/sample.yaml --robot-radius 0.35 --pairs 50 --seed 3
     $ vinemap check maps/sample.yaml --unknown free --planner rrtconnect --planner bitstar --time 2
     $ vinemap check maps/sample.yaml --waypoints stops.csv --min-largest-share 0.9 --json
@@ -371,6 +376,13 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
     occ = _read(map_yaml)
     meta = occ.metadata
     corridors = None
+    if rows_path == _FROM_YAML:
+        from .io.mapfile import map_files
+
+        rows_path = map_files(occ).get("rows_geojson")
+        if rows_path is None:
+            raise MapFormatError(f"{map_yaml}: the YAML names no row file (files: rows_geojson); build the map "
+                                 f"with --rows or pass --rows ROWS.geojson")
     if rows_path is not None:
         from .io.vector import read_corridors
 

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from .errors import UsageError, VinemapError
-from .io.atomic import check_writable_dir, write_files_atomically
+from .io.atomic import check_writable_dir
 from .io.image import MAX_PIXELS, Tile, encode_png
 from .io.mapfile import MapMetadata, encode_pgm, map_yaml_text
 from .model import SegmentationModel
@@ -383,28 +383,45 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     return BuiltMap(grid, meta, pics, row_result, geojson)
 
 
+#: the files of a build besides the YAML, as (picture key or file kind, suffix), in writing order
+BUILD_FILES = (("vineyard", "_vineyard.png"), ("obstacles", "_obstacles.png"), ("classes", "_classes.png"),
+               ("overlay", "_overlay.png"), ("occupancy", "_occupancy.png"), ("rows", "_rows.png"),
+               ("rows_geojson", "_rows.geojson"), ("image", ".pgm"))
+
+
 def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, *,
                         overwrite: bool = False, n_jobs: int | None = None) -> list[Path]:
-    """Write the pictures, the PGM and the YAML (last), all-or-nothing."""
-    out_dir = check_writable_dir(out_dir)
+    """Write the pictures, the PGM and the YAML naming them all (last, the commit point).
+
+    The files besides the YAML carry the generation tag of
+    :func:`vinemap.io.atomic.write_map_set` (``NAME.TAG.pgm``,
+    ``NAME.TAG_vineyard.png``, ...) and the YAML lists them under ``files:``,
+    so the folder holds the whole old map or the whole new one whatever stops
+    the run.
+    """
+    from .io.atomic import write_map_set
+
+    out_dir = check_writable_dir(out_dir, create=False)
     pngs = encode_pngs(built.pictures, n_jobs=n_jobs)
-    pgm_name = f"{name}.pgm"
-    meta = built.metadata
-    extras = dict(meta.extras)
-    extras["source_image"] = os.path.relpath(os.path.abspath(extras["source_image"]), os.path.abspath(out_dir))
-    meta = MapMetadata(image=pgm_name, resolution=meta.resolution, origin=meta.origin, negate=0,
-                       occupied_thresh=meta.occupied_thresh, free_thresh=meta.free_thresh, mode="trinary",
-                       extras=extras)
-    files = [(out_dir / f"{name}_{k}.png", pngs[k]) for k in ("vineyard", "obstacles", "classes", "overlay", "occupancy",
-                                                               "rows")
-             if k in pngs]
+    data = dict(pngs)
     if built.geojson is not None:
         from .io.vector import encode_geojson
 
-        files.append((out_dir / f"{name}_rows.geojson", encode_geojson(built.geojson)))
-    files += [(out_dir / pgm_name, encode_pgm(built.grid)), (out_dir / f"{name}.yaml", map_yaml_text(meta).encode())]
-    # pictures and rows of another kind of map under this name would contradict the new map
-    written = {p.name for p, _ in files}
-    stale = [out_dir / f"{name}{suffix}" for suffix in ("_obstacles.png", "_rows.png", "_rows.geojson")
-             if f"{name}{suffix}" not in written] if overwrite else []
-    return write_files_atomically(files, overwrite=overwrite, remove=tuple(stale))
+        data["rows_geojson"] = encode_geojson(built.geojson)
+    data["image"] = encode_pgm(built.grid)
+    parts = [(suffix, data[key]) for key, suffix in BUILD_FILES if key in data]
+    kinds = {suffix: key for key, suffix in BUILD_FILES}
+    meta = built.metadata
+    extras = dict(meta.extras)
+    extras["source_image"] = os.path.relpath(os.path.abspath(extras["source_image"]), os.path.abspath(out_dir))
+
+    def make_yaml(names: dict[str, str]) -> bytes:
+        files = {kinds[suffix]: n for suffix, n in names.items() if suffix != ".pgm"}
+        m = MapMetadata(image=names[".pgm"], resolution=meta.resolution, origin=meta.origin, negate=0,
+                        occupied_thresh=meta.occupied_thresh, free_thresh=meta.free_thresh, mode="trinary",
+                        extras=dict(extras, files=files))
+        return map_yaml_text(m).encode()
+
+    # earlier versions wrote untagged names; an overwrite removes them with the superseded generation
+    legacy = tuple(suffix for _, suffix in BUILD_FILES)
+    return write_map_set(out_dir, name, parts, make_yaml, overwrite=overwrite, legacy=legacy)

@@ -3,7 +3,7 @@
 # Only the parts that depend on the vinemap map are given; merge them into your robot's own params file.
 map_server:
   ros__parameters:
-    # the YAML vinemap writes beside NAME.pgm (mode trinary, occupied_thresh 0.65, free_thresh 0.196)
+    # the YAML vinemap writes (it names its NAME.TAG.pgm) (mode trinary, occupied_thresh 0.65, free_thresh 0.196)
     yaml_filename: "maps/sample_tile.yaml"
     topic_name: "map"
     frame_id: "map"

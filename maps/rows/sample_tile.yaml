@@ -1,4 +1,4 @@
-image: sample_tile.pgm
+image: sample_tile.4e1e553a.pgm
 mode: trinary
 resolution: 0.25
 origin: [419745.5, 4623815.75, 0.0]
@@ -8,3 +8,11 @@ free_thresh: 0.196
 source_image: ../../vinemap/data/sample_tile.png
 crs: EPSG:25830
 transform: [0.25, 0.0, 419745.5, 0.0, -0.25, 4624015.75]
+files:
+  vineyard: sample_tile.4e1e553a_vineyard.png
+  obstacles: sample_tile.4e1e553a_obstacles.png
+  classes: sample_tile.4e1e553a_classes.png
+  overlay: sample_tile.4e1e553a_overlay.png
+  occupancy: sample_tile.4e1e553a_occupancy.png
+  rows: sample_tile.4e1e553a_rows.png
+  rows_geojson: sample_tile.4e1e553a_rows.geojson

@@ -4,9 +4,10 @@ Each file is first written (and fsynced) to a temporary name in its target
 folder, then all are renamed into place in the order given (put the map YAML
 last).  A failure, Ctrl-C or SIGTERM while the temporaries are written removes
 them and leaves the old files untouched; SIGINT and SIGTERM are held while the
-renames run, so they cannot leave new pictures beside an old map.  (A SIGKILL
-or a power cut between two renames still could: each rename is atomic on its
-own.)  Writers into one folder take turns: an exclusive lock on the folder's
+renames run.  A SIGKILL or a power cut between two renames could still leave
+a mix, as each rename is atomic on its own, so maps are written with
+:func:`write_map_set`: their files have generation-tagged names and the YAML
+that names them is renamed last, the one commit point.  Writers into one folder take turns: an exclusive lock on the folder's
 ``.vinemap.lock`` (removed when released) is held while a set of files is
 written, so two builds into one folder cannot interleave their files;
 temporaries left by a killed run are removed by the next write of the same
@@ -25,7 +26,7 @@ from pathlib import Path
 
 from ..errors import OutputExistsError, VinemapError
 
-__all__ = ["write_files_atomically", "check_writable_dir"]
+__all__ = ["write_files_atomically", "write_map_set", "generation_tag", "check_writable_dir"]
 
 
 @contextlib.contextmanager
@@ -224,9 +225,32 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
     return targets
 
 
-def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path]) -> None:
+def _fsync_dir(folder: Path) -> None:
+    """Make the renames in ``folder`` durable (no-op where directories cannot be opened)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path], *,
+                      commit: bool = False) -> None:
+    """Write temporaries, then rename them into place in order; on failure remove what this call created.
+
+    With ``commit`` the last target is the commit point (a map YAML naming
+    the others): the folder is fsynced before and after its rename, and a
+    failure to remove a superseded file after it is ignored.
+    """
     temps: list[Path] = []
+    created: list[Path] = []
     target = targets[0]
+    committed = False
     try:
         with _sigterm_raises():
             for target, data in zip(targets, datas):
@@ -238,18 +262,121 @@ def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path
                     os.fsync(fh.fileno())
                 os.chmod(tmp, 0o644)
         with _signals_deferred():
-            for tmp, target in zip(temps, targets):
+            for i, (tmp, target) in enumerate(zip(temps, targets)):
+                if commit and i == len(targets) - 1:
+                    _fsync_dir(target.parent)
+                existed = os.path.lexists(target)
                 os.replace(tmp, target)
+                if not existed:
+                    created.append(target)
+            committed = True
+            if commit:
+                _fsync_dir(targets[-1].parent)
             for old in remove:
                 target = old
-                with contextlib.suppress(FileNotFoundError):
+                try:
                     old.unlink()
+                except FileNotFoundError:
+                    pass
+                except OSError:
+                    if not commit:
+                        raise
     except BaseException as exc:
         for tmp in temps:
             try:
                 tmp.unlink()
             except FileNotFoundError:
                 pass
+        if not committed:  # files this call put under new names would be orphans: take them back
+            for path in created:
+                with contextlib.suppress(OSError):
+                    path.unlink()
         if isinstance(exc, OSError):
             raise VinemapError(f"{target}: cannot write ({exc.strerror or exc})") from None
         raise
+
+
+# ------------------------------------------------------------------ map sets
+#: the tag of a map's generation: 8 hex digits of the SHA-256 of its files (the YAML excepted)
+TAG_DIGITS = 8
+
+
+def _generation_pattern(name: str):
+    import re
+
+    return re.compile(rf"{re.escape(name)}\.[0-9a-f]{{{TAG_DIGITS}}}(?:\.pgm|_[a-z][a-z_]*\.(?:png|geojson|tif))")
+
+
+def generation_tag(parts: list[tuple[str, bytes]]) -> str:
+    """The generation tag of a map's files: identical files give the same tag (and the same names)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for suffix, data in parts:
+        h.update(f"{suffix}\0{len(data)}\0".encode())
+        h.update(data)
+    return h.hexdigest()[:TAG_DIGITS]
+
+
+def write_map_set(folder: str | os.PathLike, name: str, parts: list[tuple[str, bytes]], make_yaml, *,
+                  overwrite: bool = False, lock_timeout: float = 120.0, legacy: tuple[str, ...] = ()) -> list[Path]:
+    """Write a map (its image, pictures, vectors) and its YAML so the folder always holds one whole map.
+
+    Every file but the YAML is written under a name tagged with its
+    generation (``NAME.TAG.pgm``, ``NAME.TAG_vineyard.png``, ...), which no
+    earlier map uses unless its bytes are identical; they are renamed into
+    place first, then the YAML that names them (``image:`` and ``files:``) is
+    renamed over the old one: that rename is the commit point.  Until it, the
+    old YAML and the old files it names are untouched; after it, the new YAML
+    names new files that are all in place.  A failure before it removes the
+    new files; a kill leaves them as orphans, removed by the next write of
+    this map, as are the superseded generation's files right after the commit.
+
+    Parameters
+    ----------
+    parts : list of (suffix, bytes)
+        The files besides the YAML, e.g. ``(".pgm", pgm)``, ``("_vineyard.png", png)``.
+    make_yaml : callable
+        ``make_yaml({suffix: file name})`` -> the YAML's bytes.
+    legacy : suffixes
+        Untagged names of earlier versions (``".pgm"`` for ``NAME.pgm``),
+        removed with the superseded generation when overwriting.
+
+    Returns
+    -------
+    paths : list of Path
+        The parts' final paths, then the YAML's.
+    """
+    folder = Path(folder)
+    tag = generation_tag(parts)
+    names = {suffix: f"{name}.{tag}{suffix}" for suffix, _ in parts}
+    yaml_path = folder / f"{name}.yaml"
+    yaml_bytes = make_yaml(dict(names))
+
+    def refuse_existing():
+        if not overwrite and os.path.lexists(yaml_path):
+            raise OutputExistsError(f"{yaml_path}: output exists; pass --overwrite to replace it")
+
+    refuse_existing()
+    check_writable_dir(folder)
+    real = Path(os.path.realpath(folder))
+    targets = [folder / n for n in names.values()] + [yaml_path]
+    try:
+        with folder_lock(real, lock_timeout):
+            refuse_existing()  # another writer may have finished while this one waited
+            # the superseded generation and orphans of killed runs (by their tagged names), and the
+            # untagged files of earlier versions
+            pattern = _generation_pattern(name)
+            old = {p.name for p in folder.iterdir() if pattern.fullmatch(p.name)} if folder.is_dir() else set()
+            if overwrite:
+                old |= {f"{name}{suffix}" for suffix in legacy}
+            superseded = [folder / n for n in sorted(old - set(names.values()))]
+            for t in targets:
+                _remove_stale_temporaries(t)
+            _write_and_rename(targets, [d for _, d in parts] + [yaml_bytes],
+                              [p for p in superseded if os.path.lexists(p)], commit=True)
+    except _Terminated:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise
+    return targets

@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 
 from ..errors import MapFormatError
-from .atomic import write_files_atomically
+from .atomic import write_map_set
 
 __all__ = [
     "MAP_MODES",
@@ -43,6 +43,7 @@ __all__ = [
     "map_yaml_text",
     "write_map",
     "read_map",
+    "map_files",
 ]
 
 #: The ``mode`` values the loaders accept (case-sensitive, as in ROS 1).
@@ -528,8 +529,16 @@ def map_yaml_text(metadata: MapMetadata) -> str:
     for key, value in m.extras.items():
         # One key at a time keeps the top level in block style; lists of
         # numbers (a transform) are written on one line.
-        flow = None if isinstance(value, (list, dict)) and value else False
         try:
+            if isinstance(value, dict) and value:  # a mapping in block style, one level down the same rule
+                lines.append(yaml.safe_dump({key: None}, sort_keys=False).replace("null", "").rstrip() + "\n")
+                for k, v in value.items():
+                    flow = None if isinstance(v, list) and v else False
+                    text = yaml.safe_dump({k: v}, default_flow_style=flow, sort_keys=False, width=1 << 30,
+                                          allow_unicode=True)
+                    lines.append("".join("  " + line for line in text.splitlines(keepends=True)))
+                continue
+            flow = None if isinstance(value, list) and value else False
             lines.append(yaml.safe_dump({key: value}, default_flow_style=flow, sort_keys=False,
                                         width=1 << 30, allow_unicode=True))
         except yaml.YAMLError as exc:
@@ -561,7 +570,7 @@ def write_map(
     overwrite: bool = False,
     creator: str = "vinemap",
 ) -> tuple[Path, Path]:
-    """Write ``stem.pgm`` and ``stem.yaml`` as ``map_saver`` does.
+    """Write ``stem.yaml`` and the PGM it names, ``stem.TAG.pgm``, in ``map_saver`` format.
 
     Parameters
     ----------
@@ -569,12 +578,13 @@ def write_map(
         Values in {-1, 0, 100}, image order (row 0 = top = largest y).
     metadata : MapMetadata
         Resolution, origin and extras.  Its `image` is replaced by the bare
-        file name of ``stem.pgm``.  It must describe a trinary, ``negate: 0``,
+        file name of the PGM.  It must describe a trinary, ``negate: 0``,
         north-up (yaw 0) map whose thresholds decode 0/254/205 the same in
         every loader (the defaults 0.65 / 0.196 do).
     stem : path-like
-        Output path without extension (``maps/tile`` writes ``maps/tile.pgm``
-        and ``maps/tile.yaml``); a ``.yaml`` or ``.pgm`` suffix is dropped.
+        Output path without extension (``maps/tile`` writes ``maps/tile.yaml``
+        and ``maps/tile.TAG.pgm``, TAG the first 8 hex digits of the PGM's
+        SHA-256); a ``.yaml`` or ``.pgm`` suffix is dropped.
     overwrite : bool, optional
         Replace existing files.
     creator : str, optional
@@ -595,9 +605,12 @@ def write_map(
 
     Notes
     -----
-    The PGM is written first and the YAML last, each atomically, so a reader
-    that opens the YAML never sees a half-written map.  Identical input gives
-    byte-identical files.
+    The PGM is written first under its tagged name, then the YAML is renamed
+    over the old one (the commit point, see
+    :func:`vinemap.io.atomic.write_map_set`), so whatever stops the run the
+    YAML names a whole PGM of its own generation; the superseded PGM (and an
+    untagged ``stem.pgm`` of earlier versions) is removed after it.
+    Identical input gives byte-identical files under the same names.
     """
     grid = _check_trinary_grid(grid)
     if not isinstance(metadata, MapMetadata):
@@ -625,12 +638,15 @@ def write_map(
             f"occupied_thresh/free_thresh: {metadata.occupied_thresh}/{metadata.free_thresh} would not read "
             "back the written pixels 0/254/205 as occupied/free/unknown in every loader; use 0.65/0.196"
         )
-    yaml_path, pgm_path = _stem_paths(stem)
-    metadata = dataclasses.replace(metadata, image=pgm_path.name)
+    yaml_path, _ = _stem_paths(stem)
     pgm = _encode_pgm(grid, creator)
-    text = map_yaml_text(metadata).encode("utf-8")
-    write_files_atomically([(pgm_path, pgm), (yaml_path, text)], overwrite=overwrite)
-    return yaml_path, pgm_path
+
+    def make_yaml(names):
+        return map_yaml_text(dataclasses.replace(metadata, image=names[".pgm"])).encode("utf-8")
+
+    paths = write_map_set(yaml_path.parent, yaml_path.stem, [(".pgm", pgm)], make_yaml, overwrite=overwrite,
+                          legacy=(".pgm",))
+    return yaml_path, paths[0]
 
 
 # --------------------------------------------------------------------------- reading
@@ -954,3 +970,39 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
     pixels = _load_pixels(where, image_path)
     grid = _pixels_to_grid(pixels, metadata)
     return OccupancyMap(grid=grid, metadata=metadata, yaml_path=yaml_path)
+
+
+def map_files(map_or_yaml) -> dict[str, Path]:
+    """The files of a map that ``vinemap build`` wrote, from its YAML: ``{"image": ..., "vineyard": ..., ...}``.
+
+    The keys are ``image`` (the PGM) and those of the YAML's ``files:``
+    mapping (``vineyard``, ``obstacles``, ``classes``, ``overlay``,
+    ``occupancy``, ``rows``, ``rows_geojson``); the paths are beside the
+    YAML.  A map without ``files:`` (any other ``map_server`` map) gives its
+    image only.
+
+    Raises
+    ------
+    MapFormatError
+        ``files:`` is not a mapping of names to bare file names.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> yaml_path, pgm = write_map(np.zeros((2, 2), np.int8), MapMetadata("m.pgm", 1.0, (0, 0, 0)), f"{d}/m")
+    >>> sorted(map_files(yaml_path)) == ["image"] and map_files(yaml_path)["image"] == pgm
+    True
+    """
+    m = map_or_yaml if isinstance(map_or_yaml, OccupancyMap) else read_map(map_or_yaml)
+    if m.yaml_path is None:
+        raise MapFormatError("map_files: this map was not read from a YAML file")
+    folder = m.yaml_path.parent
+    out = {"image": folder / m.metadata.image}
+    files = m.metadata.extras.get("files", {})
+    if not isinstance(files, dict) or not all(
+            isinstance(k, str) and isinstance(v, str) and v and os.path.basename(v) == v and v not in (".", "..")
+            for k, v in files.items()):
+        raise MapFormatError(f"{m.yaml_path}: files: should map names to bare file names beside the YAML")
+    out.update({k: folder / v for k, v in files.items() if k != "image"})
+    return out
