@@ -394,3 +394,56 @@ def test_build_whose_yaml_cannot_be_replaced_keeps_the_old_map(tmp_path, monkeyp
     assert r.output.strip().splitlines()[-1] == \
         f"Error: {tmp_path / 'sample_tile.yaml'}: cannot write (Device or resource busy)"
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def _build_generation(folder):
+    """The tag in the names of a built map's files, after checking it is the SHA-256 tag of the very bytes
+    the YAML names (so the PGM, pictures and rows are one build's) and that the map reads."""
+    from vinemap.io.mapfile import map_files, read_map
+    from vinemap.pipeline import BUILD_FILES
+
+    files = map_files(folder / "sample_tile.yaml")
+    parts = [(suffix, files[kind].read_bytes()) for kind, suffix in BUILD_FILES if kind in files]
+    tag = atomic.generation_tag(parts)
+    assert all(p.name.startswith(f"sample_tile.{tag}") for p in files.values()), files
+    read_map(folder / "sample_tile.yaml")
+    return tag
+
+
+@pytest.mark.slow
+def test_build_killed_at_every_rename_holds_one_whole_map(tmp_path):
+    """The issue's reproduction: `strace -e inject=rename:signal=SIGKILL:when=K vinemap build ... --overwrite`
+    at the first, a middle and the last file's rename and at the YAML's (the unit tests above kill at every
+    step); the YAML always names one build's whole files, and the next build leaves only its own."""
+    import shutil
+    import signal
+    import subprocess
+
+    from conftest import SAMPLE
+
+    strace = shutil.which("strace")
+    if strace is None:
+        pytest.skip("strace is not installed (it injects the SIGKILL)")
+    vinemap = shutil.which("vinemap")
+    assert vinemap, "the vinemap command is installed"
+    old = tmp_path / "old"
+    subprocess.run([vinemap, "build", str(SAMPLE), "-o", str(old), "--vineyard-only"], check=True,
+                   capture_output=True)
+    old_tag = _build_generation(old)
+    cmd = [vinemap, "build", str(SAMPLE), "--rows", "--overwrite", "-o"]
+    seen = []
+    for k in (1, 5, 8, 9):  # 8 files, then the YAML
+        folder = tmp_path / f"k{k}"
+        shutil.copytree(old, folder)
+        calls = "rename,renameat,renameat2"
+        r = subprocess.run([strace, "-f", "-o", os.devnull, "-e", f"trace={calls}", "-e",
+                            f"inject={calls}:signal=SIGKILL:when={k}"] + cmd + [str(folder)], capture_output=True)
+        if r.returncode == 0:  # fewer renames than k: the build completed
+            seen.append("done")
+            continue
+        assert r.returncode in (-signal.SIGKILL, 128 + signal.SIGKILL, 137), r.stderr[-500:]
+        seen.append("old" if _build_generation(folder) == old_tag else "new")
+        subprocess.run(cmd + [str(folder)], check=True, capture_output=True)
+        files = {p.name for p in __import__("vinemap").map_files(folder / "sample_tile.yaml").values()}
+        assert sorted(p.name for p in folder.iterdir()) == sorted(files | {"sample_tile.yaml"})
+    assert seen == ["old"] * 4  # the YAML's rename is stopped before it happens
