@@ -615,3 +615,50 @@ def test_check_flags_an_overlong_ompl_path(monkeypatch):
 def test_check_rejects_bad_options(kwargs, match):
     with pytest.raises(UsageError, match=match):
         check_navigability(np.zeros((4, 4), np.int8), resolution=0.1, origin=(0, 0), **kwargs)
+
+
+# --------------------------------------------------------------------------- the compiled A* kernel
+def test_compiled_astar_matches_the_python_search_exactly():
+    """Same cells expanded, same path, on random grids of every density (the plain search is the reference)."""
+    from vinemap.plan import _GridGraph
+
+    rng = np.random.default_rng(7)
+    queries = 0
+    for _ in range(150):
+        h, w = (int(v) for v in rng.integers(1, 35, 2))
+        free = rng.random((h, w)) > rng.uniform(0.0, 0.55)
+        cells = np.argwhere(free)
+        if len(cells) < 2:
+            continue
+        graph = _GridGraph(free)
+        for a, b in rng.integers(len(cells), size=(4, 2)):
+            s, g = tuple(int(v) for v in cells[a]), tuple(int(v) for v in cells[b])
+            assert graph.search(s, g) == graph.search_python(s, g), (h, w, s, g)
+            queries += 1
+    assert queries > 400
+
+
+def test_compiled_cost_comparison_is_exact_near_sqrt2():
+    """a1 + b1 sqrt2 < a2 + b2 sqrt2 decided exactly, also for the convergents of sqrt2 (99/70, 577/408)."""
+    from decimal import Decimal, getcontext
+
+    from vinemap._astar import _less
+
+    getcontext().prec = 60
+    r2 = Decimal(2).sqrt()
+    cases = [(0, 70, 99, 0), (99, 0, 0, 70), (0, 408, 577, 0), (577, 0, 0, 408), (0, 239, 338, 0),
+             (3, 2, 3, 2), (10**7, 0, 0, 7071068), (0, 7071068, 10**7, 0)]
+    rng = np.random.default_rng(1)
+    cases += [tuple(int(v) for v in rng.integers(0, 10**6, 4)) for _ in range(2000)]
+    for a1, b1, a2, b2 in cases:
+        assert _less(a1, b1, a2, b2) == (a1 + b1 * r2 < a2 + b2 * r2), (a1, b1, a2, b2)
+
+
+def test_check_reports_progress_per_query():
+    grid = np.zeros((30, 30), np.int8)
+    grid[:, 15] = 100  # two components: pairs, then cross pairs
+    seen = []
+    report = check_navigability(grid, resolution=0.5, origin=(0, 0), pairs=3, planners=("astar",),
+                                progress=lambda done, total: seen.append((done, total)))
+    assert report.ok
+    assert seen == [(1, 6), (2, 6), (3, 6), (4, 6), (5, 6), (6, 6)]

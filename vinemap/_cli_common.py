@@ -58,7 +58,9 @@ class VinemapGroup(click.Group):
 
 def configure_logging(verbose: int, quiet: int) -> None:
     """Map -v/-q counts onto the ``vinemap`` logger on stderr."""
-    level = logging.WARNING - 10 * verbose + 10 * quiet
+    from ._jit import NOTE
+
+    level = NOTE - 10 * verbose + 10 * quiet  # notes and warnings by default; -q: errors only
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(levelname)s: %(message)s"))
     log.handlers[:] = [handler]

@@ -391,11 +391,14 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
         for cor in corridors:
             cor["xy"] = cor["xy"] - [dx, dy]
     stops = _read_waypoints(waypoints) if waypoints is not None else None
-    report = check_navigability(occ.grid, resolution=meta.resolution, origin=meta.origin,
-                                robot_radius=robot_radius, pairs=pairs, seed=seed, unknown=unknown,
-                                length_factor=length_factor,
-                                planners=("astar",) + (tuple(dict.fromkeys(planners)) or ("rrtconnect",)),
-                                time_limit=time_limit)
+    from ._cli_common import progress_bar
+
+    with progress_bar("checking pairs") as progress:
+        report = check_navigability(occ.grid, resolution=meta.resolution, origin=meta.origin,
+                                    robot_radius=robot_radius, pairs=pairs, seed=seed, unknown=unknown,
+                                    length_factor=length_factor,
+                                    planners=("astar",) + (tuple(dict.fromkeys(planners)) or ("rrtconnect",)),
+                                    time_limit=time_limit, progress=progress)
     out = [] if as_json else None
 
     def say(line):

@@ -162,6 +162,10 @@ def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0,
     if gray.ndim != 2:
         raise ValueError(f"expected a 2-D grey image, got shape {gray.shape}")
     out = np.empty(gray.shape, np.uint8)
+    from ._jit import note_compile
+
+    note_compile("the LBP and SVM kernels", _dense.lbp_8_2, _dense.rbf_band, _dense.window_sqnorms,
+                 _dense.init_vertical)
     if n_jobs is None:
         _dense.lbp_8_2(gray, _RP, _CP, _LUT[method], int(row0), out)
         return out

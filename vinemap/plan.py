@@ -324,15 +324,22 @@ class _GridGraph:
     ``(dmax - dmin) * S + dmin * D`` is consistent for these costs.
     """
 
-    def __init__(self, free: np.ndarray):
+    def __init__(self, free: np.ndarray, *, compiled: bool = True):
         self.shape = free.shape
         h, w = free.shape
         n = self.n = h * w
         self.S = 1 << max(20, (3 * n * n // 2).bit_length() + 1)
         self.D = round(SQRT2 * self.S)
-        self.masks = _move_masks(free).ravel().tolist()
-        self.moves = [tuple((off, self.D if diag else self.S) for off, diag in entry)
-                      for entry in _move_table(w)]
+        self.mask_array = np.ascontiguousarray(_move_masks(free).ravel())
+        self.compiled = compiled
+        self._lists = None
+
+    def _python_tables(self):
+        if self._lists is None:
+            moves = [tuple((off, self.D if diag else self.S) for off, diag in entry)
+                     for entry in _move_table(self.shape[1])]
+            self._lists = (self.mask_array.tolist(), moves)
+        return self._lists
 
     def heuristic(self, goal: tuple[int, int]) -> list:
         """Octile heuristic of every cell towards *goal*, as a flat list of ints."""
@@ -347,14 +354,26 @@ class _GridGraph:
                 for a in dr.ravel().tolist() for b in dc.ravel().tolist()]
 
     def search(self, start: tuple[int, int], goal: tuple[int, int]):
-        """A* from *start* to *goal*; returns (flat path list or None, n_expanded)."""
+        """A* from *start* to *goal*; returns (flat path list or None, n_expanded).
+
+        The compiled kernel (:mod:`vinemap._astar`) unless the graph was made
+        with ``compiled=False``; both expand the same cells in the same order.
+        """
+        if self.compiled:
+            from ._astar import compiled_search
+
+            return compiled_search(self.mask_array, self.shape, start, goal, _MOVES)
+        return self.search_python(start, goal)
+
+    def search_python(self, start: tuple[int, int], goal: tuple[int, int]):
+        """The plain-Python A* (the reference of the compiled one): integer costs ``S``/``D`` in a heapq."""
         h, w = self.shape
         n = self.n
         s = start[0] * w + start[1]
         t = goal[0] * w + goal[1]
         if s == t:
             return [s], 0
-        masks, moves = self.masks, self.moves
+        masks, moves = self._python_tables()
         big = self.S * 4 * n  # larger than any path cost or heuristic
         hcost = self.heuristic(goal)
         g = [big] * n
@@ -1157,7 +1176,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
                        seed: int = 0, unknown: str = "obstacle", length_factor: float = 1.5,
                        planners: Sequence[str] = ("astar", "rrtconnect"), time_limit: float = 1.0,
                        attempts: int = 5, cross_pairs: int | None = None,
-                       cross_time_limit: float = 0.1) -> CheckReport:
+                       cross_time_limit: float = 0.1, progress=None) -> CheckReport:
     """Check that a robot can plan on a map, with A* and OMPL agreeing.
 
     1. Shares of free / occupied / unknown cells and the connected components
@@ -1219,6 +1238,8 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
         Disconnected queries (default: *pairs*).
     cross_time_limit : float
         OMPL budget per disconnected query, seconds.
+    progress : callable, optional
+        ``progress(done, total)`` after every query (pairs, then cross pairs).
 
     Returns
     -------
@@ -1297,6 +1318,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
                                         shape=grid.shape)
         return f"{kind} {k} from ({_m(xs)}, {_m(ys)}) m ({_rc(s)}) to ({_m(xg)}, {_m(yg)}) m ({_rc(g)})"
 
+    n_queries = pairs + (cross_pairs if len(sizes) > 1 else 0)
     for k in range(pairs):
         a, b = rng.choice(largest, size=2, replace=False)
         s, g = cell(a), cell(b)
@@ -1349,6 +1371,8 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
                                        f"than {factor:g} x the A* path {ref:.3f} m.")
                 ok = False
         report.pairs.append(PairCheck("connected", s, g, lengths, times, ok))
+        if progress is not None:
+            progress(k + 1, n_queries)
 
     if len(sizes) > 1:
         flooded: set[int] = set()
@@ -1386,4 +1410,6 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
                                        "between different components.")
                 ok = False
             report.pairs.append(PairCheck("disconnected", s, g, lengths, times, ok))
+            if progress is not None:
+                progress(pairs + k + 1, n_queries)
     return report

@@ -232,8 +232,12 @@ class TreeEnsemble:
         X = np.ascontiguousarray(X, np.float32)
         if X.ndim != 2 or X.shape[1] <= int(self.feature.max(initial=-1)):
             raise ValueError(f"X has shape {X.shape}; the trees split on feature {int(self.feature.max())}")
-        return _ensemble_kernel()(X, self.feature, np.ascontiguousarray(self.threshold, np.float64), self.left,
-                                  self.right, self.value, self.roots, float(self.baseline))
+        kernel = _ensemble_kernel()
+        from ._jit import note_compile
+
+        note_compile("the tree-ensemble kernel", kernel)
+        return kernel(X, self.feature, np.ascontiguousarray(self.threshold, np.float64), self.left,
+                      self.right, self.value, self.roots, float(self.baseline))
 
     def probability(self, X: np.ndarray) -> np.ndarray:
         z = self.decision(X)
