@@ -44,16 +44,15 @@ def _before(H, i, j):  # heap entry i before entry j: (f, h, index)
     return H[i, 4] < H[j, 4]
 
 @numba.njit(cache=True, nogil=True)
-def _search(masks, offsets, diagonal, w, s, t, parent):  # pragma: no cover - compiled
-    n = masks.shape[0]
+def _search(masks, offsets, diagonal, w, s, t, parent, ga, gb, seen, closed, stamp):  # pragma: no cover
+    # seen[j] == stamp: ga/gb/parent of j hold this query's values; closed[j] == stamp: j is expanded
     tr, tc = t // w, t % w
-    ga = np.full(n, -1, np.int64)  # -1: not reached
-    gb = np.zeros(n, np.int64)
-    closed = np.zeros(n, np.uint8)
     cap = 1024
     H = np.empty((cap, 5), np.int64)  # g_a, g_b, h_a, h_b, cell
     size = 0
     ga[s] = 0
+    gb[s] = 0
+    seen[s] = stamp
     r, c = s // w, s % w
     dr, dc = abs(r - tr), abs(c - tc)
     lo = min(dr, dc)
@@ -82,24 +81,25 @@ def _search(masks, offsets, diagonal, w, s, t, parent):  # pragma: no cover - co
                     k = m
                 else:
                     break
-        if closed[i]:
+        if closed[i] == stamp:
             continue
         if i == t:
             found = True
             break
-        closed[i] = 1
+        closed[i] = stamp
         expanded += 1
         mask = masks[i]
         for bit in range(8):
             if not (mask >> bit) & 1:
                 continue
             j = i + offsets[bit]
-            if closed[j]:
+            if closed[j] == stamp:
                 continue
             na = iga + (0 if diagonal[bit] else 1)
             nb = igb + (1 if diagonal[bit] else 0)
-            if ga[j] >= 0 and not _less(na, nb, ga[j], gb[j]):
+            if seen[j] == stamp and not _less(na, nb, ga[j], gb[j]):
                 continue
+            seen[j] = stamp
             ga[j] = na
             gb[j] = nb
             parent[j] = i
@@ -126,8 +126,28 @@ def _search(masks, offsets, diagonal, w, s, t, parent):  # pragma: no cover - co
 
 
 
+class Workspace:
+    """Per-graph buffers of the compiled search, reused by every query (stamped, never cleared)."""
+
+    def __init__(self, n: int):
+        self.parent = np.empty(n, np.int64)
+        self.ga = np.empty(n, np.int64)
+        self.gb = np.empty(n, np.int64)
+        self.seen = np.zeros(n, np.int32)
+        self.closed = np.zeros(n, np.int32)
+        self.stamp = 0
+
+    def next_stamp(self) -> int:
+        self.stamp += 1
+        if self.stamp >= 2**31 - 1:  # pragma: no cover - two billion queries on one graph
+            self.seen[:] = 0
+            self.closed[:] = 0
+            self.stamp = 1
+        return self.stamp
+
+
 def compiled_search(masks: np.ndarray, shape: tuple[int, int], start: tuple[int, int], goal: tuple[int, int],
-                    moves) -> tuple[list | None, int]:
+                    moves, work: Workspace | None = None) -> tuple[list | None, int]:
     """A* on flat move masks (see ``vinemap.plan._move_masks``); returns (flat path list or None, n_expanded)."""
     h, w = shape
     s = start[0] * w + start[1]
@@ -136,13 +156,15 @@ def compiled_search(masks: np.ndarray, shape: tuple[int, int], start: tuple[int,
         return [s], 0
     offsets = np.array([dr * w + dc for dr, dc, _ in moves], np.int64)
     diagonal = np.array([bool(dr and dc) for dr, dc, _ in moves], np.bool_)
-    parent = np.full(h * w, -1, np.int64)
+    work = work or Workspace(h * w)
     from ._jit import note_compile
 
     note_compile("the A* kernel", _search, _before, _less)
-    found, expanded = _search(masks, offsets, diagonal, w, s, t, parent)
+    found, expanded = _search(masks, offsets, diagonal, w, s, t, work.parent, work.ga, work.gb, work.seen,
+                              work.closed, work.next_stamp())
     if not found:
         return None, int(expanded)
+    parent = work.parent
     path = [t]
     while path[-1] != s:
         path.append(int(parent[path[-1]]))

@@ -333,6 +333,7 @@ class _GridGraph:
         self.mask_array = np.ascontiguousarray(_move_masks(free).ravel())
         self.compiled = compiled
         self._lists = None
+        self._work = None
 
     def _python_tables(self):
         if self._lists is None:
@@ -362,7 +363,11 @@ class _GridGraph:
         if self.compiled:
             from ._astar import compiled_search
 
-            return compiled_search(self.mask_array, self.shape, start, goal, _MOVES)
+            if self._work is None:
+                from ._astar import Workspace
+
+                self._work = Workspace(self.n)
+            return compiled_search(self.mask_array, self.shape, start, goal, _MOVES, self._work)
         return self.search_python(start, goal)
 
     def search_python(self, start: tuple[int, int], goal: tuple[int, int]):
