@@ -662,3 +662,22 @@ def test_check_reports_progress_per_query():
                                 progress=lambda done, total: seen.append((done, total)))
     assert report.ok
     assert seen == [(1, 6), (2, 6), (3, 6), (4, 6), (5, 6), (6, 6)]
+
+
+@pytest.mark.parametrize("planner", ["rrtconnect", "rrtstar", "bitstar", "prmstar"])
+def test_ompl_planners_leave_nothing_for_nanobind_to_report_at_exit(planner):
+    """OMPL objects must all be freed before exit, or nanobind prints 'leaked instances' lines (BIT*'s
+    planner data did that: its vertex count is not read)."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np\nfrom vinemap.plan import ompl_path\nf = np.ones((30, 30), bool)\n"
+            "f[5:25, 15] = False\n"
+            f"print(ompl_path(f, (2, 2), (27, 27), planner={planner!r}, time_limit=0.2, seed=1)[1].status)\n"
+            "f[:, 15] = False\n"
+            f"try:\n    ompl_path(f, (2, 2), (27, 27), planner={planner!r}, time_limit=0.05, seed=1)\n"
+            "except Exception as exc:\n    print(type(exc).__name__)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["Exact", "solution", "NoPathError"]
+    assert "nanobind" not in r.stderr and "leaked" not in r.stderr, r.stderr[:300]

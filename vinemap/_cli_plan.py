@@ -276,7 +276,8 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
         except NoPathError as exc:
             errors.append(f"{name}: {exc}" if len(names) > 1 else str(exc))
     for r in results:
-        click.echo(f"{r.planner}: length {r.length_m:.3f} m, time {r.time_s:.3f} s, {r.n_states} states, "
+        states = "" if r.n_states is None else f"{r.n_states} states, "
+        click.echo(f"{r.planner}: length {r.length_m:.3f} m, time {r.time_s:.3f} s, {states}"
                    f"{len(r.path_xy)} way points")
     if errors:
         raise NoPathError("; ".join(errors))

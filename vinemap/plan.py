@@ -667,8 +667,9 @@ class OmplStats:
         Length of the returned (simplified) path in cells.
     time_s : float
         Wall time of solve plus simplification.
-    n_states : int
-        Vertices in the planner's graph (tree or roadmap) after solving.
+    n_states : int or None
+        Vertices in the planner's graph (tree or roadmap) after solving;
+        None for BIT* (reading its planner data leaks it in OMPL's bindings).
     status : str
         OMPL's planner status.
     """
@@ -676,7 +677,7 @@ class OmplStats:
     planner: str
     length_cells: float
     time_s: float
-    n_states: int
+    n_states: int | None
     status: str
 
 
@@ -819,9 +820,14 @@ def ompl_path(free, start, goal, *, planner: str = "rrtconnect", time_limit: flo
         if exact and simplify:
             ss.simplifySolution()
         elapsed = time.perf_counter() - t0
-        pdata = ob.PlannerData(si)
-        ss.getPlanner().getPlannerData(pdata)
-        n_states = int(pdata.numVertices())
+        n_states = None
+        if planner != "bitstar":
+            # BIT*'s planner data keeps its SpaceInformation alive for good (a reference cycle in OMPL's
+            # bindings that nanobind lists as leaked at exit), so its vertex count is not reported
+            pdata = ob.PlannerData(si)
+            ss.getPlanner().getPlannerData(pdata)
+            n_states = int(pdata.numVertices())
+            del pdata
         status_text = status.asString()
         if not exact:
             raise NoPathError(f"{planner} found no exact path from {_fmt(start)} to {_fmt(goal)} "
@@ -924,8 +930,8 @@ class PlanResult:
         Path length in metres.
     time_s : float
         Planning time in seconds (search, or solve + simplification).
-    n_states : int
-        Cells A* expanded, or vertices in the OMPL planner graph.
+    n_states : int or None
+        Cells A* expanded, or vertices in the OMPL planner graph (None for BIT*).
     """
 
     planner: str
@@ -933,7 +939,7 @@ class PlanResult:
     path_cells: np.ndarray = field(repr=False)
     length_m: float
     time_s: float
-    n_states: int
+    n_states: int | None
 
 
 def _describe_blocked(grid, free, cell, *, radius, res, unknown) -> str:
@@ -1059,7 +1065,8 @@ def plan(grid, start, goal, *, resolution: float, origin, robot_radius: float = 
         elapsed, n_states, length_cells = stats.time_s, stats.n_states, stats.length_cells
     x, y = cell_to_xy(path_cells[:, 0], path_cells[:, 1], resolution=res, origin=origin, shape=grid.shape)
     return PlanResult(planner=planner, path_xy=np.column_stack([x, y]), path_cells=path_cells,
-                      length_m=length_cells * res, time_s=elapsed, n_states=int(n_states))
+                      length_m=length_cells * res, time_s=elapsed,
+                      n_states=None if n_states is None else int(n_states))
 
 
 # --------------------------------------------------------------------------- #
