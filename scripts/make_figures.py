@@ -44,7 +44,7 @@ def main() -> int:
             "obstacles": cv2.imread(str(files["obstacles"])),
             "occupancy": cv2.cvtColor(cv2.imread(str(files["image"]), cv2.IMREAD_GRAYSCALE),
                                       cv2.COLOR_GRAY2BGR),
-            "path": cv2.imread(str(tmp / "path.png")),
+            "path": cv2.imread(str(tmp / "path.png"))[:800],  # the tile without the legend band below it
         }
     small = {k: cv2.resize(v, (320, 320), interpolation=cv2.INTER_AREA) for k, v in panels.items()}
     for k, v in small.items():

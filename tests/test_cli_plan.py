@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from vinemap._cli_plan import PATH_COLOURS
 from vinemap.cli import main
 from vinemap.errors import NavigabilityError
 from vinemap.io.mapfile import MapMetadata, write_map
+from vinemap.render import INFLATED_COLOUR
 from vinemap.testing import assert_navigable
 
 O = 100
@@ -78,8 +80,13 @@ def test_plan_both_planners_and_overlay(map_yaml, tmp_path):
         xy = read_csv(tmp_path / f"p_{name}.csv")
         np.testing.assert_allclose(xy[[0, -1]], [(100.55, 200.55), (103.55, 202.55)])
     first = png.read_bytes()
-    image = cv2.imdecode(np.frombuffer(first, np.uint8), cv2.IMREAD_COLOR)
-    assert image.shape == (240, 320, 3)  # 30 x 40 cells enlarged 8x (at most 8x, towards 512 px)
+    image = cv2.imdecode(np.frombuffer(first, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
+    # 30 x 40 cells enlarged 8x (at most 8x, towards 512 px), then a legend band below
+    assert image.shape[1] == 320 and image.shape[0] > 240
+    band = image[240:]
+    assert (band == 255).all(axis=2).mean() > 0.8  # white, with a swatch of each colour
+    for colour in [(0, 0, 0), (205, 205, 205), INFLATED_COLOUR, PATH_COLOURS["astar"], PATH_COLOURS["rrtconnect"]]:
+        assert (band == colour).all(axis=2).any(), colour
     result = run(*args, "--overwrite")
     assert result.exit_code == 0, result.output
     assert png.read_bytes() == first  # deterministic
@@ -96,9 +103,34 @@ def test_plan_overlay_on_source_image(tmp_path):
     result = run("plan", yaml_path, "--start", 100.5, 200.5, "--goal", 103.5, 202.5, "--overlay-image", pic)
     assert result.exit_code == 0, result.output
     drawn = cv2.imdecode(np.frombuffer(pic.read_bytes(), np.uint8), cv2.IMREAD_COLOR)
-    assert drawn.shape == (60, 80, 3)
+    assert drawn.shape[1] == 80 and drawn.shape[0] > 60  # the tile, then the legend band
+    drawn = drawn[:60]
     assert (drawn != photo).any(axis=2).sum() > 50  # the path and markers were drawn
+    # the wall (cell column 20 = pixel columns 40-41; below the door, cell rows 14-29 = pixel rows 28-59)
+    # and the unknown corner (cells 0-2) are tinted as no-go, the rooms' far corners are not
+    changed = (drawn != photo).any(axis=2)
+    assert changed[28:, 40:42].all() and changed[:6, :6].all() and not changed[50:, 70:].any()
+    assert not changed[28:, 36:40].any()  # radius 0: the wall is not grown
 
+
+def test_plan_overlay_shows_the_inflated_obstacles(map_yaml, tmp_path):
+    """Cells free in the map but within the robot radius of an obstacle are drawn pink, and only those."""
+    from vinemap.plan import free_space
+
+    png = tmp_path / "p.png"
+    r = run("plan", map_yaml, "--start", 100.5, 200.5, "--goal", 103.5, 202.5, "--robot-radius", 0.1,
+            "--overlay", png)
+    assert r.exit_code == 0, r.output
+    cells = cv2.imread(str(png))[:240, :, ::-1][4::8, 4::8]  # the centre pixel of each cell (8x)
+    grid = rooms()
+    expected = (grid == 0) & ~free_space(grid, robot_radius=0.1, resolution=RES)
+    assert expected.sum() > 50  # both sides of the wall and round the unknown corner
+    undrawn = np.isin(cells.reshape(-1, 3).view([("", np.uint8)] * 3).ravel(),
+                      np.array([(0, 0, 0), (254, 254, 254), (205, 205, 205), INFLATED_COLOUR], np.uint8)
+                      .view([("", np.uint8)] * 3).ravel()).reshape(grid.shape)
+    assert undrawn.mean() > 0.9  # the path and markers cover the rest
+    pink = (cells == INFLATED_COLOUR).all(axis=2)
+    np.testing.assert_array_equal(pink[undrawn], expected[undrawn])
 
 def test_plan_overlay_image_without_source_image(map_yaml, tmp_path):
     result = run("plan", map_yaml, "--start", 100.5, 200.5, "--goal", 103.5, 202.5,

@@ -54,7 +54,9 @@ def test_segment_writes_pictures(tmp_path, model_file, crop_tile):
     assert heat.shape == (200, 240, 3)
     classes = np.array(Image.open(out / "crop_classes.png"))
     colours = {tuple(c) for c in classes.reshape(-1, 3)}
-    assert colours <= {(0, 200, 0), (230, 0, 0)} and len(colours) == 2
+    from vinemap.render import CLASS_COLOURS
+
+    assert colours == {CLASS_COLOURS["vineyard"], CLASS_COLOURS["other"]} == {(150, 0, 150), (215, 215, 215)}
     # refuses to clobber without --overwrite, and leaves the file alone
     before = (out / "crop_vineyard.png").read_bytes()
     r = run("segment", crop_tile, "--model", model_file, "-o", out)

@@ -72,12 +72,16 @@ def _draw_polyline(rgb: np.ndarray, pts: np.ndarray, colour, width: int) -> None
     _draw_disc(rgb, px[:, 0], px[:, 1], colour, max(0, (width - 1) // 2))
 
 
-def _overlay_picture(base: np.ndarray, paths: dict, to_px, *, min_size: int = 512) -> np.ndarray:
+def _overlay_picture(base: np.ndarray, paths: dict, to_px, *, min_size: int = 512, legend=()) -> np.ndarray:
     """Paths (map-frame metres) drawn on an RGB picture; small pictures are enlarged first.
 
     *to_px* maps (K, 2) map-frame points to (K, 2) float (row, col) pixel
-    positions of *base*.
+    positions of *base*.  A legend band (the ``legend`` entries, then each
+    path, start and goal) is added below the picture, so the picture's pixels
+    keep their positions.
     """
+    from .render import legend_strip
+
     h, w = base.shape[:2]
     scale = int(min(8, max(1, min_size // max(h, w))))
     rgb = np.repeat(np.repeat(base, scale, axis=0), scale, axis=1) if scale > 1 else base.copy()
@@ -88,7 +92,61 @@ def _overlay_picture(base: np.ndarray, paths: dict, to_px, *, min_size: int = 51
     for xy, colour in ((first[:1], START_COLOUR), (first[-1:], GOAL_COLOUR)):
         p = np.floor(to_px(xy) * scale).astype(np.int64)
         _draw_disc(rgb, p[:, 0], p[:, 1], colour, 2 * width + 1)
-    return rgb
+    items = list(legend) + [(f"{name} path", PATH_COLOURS.get(name, (255, 0, 255))) for name in paths]
+    items += [("start", START_COLOUR), ("goal", GOAL_COLOUR)]
+    return np.concatenate([rgb, legend_strip(rgb.shape[1], items)], axis=0)
+
+
+def _no_go_picture(grid: np.ndarray, free: np.ndarray, unknown: str) -> tuple[np.ndarray, list]:
+    """The occupancy picture with the cells the robot's centre may not enter although the map calls them free
+    (within the robot radius of an obstacle) tinted, and its legend entries."""
+    from .render import INFLATED_COLOUR, occupancy_image
+
+    rgb = occupancy_image(grid)
+    margin = ~free & ((grid == 0) | ((grid < 0) & (unknown == "free")))
+    rgb[margin] = INFLATED_COLOUR
+    legend = [("occupied", (0, 0, 0)), ("free", (254, 254, 254)),
+              (f"unknown ({'free' if unknown == 'free' else 'obstacle'})", (205, 205, 205)),
+              ("free, within the robot radius of an obstacle", INFLATED_COLOUR)]
+    return rgb, legend
+
+
+def _cells_to_px(to_px, meta, shape):
+    """(rows, cols) of cell centres -> (K, 2) source-image pixel positions (pixel centres at .5)."""
+    from .plan import cell_to_xy
+
+    def cell_px(rows, cols):
+        x, y = cell_to_xy(rows, cols, resolution=meta.resolution, origin=meta.origin, shape=shape)
+        return to_px(np.column_stack([x, y]))
+
+    return cell_px
+
+
+def _tint_no_go(image: np.ndarray, free: np.ndarray, cell_px) -> np.ndarray:
+    """Tint, on the source image, the pixels whose map cell the robot's centre may not enter."""
+    from .render import INFLATED_COLOUR, overlay
+
+    h, w = free.shape
+    # cell centres -> image pixels is affine per axis (north-up maps): invert it per image row and column
+    p0, p1 = cell_px(np.array([0.0, h - 1.0]), np.array([0.0, w - 1.0]))
+    H, W = image.shape[:2]
+    rows = np.arange(H) + 0.5
+    cols = np.arange(W) + 0.5
+    if h > 1 and p1[0] != p0[0]:
+        ci = np.floor((rows - p0[0]) / (p1[0] - p0[0]) * (h - 1) + 0.5).astype(np.int64)
+    else:
+        ci = np.zeros(H, np.int64)
+    if w > 1 and p1[1] != p0[1]:
+        cj = np.floor((cols - p0[1]) / (p1[1] - p0[1]) * (w - 1) + 0.5).astype(np.int64)
+    else:
+        cj = np.zeros(W, np.int64)
+    inside_r, inside_c = (ci >= 0) & (ci < h), (cj >= 0) & (cj < w)
+    blocked = np.zeros((H, W), bool)
+    blocked[np.ix_(inside_r, inside_c)] = ~free[np.ix_(ci[inside_r], cj[inside_c])]
+    tinted = overlay(image, np.broadcast_to(np.array(INFLATED_COLOUR, np.uint8), image.shape), alpha=0.5)
+    out = image.copy()
+    out[blocked] = tinted[blocked]
+    return out
 
 
 def _map_to_px(grid_shape, resolution, origin):
@@ -287,17 +345,22 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
     paths = {r.planner: r.path_xy for r in results}
     if overlay is not None or overlay_image is not None:
         from .io.image import encode_png
-        from .render import occupancy_image
+        from .render import INFLATED_COLOUR
 
         if overlay is not None:
-            pic = _overlay_picture(occupancy_image(occ.grid), paths,
-                                   _map_to_px(occ.grid.shape, meta.resolution, meta.origin))
+            base, legend = _no_go_picture(occ.grid, free, unknown)
+            pic = _overlay_picture(base, paths, _map_to_px(occ.grid.shape, meta.resolution, meta.origin),
+                                   legend=legend)
             files.append((overlay, encode_png(pic)))
         if overlay_image is not None:
             from .io.image import read_tile
 
             image = read_tile(source).image
-            pic = _overlay_picture(image, paths, _source_to_px(meta, occ.grid.shape, image.shape), min_size=0)
+            to_px = _source_to_px(meta, occ.grid.shape, image.shape)
+            pic = _overlay_picture(_tint_no_go(image, free, _cells_to_px(to_px, meta, occ.grid.shape)), paths,
+                                   to_px, min_size=0,
+                                   legend=[(f"no-go for a {robot_radius:g} m robot (obstacles, inflated)",
+                                            INFLATED_COLOUR)])
             files.append((overlay_image, encode_png(pic)))
     if files:
         from .io.atomic import write_files_atomically

@@ -205,7 +205,8 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
     """Per-pixel vineyard probability and class maps of a tile, as PNG pictures.
 
     Writes NAME_vineyard.png (heatmap, blue low -> yellow -> red high),
-    NAME_classes.png (green vineyard, blue trees, yellow road, red other) and
+    NAME_classes.png (obstacle classes dark: purple vineyard, dark green trees;
+    free classes light: amber road, light grey other) and
     NAME_overlay.png (class map over the tile).
 
     \b

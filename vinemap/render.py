@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["CLASS_COLOURS", "heatmap", "class_map_image", "overlay", "occupancy_image", "rows_image", "ROW_COLOURS"]
+__all__ = ["CLASS_COLOURS", "heatmap", "class_map_image", "overlay", "occupancy_image", "rows_image", "ROW_COLOURS",
+           "legend_strip", "INFLATED_COLOUR"]
 
-#: the paper's Fig. 7 colours (RGB)
+#: class colours (RGB): what a ground robot must not drive into is dark and saturated (vineyard purple,
+#: trees dark green), where it can drive is light (road amber, other land light grey), so a class map
+#: reads as obstacle / free at a glance; the label masks' pictures in the README use the same colours
 CLASS_COLOURS = {
-    "vineyard": (0, 200, 0),
-    "trees": (0, 0, 255),
-    "road": (255, 230, 0),
-    "other": (230, 0, 0),
+    "vineyard": (150, 0, 150),
+    "trees": (0, 110, 0),
+    "road": (255, 200, 0),
+    "other": (215, 215, 215),
 }
+#: cells that are free in the map but closer to an obstacle than the robot radius (path overlays)
+INFLATED_COLOUR = (255, 60, 160)
 NODATA_COLOUR = (0, 0, 0)
 
 # blue (low) -> cyan -> yellow (medium) -> red (high), as the paper's Fig. 5
@@ -109,3 +114,38 @@ def rows_image(image: np.ndarray, grid: np.ndarray, result, *, scale: int = 1, s
         cv2.polylines(rgb, [np.round(pts).astype(np.int32)], False, ROW_COLOURS[ln.kind], max(1, scale // 2),
                       cv2.LINE_AA)
     return rgb
+
+
+def legend_strip(width: int, items, *, title: str = "") -> np.ndarray:
+    """An RGB band ``width`` px wide naming each colour: ``items`` is a sequence of (label, (r, g, b)).
+
+    Swatches and labels are laid out left to right, wrapping onto more lines
+    as needed (OpenCV's Hershey font, black on white).
+    """
+    import cv2
+
+    font, scale, thick = cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1
+    line_h, sw, pad = 22, 14, 8
+    entries = ([(title, None)] if title else []) + list(items)
+    lines, line, x = [], [], pad
+    for label, colour in entries:
+        (tw, _), _ = cv2.getTextSize(label, font, scale, thick)
+        need = (sw + 6 if colour is not None else 0) + tw + 2 * pad
+        if line and x + need > width:
+            lines.append(line)
+            line, x = [], pad
+        line.append((x, label, colour))
+        x += need
+    if line:
+        lines.append(line)
+    band = np.full((len(lines) * line_h + 6, max(1, width), 3), 255, np.uint8)
+    for k, entries_ in enumerate(lines):
+        y = 4 + k * line_h
+        for x0, label, colour in entries_:
+            tx = x0
+            if colour is not None:
+                cv2.rectangle(band, (x0, y + 3), (x0 + sw, y + 3 + sw), tuple(int(c) for c in colour), -1)
+                cv2.rectangle(band, (x0, y + 3), (x0 + sw, y + 3 + sw), (90, 90, 90), 1)
+                tx = x0 + sw + 6
+            cv2.putText(band, label, (tx, y + 15), font, scale, (0, 0, 0), thick, cv2.LINE_AA)
+    return band
