@@ -459,3 +459,30 @@ def test_plan_writes_geojson_in_the_maps_crs(tmp_path):
     assert xy[0].tolist() == pytest.approx([419760.625, 4623920.625])
     pyogrio = pytest.importorskip("pyogrio")
     assert pyogrio.read_info(tmp_path / "p.geojson")["crs"] == "EPSG:25830"
+
+
+def test_source_image_is_relative_to_the_map_folder(tmp_path, monkeypatch):
+    """Built from another working directory, then the map folder and its tile moved together: the overlay
+    still finds the tile (source_image is stored relative to the map's folder, not to the cwd)."""
+    import shutil
+
+    import yaml
+
+    from conftest import SAMPLE
+
+    site = tmp_path / "site"
+    (site / "tiles").mkdir(parents=True)
+    shutil.copy(SAMPLE, site / "tiles" / "t.png")
+    shutil.copy(SAMPLE.with_suffix(".pgw"), site / "tiles" / "t.pgw")
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    r = run("build", "../site/tiles/t.png", "-o", "../site/maps", "--vineyard-only")
+    assert r.exit_code == 0, r.output
+    assert yaml.safe_load((site / "maps" / "t.yaml").read_text())["source_image"] == "../tiles/t.png"
+    moved = tmp_path / "moved"
+    shutil.move(site, moved)
+    monkeypatch.chdir(tmp_path)
+    r = run("plan", moved / "maps" / "t.yaml", "--pixels", "--start", "20", "780", "--goal", "780", "780",
+            "--overlay-image", tmp_path / "o.png")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "o.png").is_file()
