@@ -486,3 +486,21 @@ def test_source_image_is_relative_to_the_map_folder(tmp_path, monkeypatch):
             "--overlay-image", tmp_path / "o.png")
     assert r.exit_code == 0, r.output
     assert (tmp_path / "o.png").is_file()
+
+
+@pytest.mark.parametrize("command", [["plan", "--pixels", "--start", "0", "0", "--goal", "3", "3"], ["check"],
+                                     ["info"]])
+def test_image_outside_the_folder_needs_allow_outside(tmp_path, command):
+    """plan, check and info refuse a map image outside the YAML's folder, saying which option allows it."""
+    yaml_path, pgm = write_map(np.zeros((4, 4), np.int8), MapMetadata("x.pgm", RES, (OX, OY, 0.0)),
+                               tmp_path / "shared" / "m")
+    (tmp_path / "maps").mkdir()
+    moved = tmp_path / "maps" / "m.yaml"
+    moved.write_text(yaml_path.read_text().replace(f"image: {pgm.name}", f"image: ../shared/{pgm.name}"))
+    args = [command[0], str(moved)] + command[1:]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 1
+    assert "resolves outside the map's folder" in r.output and "--allow-outside" in r.output
+    assert len(r.output.strip().splitlines()) == 1
+    r = CliRunner().invoke(main, args + ["--allow-outside"])
+    assert r.exit_code == 0, r.output

@@ -28,17 +28,19 @@ def _common_options(fn):
                       help="Random seed (OMPL, and the check's start/goal draws).")(fn)
     fn = click.option("--unknown", type=click.Choice(["obstacle", "free"]), default="obstacle",
                       show_default=True, help="Treat unknown cells as obstacles or as free space.")(fn)
+    fn = click.option("--allow-outside", is_flag=True,
+                      help="Read a map image that lies outside the YAML file's folder.")(fn)
     fn = click.option("--robot-radius", type=float, default=0.0, show_default=True,
                       callback=finite_float("--robot-radius", min_value=0),
                       help="Robot radius (m): obstacles are inflated by it.")(fn)
     return fn
 
 
-def _read(map_yaml: Path):
+def _read(map_yaml: Path, allow_outside: bool = False):
     from .errors import MapFormatError
     from .io.mapfile import read_map
 
-    occ = read_map(map_yaml)
+    occ = read_map(map_yaml, allow_outside=allow_outside)
     yaw = occ.metadata.origin[2]
     if yaw != 0:
         raise MapFormatError(f"{map_yaml}: origin yaw == {yaw:g}: vinemap plans on north-up maps only (costmaps "
@@ -278,8 +280,8 @@ def _csv_bytes(path_xy: np.ndarray) -> bytes:
 @click.option("--overlay-image", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write a PNG of the path(s) drawn on the map's source image (its YAML key source_image).")
 @click.option("--overwrite", is_flag=True, help="Replace existing output files.")
-def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, time_limit, output, overlay,
-         overlay_image, overwrite):
+def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, unknown, seed, time_limit, output,
+         overlay, overlay_image, overwrite):
     """Plan a collision-free path on a map and report its length.
 
     Start and goal are map-frame metres (the frame of the YAML origin), or
@@ -314,7 +316,7 @@ def plan(map_yaml, start, goal, pixels, planner, robot_radius, unknown, seed, ti
         for p in outputs:
             if p.exists():
                 raise OutputExistsError(f"{p}: output exists; pass --overwrite to replace it")
-    occ = _read(map_yaml)
+    occ = _read(map_yaml, allow_outside)
     meta = occ.metadata
     source = _source_image_path(occ) if overlay_image is not None else None
     _refuse_inputs_as_outputs(outputs, {"the map YAML": map_yaml, "the map image": map_yaml.parent / meta.image,
@@ -404,7 +406,7 @@ _FROM_YAML = Path("@the-map-yaml-s-row-file")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the text report.")
 @_common_options
 def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, corridor_factor, waypoints,
-          min_largest_share, as_json, robot_radius, unknown, seed, time_limit):
+          min_largest_share, as_json, allow_outside, robot_radius, unknown, seed, time_limit):
     """Check that a robot can plan on a map: A* and OMPL must agree.
 
     Reports the shares of free / occupied / unknown cells and the connected
@@ -437,7 +439,7 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
             raise click.BadParameter(f"{' and '.join(given)} need(s) --rows.", param_hint=given[0])
     if pairs is None:
         pairs = 0 if rows_path is not None else 10
-    occ = _read(map_yaml)
+    occ = _read(map_yaml, allow_outside)
     meta = occ.metadata
     corridors = None
     if rows_path == _FROM_YAML:

@@ -965,7 +965,8 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
         if not resolved.is_relative_to(folder.resolve()):
             raise MapFormatError(
                 f"{where}: image: {metadata.image!r} resolves outside the map's folder ({resolved}); "
-                "move the image beside the YAML or pass allow_outside=True"
+                "move the image beside the YAML or allow it (vinemap info/plan/check --allow-outside; "
+                "read_map(..., allow_outside=True))"
             )
     pixels = _load_pixels(where, image_path)
     grid = _pixels_to_grid(pixels, metadata)
