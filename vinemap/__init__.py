@@ -6,10 +6,11 @@ The pipeline, as functions (see the README for the command line)::
     model = vinemap.load_model()                           # shipped 2-class model
     seg = vinemap.segment_image(tile.image, model)         # per-pixel probabilities
     grid = vinemap.occupancy_from_probability(seg.vineyard)
-    vinemap.write_map(grid, vinemap.MapMetadata("tile.pgm", 0.25, (x0, y0, 0.0)), "maps/tile")
-    m = vinemap.read_map("maps/tile.yaml")                 # any map_server map
-    result = vinemap.plan.plan(m.grid, (x0 + 1, y0 + 1), (x0 + 20, y0 + 5),
-                               resolution=m.metadata.resolution, origin=m.metadata.origin[:2])
+    x0, y0 = tile.transform[2], tile.transform[5] + tile.transform[4] * grid.shape[0]   # lower-left corner
+    yaml_path, pgm = vinemap.write_map(grid, vinemap.MapMetadata("tile.pgm", 0.25, (x0, y0, 0.0)), "maps/tile")
+    m = vinemap.read_map(yaml_path)                        # any map_server map
+    result = vinemap.plan.plan(m.grid, (x0 + 10, y0 + 10), (x0 + 190, y0 + 10),
+                               resolution=m.metadata.resolution, origin=m.metadata.origin)
     rows = vinemap.detect_rows(tile.image, grid == 100, grid, resolution=0.25)   # the row stage
     rows.parcels[0].pattern, rows.parcels[0].azimuth_deg, len(rows.corridors)
 
@@ -42,8 +43,16 @@ _API = {
     "corridor_check": "rows", "read_rows_truth": "rows", "rows_feature_collection": "io.vector",
 }
 
+#: submodules reachable as attributes (``vinemap.plan.plan``), imported on first use
+_SUBMODULES = ("classifier", "descriptors", "evaluate", "io", "model", "occupancy", "pipeline", "plan", "render",
+               "rows", "segment", "testing", "training", "traversability")
+
+__all__ = sorted(_API) + ["__version__"]
+
 
 def __getattr__(name: str):
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module 'vinemap' has no attribute {name!r}")
@@ -53,4 +62,4 @@ def __getattr__(name: str):
 
 
 def __dir__():
-    return sorted(list(globals()) + list(_API))
+    return sorted(set(globals()) | set(_API) | set(_SUBMODULES))
