@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import click
@@ -347,7 +348,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 
 # ---------------------------------------------------------------- build
 @click.command("build")
-@tile_argument
+@click.argument("tiles", nargs=-1, required=True, type=click.Path(path_type=Path), metavar="TILE...")
 @model_option
 @output_dir_option
 @name_option
@@ -374,6 +375,12 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 @click.option("--min-confidence", type=float, default=0.5, show_default=True,
               callback=finite_float("--min-confidence", min_value=0, max_value=1),
               help="4-class model: pixels whose top class probability is lower are unknown.")
+@click.option("--crs", "crs", default=None, metavar="CRS",
+              help="The CRS of --origin, or of a bare image's --resolution/--origin (e.g. EPSG:25830); "
+                   "written to the YAML.")
+@click.option("--reproject", default=None, metavar="CRS|utm",
+              help="Warp a GeoTIFF/VRT in another CRS (degrees, Web Mercator) to this projected CRS in "
+                   "metres on the fly (GDAL, bilinear); 'utm': the UTM zone of the tile's centre.")
 @click.option("--local-frame", is_flag=True,
               help="Map origin (0, 0) at the map's lower-left corner, with that corner's CRS coordinates "
                    "recorded in the YAML as `datum` (for a local map frame, e.g. robot_localization's "
@@ -387,8 +394,9 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
               help="With --rows: width of the occupied band of a vine row (m; default: measured from the image).")
 @jobs_option
 @overwrite_option
-def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
-          map_resolution, occupied_classes, free_classes, min_confidence, local_frame, with_rows, vineyard_only,
+def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
+          map_resolution, occupied_classes, free_classes, min_confidence, crs, reproject, local_frame, with_rows,
+          vineyard_only,
           row_width, jobs, overwrite):
     """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.pgm) and pictures.
 
@@ -412,8 +420,17 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
     mid-lines in the raster's CRS.
 
     \b
-    $ vinemap build tile.png                       # -> maps/tile.yaml, maps/tile.pgm, pictures
-    $ vinemap build tile.tif --rows                # row-level map + maps/tile_rows.geojson
+    Several tiles, a folder of tiles or a GDAL VRT are one mosaic (north-up
+    tiles of one CRS and pixel size on one pixel grid): the map is that of
+    the single raster they make, cell for cell, and its VRT is written beside
+    it (NAME.TAG_mosaic.vrt, the map's source_image).
+
+    \b
+    $ vinemap build tile.png                       # -> maps/tile.yaml, maps/tile.TAG.pgm, pictures
+    $ vinemap build tile.tif --rows                # row-level map + its rows GeoJSON
+    $ vinemap build west.tif east.tif --name estate   # one map of both sheets
+    $ vinemap build sheets/ --name estate          # every raster in the folder
+    $ vinemap build mosaic.vrt
     $ vinemap build ortho.tif -o maps/ --map-resolution 0.5
     $ vinemap build tile.png --model vineyard-4class --occupied-classes vineyard,trees
     """
@@ -429,6 +446,21 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
                       occupied_classes=tuple(c.strip() for c in occupied_classes.split(",") if c.strip()),
                       free_classes=tuple(c.strip() for c in free_classes.split(",") if c.strip()),
                       min_confidence=min_confidence)
+    from .io.crs import parse_crs
+
+    if crs is not None:
+        opts = replace(opts, crs=parse_crs(crs, "--crs"))
+    if reproject is not None and reproject.lower() != "utm":
+        reproject = parse_crs(reproject, "--reproject")
+        from .io.crs import crs_problem
+
+        problem = crs_problem(reproject)
+        if problem:
+            raise click.BadParameter(f"--reproject {reproject} {problem}; pick a projected CRS in metres",
+                                     param_hint="--reproject")
+    if reproject is not None and (origin or resolution is not None or crs is not None):
+        raise click.BadParameter("--reproject takes the georeference from the warped raster; drop --origin, "
+                                 "--resolution and --crs", param_hint="--reproject")
     if row_width is not None and not with_rows:
         raise click.BadParameter("--row-width needs --rows.", param_hint="--row-width")
     row_opts = None
@@ -436,6 +468,15 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
         from .rows import RowOptions
 
         row_opts = RowOptions(row_width=row_width)
+    from .io.image import mosaic_inputs, mosaic_vrt
+
+    inputs = mosaic_inputs(tiles)
+    mosaic = None
+    if len(inputs) > 1 or tiles[0].is_dir():
+        mosaic = mosaic_vrt(inputs)
+        if name is None:
+            name = tiles[0].name if len(tiles) == 1 else f"{_tile_name(inputs[0])}_mosaic"
+    tile = inputs[0]
     name = _output_name(name, tile)
     model, fusion = _map_models(model_path, vineyard_only)
     if fusion is not None and (occupied_thresh, free_thresh, min_confidence) != (0.65, 0.196, 0.5):
@@ -445,24 +486,42 @@ def build(tile, model_path, out_dir, name, occupied_thresh, free_thresh, min_are
             "--occupied-thresh/--free-thresh/--min-confidence shape the vineyard map (--vineyard-only, --model) "
             "and the row stage's vineyard; the default traversability map uses its stage's threshold (%g)",
             fusion.threshold)
-    source = open_raster(tile)
+    import tempfile
+
+    scratch = tempfile.TemporaryDirectory(prefix="vinemap-mosaic-") if mosaic is not None else None
+    if mosaic is not None:
+        tile = Path(scratch.name) / f"{name}.vrt"
+        tile.write_text(mosaic)
+    if reproject is not None and reproject.lower() == "utm":
+        from .io.crs import utm_for
+
+        probe = open_raster(tile, reproject=None)
+        try:
+            if not hasattr(probe, "close"):
+                raise click.BadParameter(f"{tile}: --reproject reads GeoTIFF or VRT rasters", param_hint="--reproject")
+            reproject = utm_for(probe.crs, probe.transform, probe.width, probe.height) if probe.crs else None
+        finally:
+            if hasattr(probe, "close"):
+                probe.close()
+        if reproject is None:
+            raise click.BadParameter(f"{tile}: no UTM zone for its centre (no CRS, or outside 80 S - 84 N)",
+                                     param_hint="--reproject")
+    source = open_raster(tile, reproject=reproject)
     try:
         check_map_options(source, model, opts, row_opts)
         out_dir = check_writable_dir(out_dir, create=False)
-        suffixes = [".yaml", ".pgm", "_vineyard.png", "_classes.png", "_overlay.png", "_occupancy.png"]
-        if fusion is not None:
-            suffixes.append("_obstacles.png")
-        if with_rows:
-            suffixes += ["_rows.png", "_rows.geojson"]
-        _refuse_existing([out_dir / f"{name}{suffix}" for suffix in suffixes], overwrite)
+        # the YAML is the map (its other files carry generation tags): refuse before segmenting
+        _refuse_existing([out_dir / f"{name}.yaml"], overwrite)
         with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
             built = build_map(source, model, opts, gsd=resolution, n_jobs=jobs, progress=progress, rows=row_opts,
                               name=name, traversability=fusion)
     finally:
         if hasattr(source, "close"):
             source.close()
+        if scratch is not None:
+            scratch.cleanup()
     with _use_jobs(jobs):
-        written = write_build_outputs(out_dir, name, built, overwrite=overwrite, n_jobs=jobs)
+        written = write_build_outputs(out_dir, name, built, overwrite=overwrite, n_jobs=jobs, mosaic=mosaic)
     for p in written:
         echo_path(p)
 

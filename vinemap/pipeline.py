@@ -112,6 +112,7 @@ class MapOptions:
     origin: tuple[float, float] | None = None
     map_resolution: float | None = None
     local_frame: bool = False  # map origin (0, 0); the corner's CRS coordinates kept as `datum`
+    crs: str | None = None  # --crs: the CRS of --origin (or of a bare image's coordinates)
     occupied_classes: tuple[str, ...] = ("vineyard", "trees")
     free_classes: tuple[str, ...] = ("road", "other")
     min_confidence: float = 0.5
@@ -148,7 +149,23 @@ def _georeference(source, opts: MapOptions, model: SegmentationModel, *, warn: b
     else:
         ox, oy = 0.0, 0.0
     transform = (res, 0.0, ox, 0.0, -res, oy + H * res)
-    return float(res), (float(ox), float(oy)), source.crs, transform
+    crs = source.crs
+    if opts.crs is not None:
+        if source.crs and opts.origin is None:
+            raise UsageError(f"--crs {opts.crs}: {source.path} has its own CRS ({source.crs}); --crs names the CRS "
+                             f"of --origin (or of a bare image's), and --reproject warps a raster to another CRS")
+        crs = opts.crs
+    elif opts.origin is not None and source.crs:
+        # the numbers of --origin are the user's: the YAML must not claim they are in the raster's CRS
+        if warn:
+            log.warning("--origin without --crs: the map names no CRS (pass --crs %s if --origin is in the "
+                        "raster's CRS)", source.crs)
+        crs = None
+    if crs:
+        from .io.crs import check_crs
+
+        check_crs(crs, source.path, transform=source.transform or transform, width=source.width, height=H)
+    return float(res), (float(ox), float(oy)), crs, transform
 
 
 def _map_factor(opts: MapOptions, res: float) -> int:
@@ -378,7 +395,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         from .io.vector import rows_feature_collection
 
         # with --origin the coordinates are in the map frame given, not in the raster's CRS
-        geojson = rows_feature_collection(row_result, transform=transform, crs=None if opts.origin else crs,
+        geojson = rows_feature_collection(row_result, transform=transform, crs=crs,
                                           resolution=transform[0], name=f"{name}_rows")
     return BuiltMap(grid, meta, pics, row_result, geojson)
 
@@ -386,18 +403,19 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
 #: the files of a build besides the YAML, as (picture key or file kind, suffix), in writing order
 BUILD_FILES = (("vineyard", "_vineyard.png"), ("obstacles", "_obstacles.png"), ("classes", "_classes.png"),
                ("overlay", "_overlay.png"), ("occupancy", "_occupancy.png"), ("rows", "_rows.png"),
-               ("rows_geojson", "_rows.geojson"), ("image", ".pgm"))
+               ("rows_geojson", "_rows.geojson"), ("mosaic", "_mosaic.vrt"), ("image", ".pgm"))
 
 
 def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, *,
-                        overwrite: bool = False, n_jobs: int | None = None) -> list[Path]:
+                        overwrite: bool = False, n_jobs: int | None = None, mosaic: str | None = None) -> list[Path]:
     """Write the pictures, the PGM and the YAML naming them all (last, the commit point).
 
     The files besides the YAML carry the generation tag of
     :func:`vinemap.io.atomic.write_map_set` (``NAME.TAG.pgm``,
     ``NAME.TAG_vineyard.png``, ...) and the YAML lists them under ``files:``,
     so the folder holds the whole old map or the whole new one whatever stops
-    the run.
+    the run.  ``mosaic`` is the VRT of a build from several tiles: written as
+    ``NAME.TAG_mosaic.vrt`` and named as the map's ``source_image``.
     """
     from .io.atomic import write_map_set
 
@@ -408,6 +426,8 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
         from .io.vector import encode_geojson
 
         data["rows_geojson"] = encode_geojson(built.geojson)
+    if mosaic is not None:
+        data["mosaic"] = mosaic.encode()
     data["image"] = encode_pgm(built.grid)
     parts = [(suffix, data[key]) for key, suffix in BUILD_FILES if key in data]
     kinds = {suffix: key for key, suffix in BUILD_FILES}
@@ -417,9 +437,12 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
 
     def make_yaml(names: dict[str, str]) -> bytes:
         files = {kinds[suffix]: n for suffix, n in names.items() if suffix != ".pgm"}
+        ex = dict(extras, files=files)
+        if "_mosaic.vrt" in names:
+            ex["source_image"] = names["_mosaic.vrt"]
         m = MapMetadata(image=names[".pgm"], resolution=meta.resolution, origin=meta.origin, negate=0,
                         occupied_thresh=meta.occupied_thresh, free_thresh=meta.free_thresh, mode="trinary",
-                        extras=dict(extras, files=files))
+                        extras=ex)
         return map_yaml_text(m).encode()
 
     # earlier versions wrote untagged names; an overwrite removes them with the superseded generation

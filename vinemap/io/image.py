@@ -32,7 +32,7 @@ import numpy as np
 from ..errors import ImageReadError, MaskError
 
 __all__ = ["Tile", "GeoTiffRaster", "read_tile", "open_raster", "read_mask", "MAX_PIXELS", "encode_png",
-           "read_world_file", "read_prj_file"]
+           "read_world_file", "read_prj_file", "mosaic_inputs", "mosaic_vrt"]
 
 def _max_pixels() -> int:
     value = os.environ.get("VINEMAP_MAX_PIXELS", "400000000")
@@ -114,11 +114,13 @@ class GeoTiffRaster:
     Use as a context manager.
     """
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, *, reproject: str | None = None):
         import rasterio
 
         self.path = path
-        self._ds = _open_geotiff(path, rasterio)
+        self._src = self._ds = _open_geotiff(path, rasterio)
+        if reproject is not None:
+            self._ds = _warped(self._src, reproject, path)
         ds = self._ds
         t = ds.transform
         self.transform = (t.a, t.b, t.c, t.d, t.e, t.f) if not t.is_identity else None
@@ -144,7 +146,9 @@ class GeoTiffRaster:
         return np.ascontiguousarray(np.moveaxis(data, 0, -1)), mask
 
     def close(self) -> None:
-        self._ds.close()
+        if self._ds is not self._src:
+            self._ds.close()
+        self._src.close()
 
     def __enter__(self):
         return self
@@ -152,6 +156,22 @@ class GeoTiffRaster:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+def _warped(ds, target: str, path: Path):
+    """``ds`` reprojected on the fly to ``target`` (GDAL's warper, bilinear), square pixels of the size GDAL
+    picks for it; pixels outside the source are no-data."""
+    from rasterio.enums import Resampling
+    from rasterio.vrt import WarpedVRT
+    from rasterio.warp import calculate_default_transform
+
+    if ds.crs is None:
+        raise ImageReadError(f"{path}: --reproject needs the raster's own CRS, and it names none")
+    t, _, _ = calculate_default_transform(ds.crs, target, ds.width, ds.height, *ds.bounds)
+    res = abs(t.a)
+    t, w, h = calculate_default_transform(ds.crs, target, ds.width, ds.height, *ds.bounds, resolution=(res, res))
+    _check_size(path, w, h)
+    return WarpedVRT(ds, crs=target, transform=t, width=w, height=h, resampling=Resampling.bilinear)
 
 
 def _open_geotiff(path: Path, rasterio):
@@ -306,8 +326,17 @@ def _read_geotiff(path: Path):
         return image, valid, r.transform, r.crs
 
 
+def _is_vrt(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(512).lstrip()
+    except OSError:
+        return False
+    return head.startswith(b"<VRTDataset")
+
+
 def _check_file(path: Path) -> bool:
-    """Basic checks; True when the file is a TIFF."""
+    """Basic checks; True when the file is read by GDAL (a TIFF or a VRT), False for Pillow (PNG/JPEG)."""
     if not path.exists():
         raise ImageReadError(f"{path}: no such file")
     if path.is_dir():
@@ -319,7 +348,7 @@ def _check_file(path: Path) -> bool:
     is_tiff = magic in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
     if not is_tiff and path.suffix.lower() in _TIFF:
         raise ImageReadError(f"{path}: not a TIFF file (bad signature)")
-    return is_tiff
+    return is_tiff or _is_vrt(path)
 
 
 def read_tile(path: str | os.PathLike) -> Tile:
@@ -339,12 +368,125 @@ def read_tile(path: str | os.PathLike) -> Tile:
     return Tile(image, valid, transform, crs, path)
 
 
-def open_raster(path: str | os.PathLike) -> Tile | GeoTiffRaster:
-    """A tile to read in row strips: GeoTIFFs stay on disk, PNG/JPEG are decoded (:func:`read_tile`)."""
+def open_raster(path: str | os.PathLike, *, reproject: str | None = None) -> Tile | GeoTiffRaster:
+    """A tile to read in row strips: GeoTIFFs and VRTs stay on disk, PNG/JPEG are decoded (:func:`read_tile`).
+
+    ``reproject`` (a CRS) warps a GDAL-read raster to it on the fly.
+    """
     path = Path(path)
     if _check_file(path):
-        return GeoTiffRaster(path)
+        return GeoTiffRaster(path, reproject=reproject)
+    if reproject is not None:
+        raise ImageReadError(f"{path}: --reproject reads GeoTIFF or VRT rasters; convert the PNG/JPEG and its world "
+                             f"file first (gdal_translate IN.png OUT.tif)")
     return read_tile(path)
+
+
+# ------------------------------------------------------------------ mosaics
+_RASTER_SUFFIXES = (".tif", ".tiff", ".vrt", ".png", ".jpg", ".jpeg")
+
+
+def mosaic_inputs(paths) -> list[Path]:
+    """The rasters of a build's inputs: files as given, a folder's rasters (sorted by name)."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in _RASTER_SUFFIXES
+                           and not q.name.startswith("."))
+            if not found:
+                raise ImageReadError(f"{p}: the folder holds no raster (GeoTIFF, VRT, PNG or JPEG)")
+            out += found
+        else:
+            out.append(p)
+    seen = set()
+    for p in out:
+        key = os.path.realpath(p)
+        if key in seen:
+            raise ImageReadError(f"{p}: given twice")
+        seen.add(key)
+    return out
+
+
+def _georef_of(path: Path):
+    """(width, height, transform, crs) of a raster without reading its pixels."""
+    if _check_file(path):
+        with GeoTiffRaster(path) as r:
+            return r.width, r.height, r.transform, r.crs, 4 if r._ds.count == 4 else 3
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            w, h = im.size
+    except Exception:
+        raise ImageReadError(f"{path}: not a readable image{_what_it_is(path)}") from None
+    return w, h, read_world_file(path), read_prj_file(path), 3
+
+
+def mosaic_vrt(paths: list[Path]) -> str:
+    """A GDAL VRT (XML) of north-up rasters of one CRS and pixel size on one pixel grid, as one raster.
+
+    Every tile keeps its pixels: the VRT places each at its offset in the
+    union's grid (a later tile wins where two overlap, as in gdalbuildvrt).
+    Raises a one-line :class:`ImageReadError` naming the tile that does not fit.
+    """
+    from xml.sax.saxutils import escape
+
+    infos = []
+    for p in paths:
+        w, h, t, crs, _ = _georef_of(p)
+        if t is None:
+            raise ImageReadError(f"{p}: no georeference (GeoTIFF transform or world file), so it cannot be "
+                                 f"placed in a mosaic")
+        a, b, c, d, e, f = t
+        if b != 0 or d != 0 or a <= 0 or e >= 0:
+            raise ImageReadError(f"{p}: not a north-up raster; a mosaic needs north-up tiles")
+        infos.append((p, w, h, a, e, c, f, crs))
+    p0, _, _, a0, e0, _, _, crs0 = infos[0]
+    for p, w, h, a, e, c, f, crs in infos[1:]:
+        if crs != crs0:
+            raise ImageReadError(f"{p}: CRS {crs} differs from {p0}'s {crs0}; reproject the tiles to one CRS "
+                                 f"(e.g. gdalwarp -t_srs {crs0 or 'EPSG:25830'})")
+        if not (math.isclose(a, a0, rel_tol=1e-9) and math.isclose(e, e0, rel_tol=1e-9)):
+            raise ImageReadError(f"{p}: pixel size {a:g} x {-e:g} differs from {p0}'s {a0:g} x {-e0:g}; "
+                                 f"resample the tiles to one pixel size")
+    x0 = min(i[5] for i in infos)
+    y0 = max(i[6] for i in infos)
+    offsets = []
+    for p, w, h, a, e, c, f, crs in infos:
+        col, row = (c - x0) / a0, (f - y0) / e0
+        if abs(col - round(col)) > 1e-6 or abs(row - round(row)) > 1e-6:
+            raise ImageReadError(f"{p}: its pixels are off {p0}'s pixel grid by a fraction of a pixel; "
+                                 f"a mosaic needs tiles on one grid (resample with gdalwarp -tap)")
+        offsets.append((int(round(col)), int(round(row))))
+    W = max(o[0] + i[1] for o, i in zip(offsets, infos))
+    H = max(o[1] + i[2] for o, i in zip(offsets, infos))
+    _check_size(Path(f"mosaic of {len(paths)} tiles"), W, H)
+    srs = ""
+    if crs0:
+        from rasterio.crs import CRS
+
+        srs = f"  <SRS>{escape(CRS.from_user_input(crs0).to_wkt())}</SRS>\n"
+    xml = [f'<VRTDataset rasterXSize="{W}" rasterYSize="{H}">\n', srs,
+           f"  <GeoTransform>{x0!r}, {a0!r}, 0.0, {y0!r}, 0.0, {e0!r}</GeoTransform>\n"]
+    bands = [(1, "Red"), (2, "Green"), (3, "Blue"), (4, "Alpha")]
+    for band, interp in bands:
+        xml.append(f'  <VRTRasterBand dataType="Byte" band="{band}">\n'
+                   f"    <ColorInterp>{interp}</ColorInterp>\n")
+        for (p, w, h, *_), (col, row) in zip(infos, offsets):
+            src = escape(os.path.abspath(p))
+            if band < 4:
+                xml.append(f'    <SimpleSource><SourceFilename relativeToVRT="0">{src}</SourceFilename>'
+                           f"<SourceBand>{band}</SourceBand>"
+                           f'<SrcRect xOff="0" yOff="0" xSize="{w}" ySize="{h}"/>'
+                           f'<DstRect xOff="{col}" yOff="{row}" xSize="{w}" ySize="{h}"/></SimpleSource>\n')
+            else:  # alpha: 255 inside every tile's valid pixels (its mask), 0 in the gaps between tiles
+                xml.append(f'    <ComplexSource><SourceFilename relativeToVRT="0">{src}</SourceFilename>'
+                           f"<SourceBand>mask,1</SourceBand>"
+                           f'<SrcRect xOff="0" yOff="0" xSize="{w}" ySize="{h}"/>'
+                           f'<DstRect xOff="{col}" yOff="{row}" xSize="{w}" ySize="{h}"/></ComplexSource>\n')
+        xml.append("  </VRTRasterBand>\n")
+    xml.append("</VRTDataset>\n")
+    return "".join(xml)
 
 
 def read_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> np.ndarray:
