@@ -240,6 +240,64 @@ def a_file(tmp):
     return p
 
 
+def _tif_at(tmp, name, x0, y0, crs="EPSG:25830", res=0.25, n=100):
+    import rasterio
+    from affine import Affine
+
+    p = tmp / name
+    with rasterio.open(p, "w", driver="GTiff", width=n, height=n, count=3, dtype="uint8", crs=crs,
+                       transform=Affine(res, 0.0, x0, 0.0, -res, y0)) as ds:
+        ds.write(_sample_bands(n))
+    return p
+
+
+def sheets_two_crs(tmp):
+    (tmp / "s").mkdir(exist_ok=True)
+    _tif_at(tmp / "s", "a.tif", 1000.0, 2000.0)
+    _tif_at(tmp / "s", "b.tif", 1025.0, 2000.0, crs="EPSG:25831")
+    return tmp / "s"
+
+
+def sheets_two_sizes(tmp):
+    (tmp / "s").mkdir(exist_ok=True)
+    _tif_at(tmp / "s", "a.tif", 1000.0, 2000.0)
+    _tif_at(tmp / "s", "b.tif", 1025.0, 2000.0, res=0.5)
+    return tmp / "s"
+
+
+def sheets_off_grid(tmp):
+    (tmp / "s").mkdir(exist_ok=True)
+    _tif_at(tmp / "s", "a.tif", 1000.0, 2000.0)
+    _tif_at(tmp / "s", "b.tif", 1025.1, 2000.0)
+    return tmp / "s"
+
+
+def sheet_a(tmp):
+    return _tif_at(tmp, "a.tif", 1000.0, 2000.0)
+
+
+def bare_png(tmp):
+    return _png(tmp, np.array(Image.open(SAMPLE))[:100, :100], name="bare.png")
+
+
+def empty_folder(tmp):
+    (tmp / "none").mkdir()
+    (tmp / "none" / "notes.txt").write_text("x")
+    return tmp / "none"
+
+
+def geographic_tif(tmp):
+    return _tif_at(tmp, "geo.tif", -4.0, 41.8, crs="EPSG:4326", res=3e-6)
+
+
+def mercator_tif(tmp):
+    return _tif_at(tmp, "merc.tif", -445000.0, 5136000.0, crs="EPSG:3857")
+
+
+def feet_tif(tmp):
+    return _tif_at(tmp, "feet.tif", 6000000.0, 2000000.0, crs="EPSG:2227", res=1.0)
+
+
 OUT = "{out}"
 
 # case id, files to make (name -> maker), argv (with {name} placeholders), exit status, message
@@ -308,6 +366,33 @@ CASES = [
     ("resolution-huge", {"t": rgb}, ["build", "{t}", "-o", OUT, "--resolution", "1000"], 1, "over the limit"),
     ("map-resolution-not-multiple", {"t": rgb}, ["build", "{t}", "-o", OUT, "--map-resolution", "0.3"], 2,
      "whole multiple"),
+    ("mosaic-two-crs", {"d": sheets_two_crs}, ["build", "{d}", "-o", OUT], 1,
+     "b.tif: CRS EPSG:25831 differs from"),
+    ("mosaic-two-pixel-sizes", {"d": sheets_two_sizes}, ["build", "{d}", "-o", OUT], 1,
+     "b.tif: pixel size 0.5 x 0.5 differs from"),
+    ("mosaic-off-grid", {"d": sheets_off_grid}, ["build", "{d}", "-o", OUT], 1,
+     "b.tif: its pixels are off"),
+    ("mosaic-without-georeference", {"a": sheet_a, "b": bare_png}, ["build", "{a}", "{b}", "-o", OUT], 1,
+     "bare.png: no georeference"),
+    ("mosaic-empty-folder", {"d": empty_folder}, ["build", "{d}", "-o", OUT], 1,
+     "none: the folder holds no raster"),
+    ("mosaic-same-sheet-twice", {"a": sheet_a}, ["build", "{a}", "{a}", "-o", OUT], 1, "a.tif: given twice"),
+    ("crs-geographic", {"t": geographic_tif}, ["build", "{t}", "-o", OUT], 1,
+     "its CRS EPSG:4326 is geographic (degrees), not metres; reproject it"),
+    ("crs-web-mercator", {"t": mercator_tif}, ["build", "{t}", "-o", OUT], 1,
+     "its CRS EPSG:3857 is a Mercator projection"),
+    ("crs-feet", {"t": feet_tif}, ["build", "{t}", "-o", OUT], 1, "has units of US survey foot, not metres"),
+    ("crs-given-for-a-georeferenced-tile", {"a": sheet_a}, ["build", "{a}", "-o", OUT, "--crs", "EPSG:25830"], 2,
+     "has its own CRS (EPSG:25830)"),
+    ("crs-invalid", {"t": rgb}, ["build", "{t}", "-o", OUT, "--crs", "EPSG:999999"], 2,
+     "--crs == 'EPSG:999999': not a CRS GDAL knows"),
+    ("crs-geographic-for-a-bare-image", {"t": rgb},
+     ["build", "{t}", "-o", OUT, "--resolution", "0.25", "--origin", "0", "0", "--crs", "EPSG:4326"], 1,
+     "its CRS EPSG:4326 is geographic"),
+    ("reproject-to-degrees", {"a": sheet_a}, ["build", "{a}", "-o", OUT, "--reproject", "EPSG:4326"], 2,
+     "--reproject EPSG:4326 is geographic (degrees)"),
+    ("reproject-a-png", {"t": bare_png}, ["build", "{t}", "-o", OUT, "--reproject", "EPSG:25830"], 1,
+     "bare.png: --reproject reads GeoTIFF or VRT rasters"),
     ("unknown-class-policy", {"t": rgb},
      ["build", "{t}", "-o", OUT, "--model", "vineyard-4class", "--occupied-classes", "vines"], 2,
      "unknown classes ['vines']"),

@@ -167,9 +167,12 @@ def _warped(ds, target: str, path: Path):
 
     if ds.crs is None:
         raise ImageReadError(f"{path}: --reproject needs the raster's own CRS, and it names none")
-    t, _, _ = calculate_default_transform(ds.crs, target, ds.width, ds.height, *ds.bounds)
-    res = abs(t.a)
-    t, w, h = calculate_default_transform(ds.crs, target, ds.width, ds.height, *ds.bounds, resolution=(res, res))
+    with warnings.catch_warnings():  # affine's matmul deprecation, raised inside rasterio
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
+        t, _, _ = calculate_default_transform(ds.crs, target, ds.width, ds.height, *ds.bounds)
+        res = abs(t.a)
+        t, w, h = calculate_default_transform(ds.crs, target, ds.width, ds.height, *ds.bounds,
+                                              resolution=(res, res))
     _check_size(path, w, h)
     return WarpedVRT(ds, crs=target, transform=t, width=w, height=h, resampling=Resampling.bilinear)
 

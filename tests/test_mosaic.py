@@ -1,0 +1,154 @@
+"""Several sheets as one raster, and CRS safety (issue: whole estates and regions)."""
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from conftest import SAMPLE
+from vinemap.cli import main
+from vinemap.io.mapfile import map_files, read_map
+
+ORIGIN = (419745.5, 4624015.75)  # the sample's upper-left corner, EPSG:25830, 0.25 m/px
+
+
+def _tif(path, bands, x0, y0, crs="EPSG:25830", res=0.25):
+    import rasterio
+    from affine import Affine
+
+    with rasterio.open(path, "w", driver="GTiff", width=bands.shape[2], height=bands.shape[1], count=bands.shape[0],
+                       dtype="uint8", crs=crs, transform=Affine(res, 0, x0, 0, -res, y0)) as ds:
+        ds.write(bands)
+    return path
+
+
+def _sample_bands():
+    from PIL import Image
+
+    return np.moveaxis(np.asarray(Image.open(SAMPLE).convert("RGB")), -1, 0).copy()
+
+
+@pytest.fixture(scope="module")
+def sheets(tmp_path_factory):
+    """The real sample tile as one GeoTIFF and cut into four sheets of unequal sizes."""
+    d = tmp_path_factory.mktemp("sheets")
+    img = _sample_bands()
+    _tif(d / "whole.tif", img, *ORIGIN)
+    (d / "parts").mkdir()
+    r, c = 380, 430
+    for name, (r0, r1, c0, c1) in {"nw": (0, r, 0, c), "ne": (0, r, c, 800), "sw": (r, 800, 0, c),
+                                   "se": (r, 800, c, 800)}.items():
+        _tif(d / "parts" / f"{name}.tif", img[:, r0:r1, c0:c1], ORIGIN[0] + 0.25 * c0, ORIGIN[1] - 0.25 * r0)
+    out = d / "whole_map"
+    r = CliRunner().invoke(main, ["build", str(d / "whole.tif"), "-o", str(out), "--rows"])
+    assert r.exit_code == 0, r.output
+    return d, out / "whole.yaml"
+
+
+def _same_map(a, b):
+    fa, fb = map_files(a), map_files(b)
+    for kind in ("image", "vineyard", "obstacles", "classes", "overlay", "occupancy", "rows", "rows_geojson"):
+        assert fa[kind].read_bytes() == fb[kind].read_bytes(), kind
+    da, db = (yaml.safe_load(p.read_text()) for p in (a, b))
+    for key in ("resolution", "origin", "crs", "transform"):
+        assert da[key] == db[key], key
+
+
+@pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")  # affine's, inside rasterio's warp
+@pytest.mark.parametrize("how", ["folder", "files", "vrt"])
+def test_mosaic_gives_the_cells_of_one_raster(sheets, tmp_path, how):
+    """Four GeoTIFF sheets of a real tile build exactly the map (bytes) of the tile as one GeoTIFF."""
+    d, whole = sheets
+    parts = sorted((d / "parts").iterdir())
+    if how == "folder":
+        args = [str(d / "parts")]
+    elif how == "files":
+        args = [str(p) for p in parts[::-1]]  # any order
+    else:  # the VRT an earlier mosaic build wrote
+        r = CliRunner().invoke(main, ["build", str(d / "parts"), "-o", str(tmp_path / "first"), "--vineyard-only"])
+        assert r.exit_code == 0, r.output
+        args = [str(map_files(tmp_path / "first" / "parts.yaml")["mosaic"])]
+    r = CliRunner().invoke(main, ["build", *args, "-o", str(tmp_path), "--name", "whole", "--rows"])
+    assert r.exit_code == 0, r.output
+    _same_map(tmp_path / "whole.yaml", whole)
+    files = map_files(tmp_path / "whole.yaml")
+    if how != "vrt":
+        assert yaml.safe_load((tmp_path / "whole.yaml").read_text())["source_image"] == files["mosaic"].name
+        # the mosaic VRT is the map's source image: the overlay reads it
+        r = CliRunner().invoke(main, ["plan", str(tmp_path / "whole.yaml"), "--pixels", "--start", "20", "780",
+                                      "--goal", "780", "780", "--overlay-image", str(tmp_path / "o.png")])
+        assert r.exit_code == 0, r.output
+
+
+def test_mosaic_gaps_are_unknown(sheets, tmp_path):
+    """Three of the four sheets: the missing quarter is no-data, so unknown in the map; far from it (beyond the
+    descriptor window and the smoothing) the cells are those of the whole tile's map."""
+    d, _ = sheets
+    parts = [p for p in sorted((d / "parts").iterdir()) if p.stem != "se"]
+    r = CliRunner().invoke(main, ["build", *map(str, parts), "-o", str(tmp_path), "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["build", str(d / "whole.tif"), "-o", str(tmp_path / "w"), "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    m, w = read_map(tmp_path / "ne_mosaic.yaml"), read_map(tmp_path / "w" / "whole.yaml")
+    assert m.shape == (800, 800) and m.metadata.origin == w.metadata.origin
+    assert (m.grid[380:, 430:] == -1).all()
+    np.testing.assert_array_equal(m.grid[:250], w.grid[:250])
+    np.testing.assert_array_equal(m.grid[:, :300], w.grid[:, :300])
+
+
+@pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")  # affine's, inside rasterio's warp
+def test_geographic_tile_is_reprojected_when_asked(tmp_path):
+    """EPSG:4326 is refused, saying how to reproject; --reproject utm warps it to UTM 30N at ~0.25 m, and the
+    map lands where the EPSG:25830 original is (same cells at the same coordinates, bar resampling)."""
+    import rasterio
+    from rasterio.warp import Resampling, calculate_default_transform, reproject
+
+    from affine import Affine
+
+    img = _sample_bands()
+    src_t = Affine(0.25, 0, ORIGIN[0], 0, -0.25, ORIGIN[1])
+    t, w, h = calculate_default_transform("EPSG:25830", "EPSG:4326", 800, 800, ORIGIN[0], ORIGIN[1] - 200,
+                                          ORIGIN[0] + 200, ORIGIN[1])
+    dst = np.zeros((3, h, w), np.uint8)
+    reproject(img, dst, src_transform=src_t, src_crs="EPSG:25830", dst_transform=t, dst_crs="EPSG:4326",
+              resampling=Resampling.bilinear)
+    geo = tmp_path / "geo.tif"
+    with rasterio.open(geo, "w", driver="GTiff", width=w, height=h, count=3, dtype="uint8", crs="EPSG:4326",
+                       transform=t) as ds:
+        ds.write(dst)
+    r = CliRunner().invoke(main, ["build", str(geo), "-o", str(tmp_path / "no")])
+    assert r.exit_code == 1
+    assert r.output.strip().splitlines()[-1] == (
+        f"Error: {geo}: its CRS EPSG:4326 is geographic (degrees), not metres; reproject it to a projected CRS "
+        "in metres (the UTM zone of its centre, EPSG:32630): gdalwarp -t_srs EPSG:32630 -r bilinear IN.tif "
+        "OUT.tif, or pass --reproject EPSG:32630")
+    assert not (tmp_path / "no").exists()
+    r = CliRunner().invoke(main, ["build", str(geo), "-o", str(tmp_path), "--reproject", "utm", "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    m = read_map(tmp_path / "geo.yaml")
+    assert m.metadata.extras["crs"] == "EPSG:32630"
+    assert m.metadata.resolution == pytest.approx(0.25, rel=0.02)
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "ref"), "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    ref = read_map(tmp_path / "ref" / "sample_tile.yaml")
+    # the reference's cells at the reprojected map's cell centres (ETRS89 and WGS 84 UTM agree to < 1 m)
+    rows, cols = np.mgrid[40:m.height - 40:7, 40:m.width - 40:7]
+    x, y = m.xy(rows.ravel(), cols.ravel())
+    rr, cc = ref.rowcol(x, y)
+    inside = (rr >= 0) & (rr < 800) & (cc >= 0) & (cc < 800)
+    agree = (m.grid[rows.ravel(), cols.ravel()][inside] == ref.grid[rr[inside], cc[inside]]).mean()
+    assert inside.mean() > 0.95 and agree > 0.95, agree
+
+
+def test_origin_without_crs_names_no_crs_and_crs_names_it(sheets, tmp_path):
+    d, _ = sheets
+    r = CliRunner().invoke(main, ["build", str(d / "whole.tif"), "-o", str(tmp_path / "a"), "--origin", "0", "0",
+                                  "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    assert "--origin without --crs: the map names no CRS" in r.output
+    assert "crs" not in read_map(tmp_path / "a" / "whole.yaml").metadata.extras
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "b"), "--origin", "10", "20",
+                                  "--crs", "EPSG:25831", "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    m = read_map(tmp_path / "b" / "sample_tile.yaml")
+    assert m.metadata.extras["crs"] == "EPSG:25831" and m.metadata.origin == (10.0, 20.0, 0.0)
