@@ -12,6 +12,21 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pnoa"))
 SAMPLE = ROOT / "vinemap" / "data" / "sample_tile.png"
 SAMPLE_MASK = ROOT / "vinemap" / "data" / "sample_tile_mask.png"
+#: the georeference sidecars build writes beside every picture and the PGM
+SIDECARS = (".pgw", ".wld", ".prj", ".aux.xml")
+
+
+def map_folder_names(yaml_path) -> list[str]:
+    """The names a built map's folder should hold: the YAML, the files it names and their sidecars."""
+    from vinemap.io.mapfile import map_files
+
+    files = map_files(yaml_path)
+    names = {Path(yaml_path).name} | {p.name for p in files.values()}
+    for kind, p in files.items():
+        if p.suffix in (".png", ".pgm"):
+            stem = p.name[: -len(p.suffix)]
+            names |= {stem + (".pgw" if p.suffix == ".png" else ".wld"), stem + ".prj", p.name + ".aux.xml"}
+    return sorted(names)
 
 
 @pytest.fixture(scope="session")

@@ -70,7 +70,9 @@ def test_build_twice_is_byte_identical(tmp_path):
         r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--overwrite"])
         assert r.exit_code == 0, r.output
         outs.append({p.name: p.read_bytes() for p in tmp_path.iterdir()})
-    assert outs[0] == outs[1] and len(outs[0]) == 7  # YAML included
+    from conftest import map_folder_names
+
+    assert outs[0] == outs[1] and sorted(outs[0]) == map_folder_names(tmp_path / "sample_tile.yaml")
 
 
 def test_sigterm_while_writing_removes_the_temporaries(tmp_path):

@@ -73,7 +73,10 @@ def test_build_map_georeferenced_and_consistent(tmp_path, model_file, crop_tile)
     assert re.fullmatch(r"crop\.[0-9a-f]{8}\.pgm", doc["image"]) and doc["resolution"] == 0.25
     # the YAML names every file of the map, all beside it, all of one generation (tag)
     assert set(doc["files"]) == {"vineyard", "classes", "overlay", "occupancy"}
-    assert {p.name for p in out.iterdir()} == {"crop.yaml", doc["image"], *doc["files"].values()}
+    from conftest import SIDECARS
+
+    assert {p.name for p in out.iterdir() if not p.name.endswith(SIDECARS)} == \
+        {"crop.yaml", doc["image"], *doc["files"].values()}
     assert {n.split("_")[0] for n in doc["files"].values()} == {doc["image"][: -len(".pgm")]}
     assert doc["origin"] == [1000.0, 2050.0 - 200 * 0.25, 0.0]
     m = read_map(out / "crop.yaml")

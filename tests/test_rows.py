@@ -328,8 +328,9 @@ def test_build_rows_writes_the_files(sample_rows):
     files = map_files(sample_rows / "sample_tile.yaml")
     assert sorted(files) == sorted(["image", "vineyard", "classes", "overlay", "occupancy", "rows", "rows_geojson",
                                     "obstacles"])
-    assert sorted(p.name for p in sample_rows.iterdir()) == sorted(["sample_tile.yaml"] + [p.name for p in
-                                                                                          files.values()])
+    from conftest import map_folder_names
+
+    assert sorted(p.name for p in sample_rows.iterdir()) == map_folder_names(sample_rows / "sample_tile.yaml")
     tag = files["image"].name.split(".")[1]
     assert files["rows_geojson"].name == f"sample_tile.{tag}_rows.geojson"
 

@@ -329,4 +329,6 @@ def test_overwrite_with_another_kind_of_map_removes_its_pictures(tmp_path):
     new = map_files(tmp_path / "sample_tile.yaml")
     assert sorted(new) == ["classes", "image", "occupancy", "overlay", "vineyard"]
     # the superseded generation is gone: only the YAML and the files it names are left
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["sample_tile.yaml"] + [p.name for p in new.values()])
+    from conftest import map_folder_names
+
+    assert sorted(p.name for p in tmp_path.iterdir()) == map_folder_names(tmp_path / "sample_tile.yaml")

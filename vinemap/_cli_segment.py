@@ -381,6 +381,9 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 @click.option("--reproject", default=None, metavar="CRS|utm",
               help="Warp a GeoTIFF/VRT in another CRS (degrees, Web Mercator) to this projected CRS in "
                    "metres on the fly (GDAL, bilinear); 'utm': the UTM zone of the tile's centre.")
+@click.option("--gis", is_flag=True,
+              help="Also write Cloud-Optimized GeoTIFFs (vineyard/obstacle probability, classes, occupancy) "
+                   "and the vineyard parcels as GeoJSON polygons, for QGIS.")
 @click.option("--local-frame", is_flag=True,
               help="Map origin (0, 0) at the map's lower-left corner, with that corner's CRS coordinates "
                    "recorded in the YAML as `datum` (for a local map frame, e.g. robot_localization's "
@@ -395,7 +398,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 @jobs_option
 @overwrite_option
 def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
-          map_resolution, occupied_classes, free_classes, min_confidence, crs, reproject, local_frame, with_rows,
+          map_resolution, occupied_classes, free_classes, min_confidence, crs, reproject, gis, local_frame, with_rows,
           vineyard_only,
           row_width, jobs, overwrite):
     """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.pgm) and pictures.
@@ -445,7 +448,7 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
                       map_resolution=map_resolution,
                       occupied_classes=tuple(c.strip() for c in occupied_classes.split(",") if c.strip()),
                       free_classes=tuple(c.strip() for c in free_classes.split(",") if c.strip()),
-                      min_confidence=min_confidence)
+                      min_confidence=min_confidence, gis=gis)
     from .io.crs import parse_crs
 
     if crs is not None:
@@ -523,7 +526,8 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
     with _use_jobs(jobs):
         written = write_build_outputs(out_dir, name, built, overwrite=overwrite, n_jobs=jobs, mosaic=mosaic)
     for p in written:
-        echo_path(p)
+        if not p.name.endswith((".pgw", ".wld", ".prj", ".aux.xml")):  # the sidecars go unsaid
+            echo_path(p)
 
 
 COMMANDS = [train, segment, evaluate, build]

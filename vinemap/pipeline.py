@@ -6,7 +6,7 @@ import logging
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -113,6 +113,7 @@ class MapOptions:
     map_resolution: float | None = None
     local_frame: bool = False  # map origin (0, 0); the corner's CRS coordinates kept as `datum`
     crs: str | None = None  # --crs: the CRS of --origin (or of a bare image's coordinates)
+    gis: bool = False  # --gis: GeoTIFFs of the probabilities, classes and grid, and parcel polygons
     occupied_classes: tuple[str, ...] = ("vineyard", "trees")
     free_classes: tuple[str, ...] = ("road", "other")
     min_confidence: float = 0.5
@@ -242,6 +243,10 @@ class BuiltMap:
     pictures: dict
     rows: object = None  # a vinemap.rows.RowResult with build --rows
     geojson: dict | None = None
+    steps: dict = field(default_factory=dict)  # picture key -> the pixel step it was drawn at
+    rasters: dict = field(default_factory=dict)  # --gis: uint8 rasters on the tile's grid (+ "grid")
+    parcels: dict | None = None  # --gis: the parcel polygons (GeoJSON FeatureCollection)
+    class_names: tuple = ()  # the model's classes (the class raster's values)
 
 
 def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None,
@@ -310,6 +315,9 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     vine_grid = (grid if traversability is None else np.empty((H, W), np.int8)) if rows is not None else None
     ph, pw = -(-H // f), -(-W // f)
     pics = {k: np.empty((ph, pw, 3), np.uint8) for k in ("vineyard", "classes", "overlay")}
+    rasters = {k: np.full((H, W), 255, np.uint8) for k in ("vineyard", "classes")} if opts.gis else {}
+    if opts.gis and traversability is not None:
+        rasters["obstacles"] = np.full((H, W), 255, np.uint8)
     any_valid = False
     for st in strips:
         a, b = st.rows
@@ -331,6 +339,9 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
             grid[a:b] = np.where(pobs >= np.float32(traversability.threshold), OCCUPIED, FREE)
             grid[a:b][~st.valid | np.isnan(pobs)] = UNKNOWN  # NaN: no data to decide from (resampled edges)
             pics["obstacles"] = heatmap(pobs[::f, ::f])
+            if "obstacles" in rasters:
+                ok = ~np.isnan(pobs)
+                rasters["obstacles"][a:b][ok] = np.rint(pobs[ok] * 100).astype(np.uint8)
             if vine_grid is not None:
                 vine_grid[a:b] = occ
         if vine is not None:
@@ -340,6 +351,11 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         pics["vineyard"][pic_rows] = heatmap(seg.vineyard[::f, ::f])
         pics["classes"][pic_rows] = classes
         pics["overlay"][pic_rows] = overlay(st.image[::f, ::f], classes)
+        if rasters:
+            pv = seg.vineyard
+            ok = st.valid & ~np.isnan(pv)
+            rasters["vineyard"][a:b][ok] = np.rint(pv[ok] * 100).astype(np.uint8)
+            rasters["classes"][a:b] = np.where(st.valid, labels, 255).astype(np.uint8)
     if not any_valid:
         raise VinemapError(f"{source.path}: no valid pixels (all no-data or fully transparent)")
     min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
@@ -397,13 +413,39 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         # with --origin the coordinates are in the map frame given, not in the raster's CRS
         geojson = rows_feature_collection(row_result, transform=transform, crs=crs,
                                           resolution=transform[0], name=f"{name}_rows")
-    return BuiltMap(grid, meta, pics, row_result, geojson)
+    steps = {k: f for k in pics}
+    steps["occupancy"] = g
+    parcels = None
+    if rasters:
+        from .io.gis import parcels_feature_collection
+
+        vine_p = np.where(rasters["vineyard"] == 255, np.nan, rasters["vineyard"] / np.float32(100))
+        parcels = parcels_feature_collection(rasters["classes"], vine_p, model.classes, transform=transform, crs=crs,
+                                             resolution=transform[0], name=f"{name}_parcels")
+        rasters["grid"] = grid
+    return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, tuple(model.classes))
 
 
 #: the files of a build besides the YAML, as (picture key or file kind, suffix), in writing order
 BUILD_FILES = (("vineyard", "_vineyard.png"), ("obstacles", "_obstacles.png"), ("classes", "_classes.png"),
                ("overlay", "_overlay.png"), ("occupancy", "_occupancy.png"), ("rows", "_rows.png"),
-               ("rows_geojson", "_rows.geojson"), ("mosaic", "_mosaic.vrt"), ("image", ".pgm"))
+               ("rows_geojson", "_rows.geojson"), ("mosaic", "_mosaic.vrt"),
+               ("vineyard_tif", "_vineyard.tif"), ("obstacles_tif", "_obstacles.tif"),
+               ("classes_tif", "_classes.tif"), ("occupancy_tif", "_occupancy.tif"),
+               ("parcels_geojson", "_parcels.geojson"), ("image", ".pgm"))
+
+
+def _build_suffixes(data: dict):
+    """(key, suffix) of the files in ``data``: BUILD_FILES, then each picture's and the PGM's world file and
+    .prj (``NAME.TAG_vineyard.pgw``, ``NAME.TAG.wld``: the names GDAL looks for beside them)."""
+    out = [(k, s) for k, s in BUILD_FILES if k in data]
+    for k, s in BUILD_FILES:
+        stem = s[: s.rindex(".")]
+        for side, ext in (("_world", ".pgw" if s.endswith(".png") else ".wld"), ("_prj", ".prj"),
+                          ("_aux", s[len(stem):] + ".aux.xml")):
+            if k + side in data:
+                out.append((k + side, stem + ext))
+    return out
 
 
 def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, *,
@@ -418,6 +460,7 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
     ``NAME.TAG_mosaic.vrt`` and named as the map's ``source_image``.
     """
     from .io.atomic import write_map_set
+    from .io.gis import aux_xml, prj_text, world_file
 
     out_dir = check_writable_dir(out_dir, create=False)
     pngs = encode_pngs(built.pictures, n_jobs=n_jobs)
@@ -428,15 +471,49 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
         data["rows_geojson"] = encode_geojson(built.geojson)
     if mosaic is not None:
         data["mosaic"] = mosaic.encode()
-    data["image"] = encode_pgm(built.grid)
-    parts = [(suffix, data[key]) for key, suffix in BUILD_FILES if key in data]
-    kinds = {suffix: key for key, suffix in BUILD_FILES}
     meta = built.metadata
     extras = dict(meta.extras)
+    crs = extras.get("crs")
+    transform = extras["transform"]  # the raster's, in its CRS (not the map frame of --local-frame)
+    if built.rasters:
+        from .io.gis import cog_bytes
+        from .io.vector import encode_geojson
+        from .render import CLASS_COLOURS
+
+        r = built.rasters
+        data["vineyard_tif"] = cog_bytes(r["vineyard"], transform, crs, description="vineyard probability (%)")
+        if "obstacles" in r:
+            data["obstacles_tif"] = cog_bytes(r["obstacles"], transform, crs,
+                                              description="obstacle probability (%)")
+        names = built.class_names
+        cmap = {i: (*CLASS_COLOURS[c], 255) for i, c in enumerate(names)}
+        data["classes_tif"] = cog_bytes(r["classes"], transform, crs, colormap=cmap, description="class",
+                                        tags={f"class_{i}": c for i, c in enumerate(names)})
+        grid_t = (meta.resolution, 0.0, transform[2], 0.0, -meta.resolution, transform[5])
+        data["occupancy_tif"] = cog_bytes(np.where(r["grid"] < 0, 255, r["grid"]).astype(np.uint8), grid_t, crs,
+                                          colormap={0: (255, 255, 255, 255), 100: (0, 0, 0, 255)},
+                                          description="occupancy: 0 free, 100 occupied, 255 unknown")
+        data["parcels_geojson"] = encode_geojson(built.parcels)
+    data["image"] = encode_pgm(built.grid)
+    # world files (and the CRS) beside every picture and the PGM, so a GIS places them
+    world = {}
+    for key in list(data):
+        if key in built.steps:
+            world[f"{key}_world"] = world_file(transform, built.steps[key])
+            if crs:
+                world[f"{key}_prj"], world[f"{key}_aux"] = prj_text(crs), aux_xml(crs)
+    grid_t = (meta.resolution, 0.0, transform[2], 0.0, -meta.resolution, transform[5])
+    world["image_world"] = world_file(grid_t)
+    if crs:
+        world["image_prj"], world["image_aux"] = prj_text(crs), aux_xml(crs)
+    data.update(world)
+    parts = [(suffix, data[key]) for key, suffix in _build_suffixes(data)]
+    kinds = {suffix: key for key, suffix in _build_suffixes(data)}
     extras["source_image"] = os.path.relpath(os.path.abspath(extras["source_image"]), os.path.abspath(out_dir))
 
     def make_yaml(names: dict[str, str]) -> bytes:
-        files = {kinds[suffix]: n for suffix, n in names.items() if suffix != ".pgm"}
+        files = {kinds[suffix]: n for suffix, n in names.items()
+                 if suffix != ".pgm" and not kinds[suffix].endswith(("_world", "_prj", "_aux"))}
         ex = dict(extras, files=files)
         if "_mosaic.vrt" in names:
             ex["source_image"] = names["_mosaic.vrt"]

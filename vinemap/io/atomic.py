@@ -304,7 +304,8 @@ TAG_DIGITS = 8
 def _generation_pattern(name: str):
     import re
 
-    return re.compile(rf"{re.escape(name)}\.[0-9a-f]{{{TAG_DIGITS}}}(?:\.pgm|_[a-z][a-z_]*\.(?:png|geojson|tif))")
+    # NAME.TAG.pgm, NAME.TAG.wld, NAME.TAG_vineyard.png, NAME.TAG_vineyard.pgw, NAME.TAG_mosaic.vrt, ...
+    return re.compile(rf"{re.escape(name)}\.[0-9a-f]{{{TAG_DIGITS}}}(?:_[a-z][a-z_]*)?(?:\.[a-z]{{3,7}})+")
 
 
 def generation_tag(parts: list[tuple[str, bytes]]) -> str:
