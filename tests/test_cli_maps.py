@@ -93,3 +93,15 @@ def test_info_help_has_example():
     assert result.exit_code == 0
     assert "$ vinemap info maps/sample.yaml" in result.output
     assert "--json" in result.output
+
+
+def test_verbose_says_what_each_command_does(sample_map, tmp_path):
+    """-v adds INFO lines to info, check, plan and segment too, not only to build."""
+    from conftest import SAMPLE
+
+    for args in (["info", str(sample_map)], ["check", str(sample_map), "--pairs", "1"],
+                 ["plan", str(sample_map), "--pixels", "--start", "0", "0", "--goal", "1", "0"],
+                 ["segment", str(SAMPLE), "-o", str(tmp_path), "--overwrite"]):
+        quiet = CliRunner().invoke(main, args)
+        loud = CliRunner().invoke(main, ["-v", *args])
+        assert "INFO:" not in quiet.output and "INFO:" in loud.output, args

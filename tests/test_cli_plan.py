@@ -504,3 +504,54 @@ def test_image_outside_the_folder_needs_allow_outside(tmp_path, command):
     assert len(r.output.strip().splitlines()) == 1
     r = CliRunner().invoke(main, args + ["--allow-outside"])
     assert r.exit_code == 0, r.output
+
+
+def test_check_fails_a_map_with_one_free_cell_whatever_pairs(tmp_path):
+    grid = np.full((20, 30), 100, np.int8)
+    grid[10, 10] = 0
+    yaml_path, _ = write_map(grid, MapMetadata("x.pgm", RES, (OX, OY, 0.0)), tmp_path / "one")
+    for pairs in ("0", "10"):
+        r = CliRunner().invoke(main, ["check", str(yaml_path), "--pairs", pairs])
+        assert r.exit_code == 1, r.output
+        assert "the largest free-space component has a single cell" in r.output
+
+
+@pytest.mark.parametrize("what, message", [
+    ("fifo", "not a regular file (a device, FIFO or socket), so not a waypoints file"),
+    ("zero", "not a regular file"),
+    ("big", "over the 1048576-byte limit for a waypoints file"),
+    ("many", "more than 10000 waypoints"),
+    ("missing", "no such waypoints file"),
+])
+def test_waypoints_files_are_bounded(tmp_path, what, message):
+    """A FIFO would hang check, /dev/zero would eat memory: regular files of bounded size and count only."""
+    import os
+
+    y = _two_rooms(tmp_path)
+    path = tmp_path / "stops.csv"
+    if what == "fifo":
+        os.mkfifo(path)
+    elif what == "zero":
+        path.symlink_to("/dev/zero")
+    elif what == "big":
+        path.write_text("x,y\n" + "1.0,1.0\n" * 200_000)
+    elif what == "many":
+        path.write_text("".join(f"{1 + i % 4}.25,{1 + i % 8}.25\n" for i in range(10_001)))
+    r = CliRunner().invoke(main, ["check", str(y), "--waypoints", str(path)])
+    assert r.exit_code in (1, 2), r.output
+    assert message in r.output and len(r.output.strip().splitlines()[-1]) < 300
+
+
+def test_crs_coordinates_on_a_local_frame_map_are_named(tmp_path):
+    """A --local-frame map (origin 0, 0 + datum): UTM input gets the datum and the map-frame point to give, and
+    info shows the datum."""
+    meta = MapMetadata("x.pgm", 0.5, (0.0, 0.0, 0.0),
+                       extras={"crs": "EPSG:25830", "datum": {"x": 419745.5, "y": 4623815.75, "crs": "EPSG:25830"}})
+    yaml_path, _ = write_map(np.zeros((40, 40), np.int8), meta, tmp_path / "lf")
+    r = CliRunner().invoke(main, ["plan", str(yaml_path), "--start", "419746.25", "4623816.25", "--goal", "5", "5"])
+    assert r.exit_code == 1
+    assert r.output.strip().splitlines()[-1] == (
+        "Error: --start (419746.25, 4623816.25) looks like EPSG:25830 coordinates, but this map has a local frame "
+        "(build --local-frame): map x, y = CRS x, y - datum (419745.5, 4623815.75); give (0.75, 0.5)")
+    r = CliRunner().invoke(main, ["info", str(yaml_path)])
+    assert "datum:       (419745.5, 4623815.75) in EPSG:25830: a local frame" in r.output

@@ -603,6 +603,10 @@ _HEAD = "image: m.pgm\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccu
      "more than 16 YAML aliases"),
     ("x: &x [*x]\n", r"the YAML alias \*x refers to itself"),
     ("x: " + "[" * 100 + "1" + "]" * 100 + "\n", "YAML nested over 32 levels"),
+    # within the alias limit, but 16 aliases over four levels of a 1000-value list: 4 million values
+    ("a: &a [" + "1," * 999 + "1]\nb: &b [*a,*a,*a,*a]\nc: &c [*b,*b,*b,*b]\nd: &d [*c,*c,*c,*c]\n"
+     "e: [*d,*d,*d,*d]\n", r"over 10000 YAML values \(aliases expanded\)"),
+    ("a: [" + "0," * 20000 + "0]\n", "over 10000 YAML values"),
 ])
 def test_yaml_bombs_are_refused_before_construction(tmp_path, extra, message):
     """Billion laughs, a self-referencing alias and deep nesting under an extra key."""

@@ -128,8 +128,16 @@ def _bad_deep_json(p):
     _write(p, m)
 
 
+def _bad_huge_member(p):
+    """A small file (zeros compress) whose support vectors would take 100 MB once read."""
+    m = _members(p)
+    m["support_vectors"] = np.zeros((27_000, 472))
+    _write(p, m)
+
+
 @pytest.mark.parametrize("corrupt,message", [
     (_bad_deep_json, "model metadata is nested too deeply"),
+    (_bad_huge_member, r"member support_vectors.npy is too large \(101952128 bytes\)"),
     (_bad_truncated, "truncated or corrupt"),
     (_bad_text, "truncated or corrupt"),
     (_bad_edited, "checksum mismatch"),

@@ -252,3 +252,22 @@ def test_downsample_matches_block_definition(grid, factor):
             block = grid[r * factor:(r + 1) * factor, c * factor:(c + 1) * factor]
             want = O if (block == O).any() else F if (block == F).all() else U
             assert out[r, c] == want
+
+
+def test_downsample_memory_does_not_grow_with_the_factor():
+    """A 200 x 200 grid at factor 20000 (--map-resolution 5000 on a 0.25 m tile) is one cell, computed without
+    padding the grid to 20000 x 20000 (it took 1 GB)."""
+    import tracemalloc
+
+    from vinemap.occupancy import downsample_occupancy
+
+    g = np.zeros((200, 200), np.int8)
+    g[5, 7] = 100
+    tracemalloc.start()
+    try:
+        coarse = downsample_occupancy(g, 20000)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert coarse.tolist() == [[100]]
+    assert peak < 2_000_000

@@ -44,6 +44,7 @@ def _summary(path: Path, allow_outside: bool) -> dict:
         "bounds": {"xmin": xmin, "ymin": ymin, "xmax": xmax, "ymax": ymax},
         "shares": {k: (v / cells if cells else 0.0) for k, v in counts.items()},
         "crs": meta.extras.get("crs"),
+        "datum": meta.extras.get("datum"),
     }
     if other:
         summary["shares"]["intermediate"] = other / cells  # scale / raw maps
@@ -93,6 +94,10 @@ def info(map_yaml: Path, as_json: bool, allow_outside: bool) -> None:
     for key, share in s["shares"].items():
         lines.append(f"{key + ':':<13}{100 * share:.1f} %")
     lines.append(f"crs:         {s['crs'] if s['crs'] is not None else '(none)'}")
+    d = s["datum"]
+    if isinstance(d, dict) and {"x", "y"} <= set(d):
+        lines.append(f"datum:       ({_num(d['x'])}, {_num(d['y'])}) in {d.get('crs') or 'the CRS'}: a local frame "
+                     f"(map x, y = CRS x, y - datum)")
     if s["files"]:
         lines.append("files:       (named by the YAML, beside it)")
     for key, name in s["files"].items():

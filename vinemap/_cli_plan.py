@@ -224,8 +224,14 @@ def _refuse_lonlat(occ, points: dict) -> None:
     from .plan import _m
 
     xmin, ymin, xmax, ymax = occ.bounds
+    dx, dy = _datum(occ.metadata)
     for name, (x, y) in points.items():
         inside = xmin <= x <= xmax and ymin <= y <= ymax
+        if not inside and (dx, dy) != (0.0, 0.0) and xmin <= x - dx <= xmax and ymin <= y - dy <= ymax:
+            crs = occ.metadata.extras.get("crs") or "the raster's CRS"
+            raise NoPathError(f"{name} ({_m(x)}, {_m(y)}) looks like {crs} coordinates, but this map has a local "
+                              f"frame (build --local-frame): map x, y = CRS x, y - datum ({_m(dx)}, {_m(dy)}); "
+                              f"give ({_m(x - dx)}, {_m(y - dy)})")
         looks_geographic = abs(x) <= 180 and abs(y) <= 90
         map_far = max(abs(xmin), abs(xmax)) > 360 or max(abs(ymin), abs(ymax)) > 360
         if not inside and looks_geographic and map_far:
@@ -327,6 +333,11 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
     from .plan import free_space
 
     free = free_space(occ.grid, robot_radius=robot_radius, resolution=meta.resolution, unknown=unknown)
+    import logging
+
+    log = logging.getLogger("vinemap")
+    log.info("free space for a %g m robot (unknown cells as %s): %.1f%% of the cells", robot_radius, unknown,
+             100.0 * free.mean())
     results, errors = [], []
     for name in names:
         try:
@@ -335,6 +346,8 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
                                      time_limit=time_limit, pixels=pixels, free=free))
         except NoPathError as exc:
             errors.append(f"{name}: {exc}" if len(names) > 1 else str(exc))
+        else:
+            log.info("%s: planned in %.3f s", name, results[-1].time_s)
     for r in results:
         states = "" if r.n_states is None else f"{r.n_states} states, "
         click.echo(f"{r.planner}: length {r.length_m:.3f} m, time {r.time_s:.3f} s, {states}"
@@ -459,6 +472,11 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
     stops = _read_waypoints(waypoints) if waypoints is not None else None
     from ._cli_common import progress_bar
 
+    import logging
+
+    logging.getLogger("vinemap").info("checking %d pair(s) with %s and a %g m robot", pairs,
+                                      ", ".join(("astar",) + (tuple(dict.fromkeys(planners)) or ("rrtconnect",))),
+                                      robot_radius)
     with progress_bar("checking pairs") as progress:
         report = check_navigability(occ.grid, resolution=meta.resolution, origin=meta.origin,
                                     robot_radius=robot_radius, pairs=pairs, seed=seed, unknown=unknown,
@@ -533,12 +551,27 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
                                 + (f" (and {more} more problem(s))" if more else ""))
 
 
+#: bounds of a waypoints file (each waypoint costs a flood of its component)
+MAX_WAYPOINT_BYTES, MAX_WAYPOINTS = 1 << 20, 10_000
+
+
 def _read_waypoints(path: Path) -> np.ndarray:
     """(K, 2) map-frame points from a CSV of x,y lines (a header line such as "x,y" is allowed)."""
     from .errors import UsageError
 
+    import stat
+
     try:
-        lines = path.read_text().splitlines()
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode):  # a FIFO would hang, /dev/zero would never end
+            raise VinemapError(f"{path}: not a regular file (a device, FIFO or socket), so not a waypoints file")
+        if st.st_size > MAX_WAYPOINT_BYTES:
+            raise VinemapError(f"{path}: {st.st_size} bytes, over the {MAX_WAYPOINT_BYTES}-byte limit for a "
+                               f"waypoints file")
+        with open(path, "rb") as fh:
+            lines = fh.read(MAX_WAYPOINT_BYTES + 1).decode("utf-8").splitlines()
+    except FileNotFoundError:
+        raise VinemapError(f"{path}: no such waypoints file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise VinemapError(f"{path}: cannot read the waypoints file ({type(exc).__name__})") from None
     pts = []
@@ -556,6 +589,8 @@ def _read_waypoints(path: Path) -> np.ndarray:
                 continue  # a header line
             raise UsageError(f"{path}: line {n}: expected 'x,y' in map-frame metres, got {text[:60]!r}") from None
         pts.append((x, y))
+        if len(pts) > MAX_WAYPOINTS:
+            raise UsageError(f"{path}: more than {MAX_WAYPOINTS} waypoints")
     if not pts:
         raise UsageError(f"{path}: no waypoints (expected lines of 'x,y' in map-frame metres)")
     return np.asarray(pts, float)

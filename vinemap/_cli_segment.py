@@ -52,6 +52,14 @@ def _use_jobs(jobs: int | None):
         cv2.setNumThreads(before)
 
 
+def _log_segmented(tile, t, model) -> None:
+    import logging
+
+    logging.getLogger("vinemap").info("%s: segmented %d x %d px with the %d-class model (%d support vectors)",
+                                      tile, t.width, t.height, len(model.classes),
+                                      model.svm.support_vectors.shape[0])
+
+
 def _tile_name(path: Path) -> str:
     return path.stem or "tile"
 
@@ -226,6 +234,7 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
         raise VinemapError(f"{tile}: no valid pixels (all no-data or fully transparent)")
     with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
         seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)
+        _log_segmented(tile, t, model)
         pngs = encode_pngs(segmentation_pictures(t, seg), n_jobs=jobs)
     files = [(targets[k], v) for k, v in pngs.items()]
     for p in write_files_atomically(files, overwrite=overwrite):
@@ -290,6 +299,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
         rows_doc = read_rows_truth(rows_truth)
     with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
         seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)
+        _log_segmented(tile, t, model)
     result = score_labels(truth, seg.labels, seg.classes)
     if result["pixels"] == 0:
         raise VinemapError(f"{mask}: no pixels to score (the mask is all void, or the tile all no-data)")

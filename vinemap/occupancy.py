@@ -422,12 +422,16 @@ def downsample_occupancy(grid, factor: int) -> np.ndarray:
         return grid.copy()
     rows, cols = grid.shape
     crows, ccols = -(-rows // factor), -(-cols // factor)
-    pad = ((0, crows * factor - rows), (0, ccols * factor - cols))
-    # Cells outside the raster are neither occupied nor "not free".
-    occupied = np.pad(grid == OCCUPIED, pad, constant_values=False)
-    not_free = np.pad(grid != FREE, pad, constant_values=False)
-    occupied = occupied.reshape(crows, factor, ccols, factor).any(axis=(1, 3))
-    not_free = not_free.reshape(crows, factor, ccols, factor).any(axis=(1, 3))
+    # block-wise "any" by reduceat over each block's start: no padding to factor x factor, so the memory is
+    # that of the grid whatever the factor (a partial block is judged on its in-raster cells only)
+    r0, c0 = np.arange(crows) * factor, np.arange(ccols) * factor
+
+    def block_any(mask):
+        m = np.logical_or.reduceat(mask, r0, axis=0)
+        return np.logical_or.reduceat(m, c0, axis=1)
+
+    occupied = block_any(grid == OCCUPIED)
+    not_free = block_any(grid != FREE)
     coarse = np.full((crows, ccols), FREE, dtype=np.int8)
     coarse[not_free] = UNKNOWN
     coarse[occupied] = OCCUPIED

@@ -1311,7 +1311,7 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
         report.failures.append("no free cell after inflation: the robot cannot be placed anywhere "
                                f"(robot radius {radius:g} m, unknown cells as {unknown}).")
         return report
-    if pairs and sizes[0] < 2:
+    if sizes[0] < 2:  # whatever --pairs: a robot that cannot move has no map to plan on
         report.failures.append("the largest free-space component has a single cell: nowhere to go.")
         return report
 

@@ -1,7 +1,8 @@
 <!-- ROS 1 (noetic): serve a map written by `vinemap build` and plan on it with move_base.
      roslaunch docs/ros/map_server.launch map:=$(pwd)/maps/sample_tile.yaml -->
 <launch>
-  <arg name="map" default="$(find vinemap_maps)/maps/sample_tile.yaml"/>
+  <!-- $(dirname) is this file's folder (roslaunch >= Lunar): the default is the repository's sample map -->
+  <arg name="map" default="$(dirname)/../../maps/sample_tile.yaml"/>
   <!-- map_server reads the YAML vinemap writes (image, resolution, origin, negate, thresholds, mode) -->
   <node pkg="map_server" type="map_server" name="map_server" args="$(arg map)">
     <param name="frame_id" value="map"/>

@@ -828,14 +828,25 @@ _SIGNATURES = ((b"\x89PNG\r\n\x1a\n", "a PNG image"), (b"II*\x00", "a TIFF image
 MAX_YAML_BYTES = 1 << 20
 #: YAML aliases and nesting a map file may use (map_server files use none): bounds "billion laughs"
 MAX_YAML_ALIASES, MAX_YAML_DEPTH = 16, 32
+#: most values a map YAML may hold, aliases expanded (vinemap's own: about 40)
+MAX_YAML_NODES = 10_000
 
 
 def _check_yaml_shape(where: str, text: bytes) -> None:
     """Refuse YAML whose aliases or nesting could blow up when it is constructed (before constructing it)."""
     aliases = 0
     open_anchors: list = []  # the anchor (or None) of every collection still open
+    counts: list = [0]  # nodes (aliases expanded) inside every collection still open, the document first
+    sizes: dict = {}  # expanded node count of every anchored node
+
+    def add(n):
+        counts[-1] += n
+        if sum(counts) > MAX_YAML_NODES:
+            raise MapFormatError(f"{where}: over {MAX_YAML_NODES} YAML values (aliases expanded); a map YAML "
+                                 f"holds a few dozen")
+
     try:
-        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        for event in yaml.parse(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
             if isinstance(event, yaml.AliasEvent):
                 aliases += 1
                 if aliases > MAX_YAML_ALIASES:
@@ -843,12 +854,22 @@ def _check_yaml_shape(where: str, text: bytes) -> None:
                                          f"needs none")
                 if event.anchor in open_anchors:
                     raise MapFormatError(f"{where}: the YAML alias *{event.anchor} refers to itself")
+                add(sizes.get(event.anchor, 1))
+            elif isinstance(event, yaml.ScalarEvent):
+                if event.anchor is not None:
+                    sizes[event.anchor] = 1
+                add(1)
             elif isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
                 open_anchors.append(event.anchor)
+                counts.append(1)
                 if len(open_anchors) > MAX_YAML_DEPTH:
                     raise MapFormatError(f"{where}: YAML nested over {MAX_YAML_DEPTH} levels; a map YAML is flat")
             elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
-                open_anchors.pop()
+                anchor = open_anchors.pop()
+                n = counts.pop()
+                if anchor is not None:
+                    sizes[anchor] = n
+                add(n)
     except yaml.YAMLError:
         return  # reported, with its line, by the parse that follows
 
@@ -970,6 +991,10 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
             )
     pixels = _load_pixels(where, image_path)
     grid = _pixels_to_grid(pixels, metadata)
+    import logging
+
+    logging.getLogger("vinemap").info("%s: read %s (%d x %d cells, %s m/cell, mode %s)", where, metadata.image,
+                                      grid.shape[1], grid.shape[0], metadata.resolution, metadata.mode)
     return OccupancyMap(grid=grid, metadata=metadata, yaml_path=yaml_path)
 
 

@@ -41,7 +41,9 @@ __all__ = ["save_model", "load_model", "model_bytes", "default_model_path", "FOR
 FORMAT = "vinemap-model"
 FORMAT_VERSION = 2  # 2: the checksum covers the metadata too (1 covered the arrays only)
 ARRAYS = ("support_vectors", "dual_coef", "intercept", "sigmoid")
-MAX_MEMBER_BYTES = 512 << 20
+#: largest array a model file may hold, uncompressed (checked from the zip directory before reading): the
+#: shipped models' largest is 6.7 MB (1768 support vectors x 472 bins); 64 MiB allows ~17 000 of them
+MAX_MEMBER_BYTES = 64 << 20
 DEFAULT_MODELS = {2: "vineyard-2class.npz", 4: "vineyard-4class.npz"}
 
 
