@@ -402,10 +402,18 @@ def _build_generation(folder):
     """The tag in the names of a built map's files, after checking it is the SHA-256 tag of the very bytes
     the YAML names (so the PGM, pictures and rows are one build's) and that the map reads."""
     from vinemap.io.mapfile import map_files, read_map
-    from vinemap.pipeline import BUILD_FILES
+    from vinemap.pipeline import _build_suffixes
 
     files = map_files(folder / "sample_tile.yaml")
-    parts = [(suffix, files[kind].read_bytes()) for kind, suffix in BUILD_FILES if kind in files]
+    data = {kind: p.read_bytes() for kind, p in files.items()}
+    for kind, p in files.items():  # the georeference sidecars beside each picture and the PGM
+        if p.suffix in (".png", ".pgm"):
+            stem = p.name[: -len(p.suffix)]
+            for side, name in (("_world", stem + (".pgw" if p.suffix == ".png" else ".wld")),
+                               ("_prj", stem + ".prj"), ("_aux", p.name + ".aux.xml")):
+                if (folder / name).is_file():
+                    data[kind + side] = (folder / name).read_bytes()
+    parts = [(suffix, data[key]) for key, suffix in _build_suffixes(data)]
     tag = atomic.generation_tag(parts)
     assert all(p.name.startswith(f"sample_tile.{tag}") for p in files.values()), files
     read_map(folder / "sample_tile.yaml")
@@ -432,9 +440,14 @@ def test_build_killed_at_every_rename_holds_one_whole_map(tmp_path):
     subprocess.run([vinemap, "build", str(SAMPLE), "-o", str(old), "--vineyard-only"], check=True,
                    capture_output=True)
     old_tag = _build_generation(old)
+    from conftest import map_folder_names
+
     cmd = [vinemap, "build", str(SAMPLE), "--rows", "--overwrite", "-o"]
     seen = []
-    for k in (1, 5, 8, 9):  # 8 files, then the YAML
+    dry = tmp_path / "dry"  # the --rows build renames each of its files into place, the YAML last
+    subprocess.run(cmd + [str(dry)], check=True, capture_output=True)
+    n = len(map_folder_names(dry / "sample_tile.yaml"))
+    for k in (1, 5, n - 1, n):  # the first, a middle and the last file, then the YAML
         folder = tmp_path / f"k{k}"
         shutil.copytree(old, folder)
         calls = "rename,renameat,renameat2"
@@ -446,6 +459,5 @@ def test_build_killed_at_every_rename_holds_one_whole_map(tmp_path):
         assert r.returncode in (-signal.SIGKILL, 128 + signal.SIGKILL, 137), r.stderr[-500:]
         seen.append("old" if _build_generation(folder) == old_tag else "new")
         subprocess.run(cmd + [str(folder)], check=True, capture_output=True)
-        files = {p.name for p in __import__("vinemap").map_files(folder / "sample_tile.yaml").values()}
-        assert sorted(p.name for p in folder.iterdir()) == sorted(files | {"sample_tile.yaml"})
+        assert sorted(p.name for p in folder.iterdir()) == map_folder_names(folder / "sample_tile.yaml")
     assert seen == ["old"] * 4  # the YAML's rename is stopped before it happens

@@ -298,6 +298,14 @@ def feet_tif(tmp):
     return _tif_at(tmp, "feet.tif", 6000000.0, 2000000.0, crs="EPSG:2227", res=1.0)
 
 
+def fifo_rows(tmp):
+    import os
+
+    p = tmp / "rows.geojson"
+    os.mkfifo(p)
+    return p
+
+
 OUT = "{out}"
 
 # case id, files to make (name -> maker), argv (with {name} placeholders), exit status, message
@@ -393,6 +401,12 @@ CASES = [
      "--reproject EPSG:4326 is geographic (degrees)"),
     ("reproject-a-png", {"t": bare_png}, ["build", "{t}", "-o", OUT, "--reproject", "EPSG:25830"], 1,
      "bare.png: --reproject reads GeoTIFF or VRT rasters"),
+    ("model-is-a-map-yaml", {"t": rgb, "m": a_map}, ["segment", "{t}", "--model", "{m}", "-o", OUT], 1,
+     "m.yaml: this is a map YAML file, not a model file"),
+    ("model-is-an-image", {"t": rgb}, ["segment", "{t}", "--model", "{t}", "-o", OUT], 1,
+     "t.png: this is a PNG image, not a model file"),
+    ("rows-file-is-a-fifo", {"y": a_map, "r": fifo_rows}, ["check", "{y}", "--rows", "{r}"], 1,
+     "rows.geojson: not a regular file"),
     ("unknown-class-policy", {"t": rgb},
      ["build", "{t}", "-o", OUT, "--model", "vineyard-4class", "--occupied-classes", "vines"], 2,
      "unknown classes ['vines']"),

@@ -119,6 +119,23 @@ def _fail(path, msg):
     raise ModelError(f"{path}: {msg}")
 
 
+def _what_file(path: Path) -> str | None:
+    """What a file that should be a model is, when its first bytes say (a map YAML, an image)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(512)
+    except OSError:
+        return None
+    for sig, kind in ((b"\x89PNG", "a PNG image"), (b"II*\x00", "a TIFF image"), (b"MM\x00*", "a TIFF image"),
+                      (b"\xff\xd8\xff", "a JPEG image"), (b"P5", "a PGM image (a map's?)")):
+        if head.startswith(sig):
+            return kind
+    text = head.decode("utf-8", "replace")
+    if "image:" in text and ("resolution:" in text or "origin:" in text):
+        return "a map YAML file"
+    return None
+
+
 def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> SegmentationModel:
     """Load and validate a model file (the shipped default when ``path`` is None).
 
@@ -157,6 +174,10 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
     except ModelError:
         raise
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, zipfile.LargeZipFile) as exc:
+        kind = _what_file(path)
+        if kind:
+            _fail(path, f"this is {kind}, not a model file (a vinemap .npz: vineyard-2class, vineyard-4class or "
+                        f"one from vinemap train)")
         _fail(path, f"not a readable model file (truncated or corrupt: {type(exc).__name__})")
     try:
         meta = json.loads(data["metadata"].tobytes().decode())

@@ -146,8 +146,11 @@ def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024) -> list[dict]:
 
     path = Path(path)
     try:
+        if path.exists() and not path.is_file():
+            raise MapFormatError(f"{path}: not a regular file (a folder, device, FIFO or socket), so not a rows "
+                                 f"GeoJSON file")
         if not path.is_file():
-            raise MapFormatError(f"{path}: no such file (expected the NAME_rows.geojson that build --rows writes)")
+            raise MapFormatError(f"{path}: no such file (expected the rows GeoJSON that build --rows writes)")
         if path.stat().st_size > max_bytes:
             raise MapFormatError(f"{path}: {path.stat().st_size} bytes, over the {max_bytes}-byte limit for a rows file")
         doc = json.loads(path.read_bytes())
