@@ -319,10 +319,10 @@ def test_map_set_killed_at_every_step_holds_the_old_map_or_the_new_one(old_map):
         assert r.returncode == -signal.SIGKILL, (k, r.stderr)
         which, others = _which_map(folder)
         seen.append(which)
-        # besides the map the YAML names: only temporaries, files of the other generation and the lock file
-        # (its flock died with the process)
+        # besides the map the YAML names: only temporaries, files of the other generation, the record of the
+        # generations in flight and the lock file (its flock died with the process)
         tags = {atomic.generation_tag(_set(b"old")), atomic.generation_tag(_set(b"new"))}
-        assert all((p.startswith(".m.") and p.endswith(".tmp")) or p == atomic.LOCK_NAME
+        assert all((p.startswith(".m.") and p.endswith(".tmp")) or p in (atomic.LOCK_NAME, ".m.vinemap-pending")
                    or p.split("_")[0].split(".")[1] in tags
                    for p in others), (k, others)
         # the next write of this map cleans up whatever the killed one left
@@ -461,3 +461,34 @@ def test_build_killed_at_every_rename_holds_one_whole_map(tmp_path):
         subprocess.run(cmd + [str(folder)], check=True, capture_output=True)
         assert sorted(p.name for p in folder.iterdir()) == map_folder_names(folder / "sample_tile.yaml")
     assert seen == ["old"] * 4  # the YAML's rename is stopped before it happens
+
+
+def test_cleanup_removes_only_this_maps_own_generations(tmp_path):
+    """Files that merely look tagged (a user's field.20240612.png, another map named field.20240612) survive a
+    build of map "field", fresh or --overwrite; an untagged field_mosaic.vrt of the user's survives too."""
+    import shutil
+
+    from click.testing import CliRunner
+
+    from conftest import SAMPLE
+    from vinemap.cli import main
+
+    for ext in (".png", ".pgw", ".prj"):
+        shutil.copy(SAMPLE.with_suffix(ext), tmp_path / f"field.20240612{ext}")
+    (tmp_path / "field_mosaic.vrt").write_text("<VRTDataset/>")
+    (tmp_path / "field.deadbeef.jpeg").write_bytes(b"mine")
+    r = CliRunner().invoke(main, ["build", str(tmp_path / "field.20240612.png"), "-o", str(tmp_path),
+                                  "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    other = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    for args in ([], ["--overwrite"], ["--overwrite", "--min-area", "2"]):
+        r = CliRunner().invoke(main, ["build", str(tmp_path / "field.20240612.png"), "-o", str(tmp_path),
+                                      "--vineyard-only", "--name", "field", *args])
+        assert r.exit_code == 0, r.output
+        names = {p.name for p in tmp_path.iterdir()}
+        assert set(other) <= names  # the other map, the user's tile and files: all there, unchanged
+        assert all((tmp_path / n).read_bytes() == b for n, b in other.items())
+        from conftest import map_folder_names
+
+        mine = set(map_folder_names(tmp_path / "field.yaml"))
+        assert names == set(other) | mine  # and of map "field", only its current generation

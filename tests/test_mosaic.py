@@ -152,3 +152,90 @@ def test_origin_without_crs_names_no_crs_and_crs_names_it(sheets, tmp_path):
     assert r.exit_code == 0, r.output
     m = read_map(tmp_path / "b" / "sample_tile.yaml")
     assert m.metadata.extras["crs"] == "EPSG:25831" and m.metadata.origin == (10.0, 20.0, 0.0)
+
+
+def test_mosaic_of_nodata_tiles_and_overlaps_reads_like_one_raster(tmp_path):
+    """Tiles with a nodata value (a pixel is no-data only where all bands are) and overlapping tiles whose
+    later one is transparent where the earlier has data: the mosaic's map is the whole raster's."""
+    import rasterio
+    from affine import Affine
+
+    img = _sample_bands()
+    img[0, :, :] = np.where(np.arange(800)[None, :] % 7 == 0, 0, img[0])  # red 0 in places, green/blue not
+    img[:, 700:, 700:] = 0  # a no-data corner
+    t = Affine(0.25, 0, ORIGIN[0], 0, -0.25, ORIGIN[1])
+
+    def write(path, bands, x0, y0, alpha=None, nodata=None):
+        count = 4 if alpha is not None else 3
+        with rasterio.open(path, "w", driver="GTiff", width=bands.shape[2], height=bands.shape[1], count=count,
+                           dtype="uint8", crs="EPSG:25830", transform=Affine(0.25, 0, x0, 0, -0.25, y0),
+                           nodata=nodata, photometric="RGB") as ds:
+            ds.write(bands, [1, 2, 3])
+            if alpha is not None:
+                ds.write(alpha, 4)
+                ds.colorinterp = [rasterio.enums.ColorInterp.red, rasterio.enums.ColorInterp.green,
+                                  rasterio.enums.ColorInterp.blue, rasterio.enums.ColorInterp.alpha]
+
+    write(tmp_path / "whole.tif", img, t.c, t.f, nodata=0)
+    (tmp_path / "nd").mkdir()
+    write(tmp_path / "nd" / "a.tif", img[:, :, :400], t.c, t.f, nodata=0)
+    write(tmp_path / "nd" / "b.tif", img[:, :, 400:], t.c + 100, t.f, nodata=0)
+    # overlap: b covers columns 300-799 but is transparent in 300-499, where a has the data
+    (tmp_path / "ov").mkdir()
+    write(tmp_path / "ov" / "a.tif", img[:, :, :500], t.c, t.f, nodata=0)
+    alpha = np.full((800, 500), 255, np.uint8)
+    alpha[:, :200] = 0
+    alpha[(img[:, :, 300:] == 0).all(axis=0)] = 0
+    write(tmp_path / "ov" / "b.tif", img[:, :, 300:], t.c + 75, t.f, alpha=alpha)
+    builds = {}
+    for name, src in (("whole", [tmp_path / "whole.tif"]), ("nd", [tmp_path / "nd"]), ("ov", [tmp_path / "ov"])):
+        r = CliRunner().invoke(main, ["build", *map(str, src), "-o", str(tmp_path / f"o_{name}"), "--name", "m",
+                                      "--vineyard-only"])
+        assert r.exit_code == 0, r.output
+        builds[name] = read_map(tmp_path / f"o_{name}" / "m.yaml").grid
+    assert (builds["whole"][700:, 700:] == -1).all()
+    np.testing.assert_array_equal(builds["nd"], builds["whole"])
+    np.testing.assert_array_equal(builds["ov"], builds["whole"])
+
+
+@pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")
+def test_reprojected_pixels_outside_the_source_are_no_data(tmp_path):
+    """--reproject of a plain RGB tile (no alpha, no nodata): the corners outside its footprint are no-data."""
+    import rasterio
+
+    from vinemap.io.image import GeoTiffRaster
+
+    img = _sample_bands()
+    src = _tif(tmp_path / "utm.tif", img, *ORIGIN)
+    with GeoTiffRaster(src, reproject="EPSG:4326") as r:
+        _, valid = r.read_rows(0, r.height)
+    with rasterio.open(src) as ds:
+        assert ds.nodata is None and ds.count == 3
+    assert 0.9 < valid.mean() < 0.999  # the rotated footprint leaves thin no-data corners
+    assert not valid[0, 0] or not valid[-1, -1] or not valid[0, -1] or not valid[-1, 0]
+
+
+def test_folder_of_tiles_is_not_its_own_output(sheets, tmp_path):
+    import shutil
+
+    d, _ = sheets
+    shutil.copytree(d / "parts", tmp_path / "p")
+    r = CliRunner().invoke(main, ["build", str(tmp_path / "p"), "-o", str(tmp_path / "p")])
+    assert r.exit_code == 2
+    assert "is both a folder of tiles and the output folder" in r.output
+    assert sorted(q.name for q in (tmp_path / "p").iterdir()) == ["ne.tif", "nw.tif", "se.tif", "sw.tif"]
+
+
+def test_coarser_occupancy_picture_is_placed_at_the_map_resolution(tmp_path):
+    """With --map-resolution the occupancy picture is the coarse grid: its world file has the map's cell size."""
+    import rasterio
+
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--map-resolution", "0.75",
+                                  "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    files = map_files(tmp_path / "sample_tile.yaml")
+    for kind in ("occupancy", "image", "vineyard"):
+        with rasterio.open(files[kind]) as ds:
+            left, bottom, right, top = ds.bounds
+            assert (left, top) == pytest.approx(ORIGIN), kind
+            assert right - left == pytest.approx(200.25 if kind != "vineyard" else 200.0), kind

@@ -486,9 +486,15 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
     inputs = mosaic_inputs(tiles)
     mosaic = None
     if len(inputs) > 1 or tiles[0].is_dir():
+        import os
+
+        for t in tiles:  # vinemap's own pictures carry world files: they would be read as tiles next time
+            if t.is_dir() and os.path.realpath(t) == os.path.realpath(out_dir):
+                raise click.BadParameter(f"{t} is both a folder of tiles and the output folder; write the map "
+                                         f"elsewhere (-o)", param_hint="-o")
         mosaic = mosaic_vrt(inputs)
         if name is None:
-            name = tiles[0].name if len(tiles) == 1 else f"{_tile_name(inputs[0])}_mosaic"
+            name = tiles[0].resolve().name if len(tiles) == 1 else f"{_tile_name(inputs[0])}_mosaic"
     tile = inputs[0]
     name = _output_name(name, tile)
     model, fusion = _map_models(model_path, vineyard_only)
@@ -499,12 +505,9 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
             "--occupied-thresh/--free-thresh/--min-confidence shape the vineyard map (--vineyard-only, --model) "
             "and the row stage's vineyard; the default traversability map uses its stage's threshold (%g)",
             fusion.threshold)
-    import tempfile
-
-    scratch = tempfile.TemporaryDirectory(prefix="vinemap-mosaic-") if mosaic is not None else None
-    if mosaic is not None:
-        tile = Path(scratch.name) / f"{name}.vrt"
-        tile.write_text(mosaic)
+    if mosaic is not None and reproject is not None:
+        raise click.BadParameter("--reproject warps one raster; reproject the tiles first, or build their VRT",
+                                 param_hint="--reproject")
     if reproject is not None and reproject.lower() == "utm":
         from .io.crs import utm_for
 
@@ -519,7 +522,12 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
         if reproject is None:
             raise click.BadParameter(f"{tile}: no UTM zone for its centre (no CRS, or outside 80 S - 84 N)",
                                      param_hint="--reproject")
-    source = open_raster(tile, reproject=reproject)
+    if mosaic is not None:
+        from .io.image import MosaicRaster
+
+        source = MosaicRaster(inputs, name)
+    else:
+        source = open_raster(tile, reproject=reproject)
     try:
         check_map_options(source, model, opts, row_opts)
         out_dir = check_writable_dir(out_dir, create=False)
@@ -531,8 +539,6 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
     finally:
         if hasattr(source, "close"):
             source.close()
-        if scratch is not None:
-            scratch.cleanup()
     with _use_jobs(jobs):
         written = write_build_outputs(out_dir, name, built, overwrite=overwrite, n_jobs=jobs, mosaic=mosaic)
     for p in written:

@@ -497,9 +497,10 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
     data["image"] = encode_pgm(built.grid)
     # world files (and the CRS) beside every picture and the PGM, so a GIS places them
     world = {}
+    grid_t = (meta.resolution, 0.0, transform[2], 0.0, -meta.resolution, transform[5])
     for key in list(data):
-        if key in built.steps:
-            world[f"{key}_world"] = world_file(transform, built.steps[key])
+        if key in built.steps:  # the occupancy picture is drawn from the (coarser) map grid, the others the tile
+            world[f"{key}_world"] = world_file(grid_t if key == "occupancy" else transform, built.steps[key])
             if crs:
                 world[f"{key}_prj"], world[f"{key}_aux"] = prj_text(crs), aux_xml(crs)
     grid_t = (meta.resolution, 0.0, transform[2], 0.0, -meta.resolution, transform[5])
@@ -522,6 +523,7 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
                         extras=ex)
         return map_yaml_text(m).encode()
 
-    # earlier versions wrote untagged names; an overwrite removes them with the superseded generation
-    legacy = tuple(suffix for _, suffix in BUILD_FILES)
+    # earlier versions wrote these untagged names; overwriting such a map removes them
+    legacy = (".pgm", "_vineyard.png", "_obstacles.png", "_classes.png", "_overlay.png", "_occupancy.png",
+              "_rows.png", "_rows.geojson")
     return write_map_set(out_dir, name, parts, make_yaml, overwrite=overwrite, legacy=legacy)

@@ -17,6 +17,7 @@ file.  Errors name the target file.
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import signal
 import tempfile
@@ -319,6 +320,57 @@ def generation_tag(parts: list[tuple[str, bytes]]) -> str:
     return h.hexdigest()[:TAG_DIGITS]
 
 
+def _yaml_image(yaml_path: Path) -> str | None:
+    """The ``image:`` value of an existing map YAML (read as text, bounded), or None."""
+    import re
+
+    try:
+        if not yaml_path.is_file() or yaml_path.stat().st_size > (1 << 20):
+            return None
+        text = yaml_path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return None
+    m = re.search(r"^image:\s*['\"]?([^'\"\n]+?)['\"]?\s*$", text, re.M)
+    return m.group(1) if m else None
+
+
+def _tags_named(yaml_path: Path, name: str) -> set[str]:
+    """The generation tag of the map a YAML names, if it is one of vinemap's (``NAME.TAG.pgm``)."""
+    import re
+
+    image = _yaml_image(yaml_path)
+    m = re.fullmatch(rf"{re.escape(name)}\.([0-9a-f]{{{TAG_DIGITS}}})\.pgm", image or "")
+    return {m.group(1)} if m else set()
+
+
+def _pending_tags(pending: Path) -> set[str]:
+    import re
+
+    try:
+        if not pending.is_file() or pending.stat().st_size > 4096:
+            return set()
+        words = pending.read_text(encoding="ascii", errors="replace").split()
+    except OSError:
+        return set()
+    return {w for w in words if re.fullmatch(rf"[0-9a-f]{{{TAG_DIGITS}}}", w)}
+
+
+def _write_pending(pending: Path, tags: set[str]) -> None:
+    """Record the generations this write may leave behind (durably, before writing them)."""
+    pending.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=pending.name + ".", suffix=".tmp", dir=pending.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write("\n".join(sorted(tags)) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, pending)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
 def write_map_set(folder: str | os.PathLike, name: str, parts: list[tuple[str, bytes]], make_yaml, *,
                   overwrite: bool = False, lock_timeout: float = 120.0, legacy: tuple[str, ...] = ()) -> list[Path]:
     """Write a map (its image, pictures, vectors) and its YAML so the folder always holds one whole map.
@@ -365,17 +417,41 @@ def write_map_set(folder: str | os.PathLike, name: str, parts: list[tuple[str, b
     try:
         with folder_lock(real, lock_timeout):
             refuse_existing()  # another writer may have finished while this one waited
-            # the superseded generation and orphans of killed runs (by their tagged names), and the
-            # untagged files of earlier versions
+            # Only this map's own generations are removed: the tag its YAML names now, and the tags of
+            # runs that did not finish (recorded in a hidden pending file before anything is written), never
+            # files that merely look tagged (a user's "field.20240612.png", another map's "field.20240612")
+            pending = folder / f".{name}.vinemap-pending"
+            own = _tags_named(yaml_path, name) | _pending_tags(pending)
+            old_image = _yaml_image(yaml_path)
             pattern = _generation_pattern(name)
-            old = {p.name for p in folder.iterdir() if pattern.fullmatch(p.name)} if folder.is_dir() else set()
-            if overwrite:
+            old = {p.name for p in folder.iterdir()
+                   if pattern.fullmatch(p.name) and p.name[len(name) + 1:len(name) + 1 + TAG_DIGITS] in own
+                   } if folder.is_dir() else set()
+            if overwrite and old_image == f"{name}.pgm":  # a map of an earlier version: its untagged files
                 old |= {f"{name}{suffix}" for suffix in legacy}
             superseded = [folder / n for n in sorted(old - set(names.values()))]
             for t in targets:
                 _remove_stale_temporaries(t)
-            _write_and_rename(targets, [d for _, d in parts] + [yaml_bytes],
-                              [p for p in superseded if os.path.lexists(p)], commit=True)
+            for stale in folder.glob(f"{glob.escape(pending.name)}.*.tmp"):
+                with contextlib.suppress(OSError):
+                    stale.unlink()
+            before = pending.read_bytes() if pending.is_file() else None
+            try:
+                _write_pending(pending, own | {tag})
+            except OSError as exc:
+                raise VinemapError(f"{yaml_path}: cannot write ({exc.strerror or exc})") from None
+            try:
+                _write_and_rename(targets, [d for _, d in parts] + [yaml_bytes],
+                                  [p for p in superseded if os.path.lexists(p)], commit=True)
+            except BaseException:  # nothing of this write is left: the pending record goes back as it was
+                with contextlib.suppress(OSError):
+                    if before is None:
+                        pending.unlink()
+                    else:
+                        _write_pending(pending, set(before.decode("ascii", "replace").split()))
+                raise
+            with contextlib.suppress(OSError):
+                pending.unlink()
     except _Terminated:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         os.kill(os.getpid(), signal.SIGTERM)

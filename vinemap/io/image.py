@@ -31,8 +31,8 @@ import numpy as np
 
 from ..errors import ImageReadError, MaskError
 
-__all__ = ["Tile", "GeoTiffRaster", "read_tile", "open_raster", "read_mask", "MAX_PIXELS", "encode_png",
-           "read_world_file", "read_prj_file", "mosaic_inputs", "mosaic_vrt"]
+__all__ = ["Tile", "GeoTiffRaster", "MosaicRaster", "read_tile", "open_raster", "read_mask", "MAX_PIXELS",
+           "encode_png", "read_world_file", "read_prj_file", "mosaic_inputs", "mosaic_vrt"]
 
 def _max_pixels() -> int:
     value = os.environ.get("VINEMAP_MAX_PIXELS", "400000000")
@@ -174,7 +174,13 @@ def _warped(ds, target: str, path: Path):
         t, w, h = calculate_default_transform(ds.crs, target, ds.width, ds.height, *ds.bounds,
                                               resolution=(res, res))
     _check_size(path, w, h)
-    return WarpedVRT(ds, crs=target, transform=t, width=w, height=h, resampling=Resampling.bilinear)
+    from rasterio.enums import ColorInterp
+
+    # pixels outside the source's footprint must come back as no-data, not as valid black: a source without
+    # an alpha band or a nodata value gets an alpha band from the warper
+    has_mask = ds.nodata is not None or ColorInterp.alpha in ds.colorinterp
+    return WarpedVRT(ds, crs=target, transform=t, width=w, height=h, resampling=Resampling.bilinear,
+                     add_alpha=not has_mask)
 
 
 def _open_geotiff(path: Path, rasterio):
@@ -425,15 +431,62 @@ def _georef_of(path: Path):
     return w, h, read_world_file(path), read_prj_file(path), 3
 
 
-def mosaic_vrt(paths: list[Path]) -> str:
-    """A GDAL VRT (XML) of north-up rasters of one CRS and pixel size on one pixel grid, as one raster.
+class MosaicRaster:
+    """Several north-up tiles of one CRS, pixel size and grid read as one raster, in row strips.
 
-    Every tile keeps its pixels: the VRT places each at its offset in the
-    union's grid (a later tile wins where two overlap, as in gdalbuildvrt).
-    Raises a one-line :class:`ImageReadError` naming the tile that does not fit.
+    Each tile is read as it would be alone (GeoTIFF/VRT through GDAL with its
+    dataset mask; PNG/JPEG through Pillow with its alpha), so a mosaic gives
+    the pixels, and the validity, of the raster the tiles were cut from.
+    Gaps are no-data; where tiles overlap, a later tile's *valid* pixels win.
+    Has the ``height``, ``width``, ``transform``, ``crs``, ``gsd``, ``path``
+    and ``read_rows`` of :class:`GeoTiffRaster`.  Use as a context manager.
     """
-    from xml.sax.saxutils import escape
 
+    def __init__(self, paths: list[Path], name: str = "mosaic"):
+        self.tiles, (self.width, self.height, self.transform, self.crs), self.offsets = _mosaic_layout(paths)
+        self.path = Path(f"{name} (a mosaic of {len(paths)} tiles)")
+        self._open: dict[int, object] = {}
+
+    @property
+    def gsd(self) -> float | None:
+        return _gsd(self.transform)
+
+    def _reader(self, i: int):
+        if i not in self._open:
+            p = self.tiles[i][0]
+            self._open[i] = GeoTiffRaster(p) if _check_file(p) else read_tile(p)
+        return self._open[i]
+
+    def read_rows(self, r0: int, r1: int) -> tuple[np.ndarray, np.ndarray]:
+        image = np.zeros((r1 - r0, self.width, 3), np.uint8)
+        valid = np.zeros((r1 - r0, self.width), bool)
+        for i, ((p, w, h, *_), (col, row)) in enumerate(zip(self.tiles, self.offsets)):
+            a, b = max(r0, row), min(r1, row + h)
+            if a >= b:
+                continue
+            img, ok = self._reader(i).read_rows(a - row, b - row)
+            dst_img = image[a - r0:b - r0, col:col + w]
+            dst_ok = valid[a - r0:b - r0, col:col + w]
+            dst_img[ok] = img[ok]
+            dst_ok |= ok
+        return image, valid
+
+    def close(self) -> None:
+        for r in self._open.values():
+            if hasattr(r, "close"):
+                r.close()
+        self._open.clear()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def _mosaic_layout(paths: list[Path]):
+    """(tile infos, (W, H, transform, crs), per-tile (col, row) offsets), with one-line errors for misfits."""
     infos = []
     for p in paths:
         w, h, t, crs, _ = _georef_of(p)
@@ -464,6 +517,20 @@ def mosaic_vrt(paths: list[Path]) -> str:
     W = max(o[0] + i[1] for o, i in zip(offsets, infos))
     H = max(o[1] + i[2] for o, i in zip(offsets, infos))
     _check_size(Path(f"mosaic of {len(paths)} tiles"), W, H)
+    return infos, (W, H, (a0, 0.0, x0, 0.0, e0, y0), crs0), offsets
+
+
+def mosaic_vrt(paths: list[Path]) -> str:
+    """A GDAL VRT (XML) of the tiles of :class:`MosaicRaster`, for a GIS: each tile at its offset, the
+    alpha band from each tile's mask (GDAL's ``mask,1``), absolute tile paths.
+
+    vinemap itself reads mosaics through :class:`MosaicRaster` (each tile with
+    its own dataset mask); this VRT is what it writes beside the map.
+    """
+    from xml.sax.saxutils import escape
+
+    infos, (W, H, t, crs0), offsets = _mosaic_layout(paths)
+    x0, a0, y0, e0 = t[2], t[0], t[5], t[4]
     srs = ""
     if crs0:
         from rasterio.crs import CRS
@@ -477,11 +544,12 @@ def mosaic_vrt(paths: list[Path]) -> str:
                    f"    <ColorInterp>{interp}</ColorInterp>\n")
         for (p, w, h, *_), (col, row) in zip(infos, offsets):
             src = escape(os.path.abspath(p))
-            if band < 4:
-                xml.append(f'    <SimpleSource><SourceFilename relativeToVRT="0">{src}</SourceFilename>'
+            if band < 4:  # a later tile's pixels win only where its mask is valid (UseMaskBand, GDAL >= 3.3)
+                xml.append(f'    <ComplexSource><SourceFilename relativeToVRT="0">{src}</SourceFilename>'
                            f"<SourceBand>{band}</SourceBand>"
                            f'<SrcRect xOff="0" yOff="0" xSize="{w}" ySize="{h}"/>'
-                           f'<DstRect xOff="{col}" yOff="{row}" xSize="{w}" ySize="{h}"/></SimpleSource>\n')
+                           f'<DstRect xOff="{col}" yOff="{row}" xSize="{w}" ySize="{h}"/>'
+                           f"<UseMaskBand>true</UseMaskBand></ComplexSource>\n")
             else:  # alpha: 255 inside every tile's valid pixels (its mask), 0 in the gaps between tiles
                 xml.append(f'    <ComplexSource><SourceFilename relativeToVRT="0">{src}</SourceFilename>'
                            f"<SourceBand>mask,1</SourceBand>"
