@@ -96,3 +96,37 @@ def test_parcels_are_the_class_maps_vineyard_regions(gis_map):
                         dtype=np.uint8).astype(bool)
         assert f["properties"]["area_m2"] == pytest.approx(one.sum() * 0.0625)
         assert f["properties"]["mean_probability"] == pytest.approx(prob[one].mean() / 100, abs=1e-3)
+
+
+def test_a_map_over_the_sheet_size_is_written_as_sheets_with_an_index(tmp_path):
+    """--sheet-size 300 on the 800 x 800 sample: 3 x 3 map_server sheets whose cells, placed by their own
+    origins, are the single map's; an index (YAML + footprints GeoJSON) that info reads; GDAL places each
+    sheet's PGM in the CRS."""
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "one"), "--vineyard-only"])
+    assert r.exit_code == 0, r.output
+    whole = read_map(tmp_path / "one" / "sample_tile.yaml")
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "s"), "--vineyard-only",
+                                  "--sheet-size", "300"])
+    assert r.exit_code == 0, r.output
+    index = yaml.safe_load((tmp_path / "s" / "sample_tile_sheets.yaml").read_text())
+    assert index["width"] == index["height"] == 800 and len(index["sheets"]) == 9
+    stitched = np.full((800, 800), 7, np.int8)
+    ox, oy, _ = whole.metadata.origin
+    for e in index["sheets"]:
+        m = read_map(tmp_path / "s" / e["yaml"])
+        assert max(m.shape) <= 300 and (m.width, m.height) == (e["width"], e["height"])
+        sx, sy, _ = m.metadata.origin
+        c0, r0 = round((sx - ox) / 0.25), 800 - round((sy - oy) / 0.25) - m.height
+        stitched[r0:r0 + m.height, c0:c0 + m.width] = m.grid
+        with rasterio.open(map_files(tmp_path / "s" / e["yaml"])["image"]) as ds:
+            assert ds.crs.to_string() == "EPSG:25830"
+            assert ds.bounds.left == pytest.approx(419745.5 + 0.25 * c0)
+            assert ds.bounds.top == pytest.approx(4624015.75 - 0.25 * r0)
+    np.testing.assert_array_equal(stitched, whole.grid)
+    fc = json.loads((tmp_path / "s" / index["files"]["footprints"]).read_text())
+    assert len(fc["features"]) == 9 and fc["crs"]["properties"]["name"] == "urn:ogc:def:crs:EPSG::25830"
+    r = CliRunner().invoke(main, ["info", str(tmp_path / "s" / "sample_tile_sheets.yaml")])
+    assert r.exit_code == 0 and "9 sheets of at most 300 cells a side" in r.output
+    (tmp_path / "s" / "sample_tile_r2c2.yaml").unlink()
+    r = CliRunner().invoke(main, ["info", str(tmp_path / "s" / "sample_tile_sheets.yaml")])
+    assert r.exit_code == 1 and "1 sheet(s) missing: sample_tile_r2c2.yaml" in r.output

@@ -59,6 +59,55 @@ def _summary(path: Path, allow_outside: bool) -> dict:
     return summary
 
 
+def _sheet_index(path: Path):
+    """The parsed sheet index (``build`` of a map larger than --sheet-size), or None for any other file."""
+    import yaml
+
+    from .io.mapfile import MAX_YAML_BYTES, _check_yaml_shape
+
+    try:
+        if not path.is_file() or path.stat().st_size > MAX_YAML_BYTES:
+            return None
+        text = path.read_bytes()
+    except OSError:
+        return None
+    if b"vinemap_sheets:" not in text:
+        return None
+    _check_yaml_shape(str(path), text)
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return None
+    return doc if isinstance(doc, dict) and doc.get("vinemap_sheets") == 1 else None
+
+
+def _show_index(path: Path, doc: dict, as_json: bool) -> None:
+    from .errors import MapFormatError
+
+    sheets = doc.get("sheets")
+    if not isinstance(sheets, list) or not all(isinstance(e, dict) and isinstance(e.get("yaml"), str)
+                                               for e in sheets):
+        raise MapFormatError(f"{path}: sheets: should be a list of {{yaml: NAME.yaml, ...}} entries")
+    missing = [e["yaml"] for e in sheets if not (path.parent / e["yaml"]).is_file()]
+    out = {"index": str(path), "sheets": len(sheets), "width": doc.get("width"), "height": doc.get("height"),
+           "resolution": doc.get("resolution"), "origin": doc.get("origin"), "crs": doc.get("crs"),
+           "sheet_size": doc.get("sheet_size"), "sheet_yamls": [e["yaml"] for e in sheets], "missing": missing}
+    if as_json:
+        click.echo(json.dumps(out, indent=2, default=str))
+        return
+    lines = [f"index:       {path} ({len(sheets)} sheets of at most {doc.get('sheet_size')} cells a side)",
+             f"size:        {doc.get('width')} x {doc.get('height')} cells (width x height) at "
+             f"{doc.get('resolution')!r} m/cell",
+             f"origin:      {doc.get('origin')} (x, y, yaw of the whole map's lower-left corner)",
+             f"crs:         {doc.get('crs') or '(none)'}"]
+    for e in sheets:
+        gone = " (missing)" if e["yaml"] in missing else ""
+        lines.append(f"  {e['yaml']}: {e.get('width')} x {e.get('height')} cells, origin {e.get('origin')}{gone}")
+    click.echo("\n".join(lines))
+    if missing:
+        raise MapFormatError(f"{path}: {len(missing)} sheet(s) missing: {', '.join(missing[:5])}")
+
+
 @click.command("info")
 @click.argument("map_yaml", metavar="MAP.yaml", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
@@ -74,6 +123,10 @@ def info(map_yaml: Path, as_json: bool, allow_outside: bool) -> None:
     $ vinemap info maps/sample.yaml
     $ vinemap info maps/sample.yaml --json
     """
+    index = _sheet_index(map_yaml)
+    if index is not None:
+        _show_index(map_yaml, index, as_json)
+        return
     s = _summary(map_yaml, allow_outside)
     if as_json:
         click.echo(json.dumps(s, indent=2, default=str))

@@ -391,6 +391,9 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 @click.option("--reproject", default=None, metavar="CRS|utm",
               help="Warp a GeoTIFF/VRT in another CRS (degrees, Web Mercator) to this projected CRS in "
                    "metres on the fly (GDAL, bilinear); 'utm': the UTM zone of the tile's centre.")
+@click.option("--sheet-size", type=int, default=16384, show_default=True, metavar="CELLS",
+              help="A map wider or taller than this is written as sheets NAME_rIcJ of at most CELLS a side, "
+                   "with an index NAME_sheets.yaml (nav2 loads at most 32767).")
 @click.option("--gis", is_flag=True,
               help="Also write Cloud-Optimized GeoTIFFs (vineyard/obstacle probability, classes, occupancy) "
                    "and the vineyard parcels as GeoJSON polygons, for QGIS.")
@@ -408,7 +411,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 @jobs_option
 @overwrite_option
 def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
-          map_resolution, occupied_classes, free_classes, min_confidence, crs, reproject, gis, local_frame, with_rows,
+          map_resolution, occupied_classes, free_classes, min_confidence, crs, reproject, sheet_size, gis, local_frame, with_rows,
           vineyard_only,
           row_width, jobs, overwrite):
     """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.pgm) and pictures.
@@ -458,7 +461,7 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
                       map_resolution=map_resolution,
                       occupied_classes=tuple(c.strip() for c in occupied_classes.split(",") if c.strip()),
                       free_classes=tuple(c.strip() for c in free_classes.split(",") if c.strip()),
-                      min_confidence=min_confidence, gis=gis)
+                      min_confidence=min_confidence, gis=gis, sheet_size=sheet_size)
     from .io.crs import parse_crs
 
     if crs is not None:

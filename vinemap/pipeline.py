@@ -114,6 +114,7 @@ class MapOptions:
     local_frame: bool = False  # map origin (0, 0); the corner's CRS coordinates kept as `datum`
     crs: str | None = None  # --crs: the CRS of --origin (or of a bare image's coordinates)
     gis: bool = False  # --gis: GeoTIFFs of the probabilities, classes and grid, and parcel polygons
+    sheet_size: int = 16384  # cells: a larger map is written as sheets of at most this many cells a side
     occupied_classes: tuple[str, ...] = ("vineyard", "trees")
     free_classes: tuple[str, ...] = ("road", "other")
     min_confidence: float = 0.5
@@ -192,9 +193,8 @@ def check_map_options(source, model: SegmentationModel, opts: MapOptions, rows=N
                          f"(the row stage needs 3 px between rows); check --resolution")
     factor = _map_factor(opts, res)
     rows, cols = -(-source.height // factor), -(-source.width // factor)
-    if rows > 32767 or cols > 32767:
-        raise UsageError(f"map of {cols}x{rows} cells exceeds nav2's 32767-cell limit; pass a coarser "
-                         f"--map-resolution (at least {res * math.ceil(max(rows, cols) * factor / 32767):g} m)")
+    if not 1 <= opts.sheet_size <= 32767:
+        raise UsageError(f"--sheet-size == {opts.sheet_size}, must be 1..32767 cells (nav2's limit)")
     if len(model.classes) > 2:
         unknown = sorted(set(opts.occupied_classes + opts.free_classes) - set(model.classes))
         if unknown:
@@ -247,6 +247,7 @@ class BuiltMap:
     rasters: dict = field(default_factory=dict)  # --gis: uint8 rasters on the tile's grid (+ "grid")
     parcels: dict | None = None  # --gis: the parcel polygons (GeoJSON FeatureCollection)
     class_names: tuple = ()  # the model's classes (the class raster's values)
+    sheet_size: int = 16384  # a map larger than this (cells, either side) is written as sheets
 
 
 def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None,
@@ -389,9 +390,6 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         grid = downsample_occupancy(grid, factor)
         res = float(opts.map_resolution)
         oy = top - grid.shape[0] * res  # the top edge stays; a partial bottom row extends the map down
-    if grid.shape[0] > 32767 or grid.shape[1] > 32767:
-        raise VinemapError(f"map of {grid.shape[1]}x{grid.shape[0]} cells exceeds nav2's 32767-cell limit; "
-                           f"pass a coarser --map-resolution")
     g = max(1, math.ceil(max(grid.shape) / PREVIEW_MAX))
     pics["occupancy"] = occupancy_image(grid[::g, ::g])
     extras = {"source_image": str(source.path)}
@@ -423,7 +421,8 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         parcels = parcels_feature_collection(rasters["classes"], vine_p, model.classes, transform=transform, crs=crs,
                                              resolution=transform[0], name=f"{name}_parcels")
         rasters["grid"] = grid
-    return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, tuple(model.classes))
+    return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, tuple(model.classes),
+                    int(opts.sheet_size))
 
 
 #: the files of a build besides the YAML, as (picture key or file kind, suffix), in writing order
@@ -462,6 +461,8 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
     from .io.atomic import write_map_set
     from .io.gis import aux_xml, prj_text, world_file
 
+    if max(built.grid.shape) > built.sheet_size:
+        return _write_sheets(out_dir, name, built, overwrite=overwrite, n_jobs=n_jobs, mosaic=mosaic)
     out_dir = check_writable_dir(out_dir, create=False)
     pngs = encode_pngs(built.pictures, n_jobs=n_jobs)
     data = dict(pngs)
@@ -527,3 +528,83 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
     legacy = (".pgm", "_vineyard.png", "_obstacles.png", "_classes.png", "_overlay.png", "_occupancy.png",
               "_rows.png", "_rows.geojson")
     return write_map_set(out_dir, name, parts, make_yaml, overwrite=overwrite, legacy=legacy)
+
+
+def _write_sheets(out_dir, name: str, built: BuiltMap, *, overwrite: bool, n_jobs, mosaic) -> list[Path]:
+    """A map larger than ``built.sheet_size`` cells: sheets ``NAME_rIcJ`` (each a whole map_server map of at
+    most that many cells a side, with its world file), then the index ``NAME_sheets.yaml`` (the sheets, their
+    origins and sizes; the pictures and a GeoJSON of the sheets' footprints), written last."""
+    import yaml
+
+    from .io.atomic import write_map_set
+    from .io.gis import aux_xml, prj_text, world_file
+    from .io.vector import crs_urn, encode_geojson
+
+    out_dir = check_writable_dir(out_dir, create=False)
+    meta = built.metadata
+    extras = dict(meta.extras)
+    crs = extras.get("crs")
+    res = meta.resolution
+    ox, oy, _ = meta.origin
+    t = extras["transform"]  # the raster's upper-left corner in its CRS
+    H, W = built.grid.shape
+    n = built.sheet_size
+    src = os.path.relpath(os.path.abspath(extras["source_image"]), os.path.abspath(out_dir))
+    written, sheets, feats = [], [], []
+    for i, r0 in enumerate(range(0, H, n)):
+        for j, c0 in enumerate(range(0, W, n)):
+            sub = built.grid[r0:r0 + n, c0:c0 + n]
+            h, w = sub.shape
+            origin = (ox + c0 * res, oy + (H - r0 - h) * res, 0.0)  # the sheet's lower-left, map frame
+            x0, y0 = t[2] + c0 * res, t[5] - r0 * res  # its upper-left in the CRS
+            st = (res, 0.0, x0, 0.0, -res, y0)
+            sname = f"{name}_r{i}c{j}"
+            ex = {k: v for k, v in extras.items() if k not in ("source_image", "transform")}
+            ex.update(source_image=src, transform=[float(v) for v in st],
+                      sheet={"index": f"{name}_sheets.yaml", "row": i, "col": j})
+            parts = [(".pgm", encode_pgm(sub)), (".wld", world_file(st))]
+            if crs:
+                parts += [(".prj", prj_text(crs)), (".pgm.aux.xml", aux_xml(crs))]
+
+            def make_yaml(names, ex=ex, origin=origin):
+                return map_yaml_text(MapMetadata(image=names[".pgm"], resolution=res, origin=origin, negate=0,
+                                                 occupied_thresh=meta.occupied_thresh,
+                                                 free_thresh=meta.free_thresh, mode="trinary",
+                                                 extras=ex)).encode()
+
+            written += [p for p in write_map_set(out_dir, sname, parts, make_yaml, overwrite=overwrite)
+                        if p.suffix in (".pgm", ".yaml")]
+            sheets.append({"yaml": f"{sname}.yaml", "row": i, "col": j, "origin": [float(v) for v in origin],
+                           "width": int(w), "height": int(h)})
+            ring = [[x0, y0], [x0 + w * res, y0], [x0 + w * res, y0 - h * res], [x0, y0 - h * res], [x0, y0]]
+            feats.append({"type": "Feature", "properties": {"sheet": sname, "row": i, "col": j},
+                          "geometry": {"type": "Polygon", "coordinates": [ring]}})
+    fc = {"type": "FeatureCollection", "name": f"{name}_sheets"}
+    urn = crs_urn(crs)
+    if urn:
+        fc["crs"] = {"type": "name", "properties": {"name": urn}}
+    fc["features"] = feats
+    pngs = encode_pngs(built.pictures, n_jobs=n_jobs)
+    data = dict(pngs)
+    if built.geojson is not None:
+        data["rows_geojson"] = encode_geojson(built.geojson)
+    if mosaic is not None:
+        data["mosaic"] = mosaic.encode()
+    grid_t = (res, 0.0, t[2], 0.0, -res, t[5])
+    for key in list(pngs):  # the pictures' world files, as for one map
+        data[f"{key}_world"] = world_file(grid_t if key == "occupancy" else t, built.steps.get(key, 1))
+        if crs:
+            data[f"{key}_prj"], data[f"{key}_aux"] = prj_text(crs), aux_xml(crs)
+    parts = [(suffix, data[key]) for key, suffix in _build_suffixes(data)]
+    parts.append(("_footprints.geojson", encode_geojson(fc)))
+    kinds = {suffix: key for key, suffix in _build_suffixes(data)}
+    kinds["_footprints.geojson"] = "footprints"
+
+    def make_index(names):
+        doc = {"vinemap_sheets": 1, "resolution": float(res), "origin": [float(v) for v in meta.origin],
+               "width": int(W), "height": int(H), "sheet_size": int(n), "crs": crs, "transform": list(t),
+               "sheets": sheets, "files": {kinds[sfx]: nm for sfx, nm in names.items()
+                                           if not kinds[sfx].endswith(("_world", "_prj", "_aux"))}}
+        return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=1 << 30).encode()
+
+    return written + write_map_set(out_dir, f"{name}_sheets", parts, make_index, overwrite=overwrite)
