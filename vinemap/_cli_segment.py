@@ -402,8 +402,8 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
                    "recorded in the YAML as `datum` (for a local map frame, e.g. robot_localization's "
                    "navsat_transform): map-frame x, y = CRS x, y - datum.")
 @click.option("--rows", "with_rows", is_flag=True,
-              help="Row-level map: vine rows occupied, inter-row corridors free; also writes NAME_rows.geojson "
-                   "(parcels, rows, corridors) and NAME_rows.png.")
+              help="Row-level map: vine rows occupied, inter-row corridors free; also writes "
+                   "NAME.TAG_rows.geojson (parcels, rows, corridors) and NAME.TAG_rows.png.")
 @vineyard_only_option
 @click.option("--row-width", type=float, default=None,
               callback=finite_float("--row-width", min_value=0, min_inclusive=False),
@@ -414,12 +414,12 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
           map_resolution, occupied_classes, free_classes, min_confidence, crs, reproject, sheet_size, gis, local_frame, with_rows,
           vineyard_only,
           row_width, jobs, overwrite):
-    """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.pgm) and pictures.
+    """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.TAG.pgm) and pictures.
 
     The default map is a traversability map: vines and trees are occupied
     (PGM 0), tracks, roads and open land free (254), no-data unknown (205).
     It fuses the shipped SVM's vineyard probability with local colour,
-    dark-plant and row-periodicity cues on 1 m cells (NAME_obstacles.png
+    dark-plant and row-periodicity cues on 1 m cells (NAME.TAG_obstacles.png
     shows the obstacle probability).  With --vineyard-only, or a --model, the
     map comes from the model alone: a 2-class model's vineyard probability
     >= --occupied-thresh is occupied, <= --free-thresh free, in between
@@ -427,11 +427,14 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
     Resolution and origin come from the GeoTIFF transform, or a world file
     (.pgw/.jgw/.wld) beside a PNG/JPEG, or --resolution/--origin; the origin is
     the raster's lower-left corner in its CRS, yaw 0.  The YAML keeps `crs` and
-    `transform` so GNSS/UTM positions can be tied to the map frame.
+    `transform` so GNSS/UTM positions can be tied to the map frame.  TAG is
+    8 hex digits naming the map's generation: the YAML is written last and
+    names every file (`vinemap info` lists them), so a folder never holds
+    half of a map.
 
     With --rows the vineyard becomes vine rows (occupied) and the corridors
     between them (free), measured from the image's row pattern; parcels whose
-    pattern cannot be measured stay whole obstacles.  NAME_rows.geojson holds
+    pattern cannot be measured stay whole obstacles.  NAME.TAG_rows.geojson holds
     the parcels (pattern, azimuth, spacing), row centrelines and corridor
     mid-lines in the raster's CRS.
 
