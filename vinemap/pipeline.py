@@ -464,14 +464,7 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
     if max(built.grid.shape) > built.sheet_size:
         return _write_sheets(out_dir, name, built, overwrite=overwrite, n_jobs=n_jobs, mosaic=mosaic)
     out_dir = check_writable_dir(out_dir, create=False)
-    pngs = encode_pngs(built.pictures, n_jobs=n_jobs)
-    data = dict(pngs)
-    if built.geojson is not None:
-        from .io.vector import encode_geojson
-
-        data["rows_geojson"] = encode_geojson(built.geojson)
-    if mosaic is not None:
-        data["mosaic"] = mosaic.encode()
+    data = _map_data(built, n_jobs, mosaic)
     meta = built.metadata
     extras = dict(meta.extras)
     crs = extras.get("crs")
@@ -497,13 +490,7 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
         data["parcels_geojson"] = encode_geojson(built.parcels)
     data["image"] = encode_pgm(built.grid)
     # world files (and the CRS) beside every picture and the PGM, so a GIS places them
-    world = {}
-    grid_t = (meta.resolution, 0.0, transform[2], 0.0, -meta.resolution, transform[5])
-    for key in list(data):
-        if key in built.steps:  # the occupancy picture is drawn from the (coarser) map grid, the others the tile
-            world[f"{key}_world"] = world_file(grid_t if key == "occupancy" else transform, built.steps[key])
-            if crs:
-                world[f"{key}_prj"], world[f"{key}_aux"] = prj_text(crs), aux_xml(crs)
+    world = _picture_sidecars(data, built, transform, meta.resolution, crs)
     grid_t = (meta.resolution, 0.0, transform[2], 0.0, -meta.resolution, transform[5])
     world["image_world"] = world_file(grid_t)
     if crs:
@@ -528,6 +515,32 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
     legacy = (".pgm", "_vineyard.png", "_obstacles.png", "_classes.png", "_overlay.png", "_occupancy.png",
               "_rows.png", "_rows.geojson")
     return write_map_set(out_dir, name, parts, make_yaml, overwrite=overwrite, legacy=legacy)
+
+
+def _map_data(built: BuiltMap, n_jobs, mosaic) -> dict:
+    """The bytes of a build's pictures, rows GeoJSON and mosaic VRT, by key."""
+    from .io.vector import encode_geojson
+
+    data = dict(encode_pngs(built.pictures, n_jobs=n_jobs))
+    if built.geojson is not None:
+        data["rows_geojson"] = encode_geojson(built.geojson)
+    if mosaic is not None:
+        data["mosaic"] = mosaic.encode()
+    return data
+
+
+def _picture_sidecars(data: dict, built: BuiltMap, transform, resolution: float, crs) -> dict:
+    """World file, .prj and .aux.xml of every picture in ``data``: the occupancy picture is drawn from the
+    (possibly coarser) map grid, the others from the tile."""
+    from .io.gis import aux_xml, prj_text, world_file
+
+    grid_t = (resolution, 0.0, transform[2], 0.0, -resolution, transform[5])
+    out = {}
+    for key in [k for k in data if k in built.steps]:
+        out[f"{key}_world"] = world_file(grid_t if key == "occupancy" else transform, built.steps[key])
+        if crs:
+            out[f"{key}_prj"], out[f"{key}_aux"] = prj_text(crs), aux_xml(crs)
+    return out
 
 
 def _write_sheets(out_dir, name: str, built: BuiltMap, *, overwrite: bool, n_jobs, mosaic) -> list[Path]:
@@ -584,17 +597,8 @@ def _write_sheets(out_dir, name: str, built: BuiltMap, *, overwrite: bool, n_job
     if urn:
         fc["crs"] = {"type": "name", "properties": {"name": urn}}
     fc["features"] = feats
-    pngs = encode_pngs(built.pictures, n_jobs=n_jobs)
-    data = dict(pngs)
-    if built.geojson is not None:
-        data["rows_geojson"] = encode_geojson(built.geojson)
-    if mosaic is not None:
-        data["mosaic"] = mosaic.encode()
-    grid_t = (res, 0.0, t[2], 0.0, -res, t[5])
-    for key in list(pngs):  # the pictures' world files, as for one map
-        data[f"{key}_world"] = world_file(grid_t if key == "occupancy" else t, built.steps.get(key, 1))
-        if crs:
-            data[f"{key}_prj"], data[f"{key}_aux"] = prj_text(crs), aux_xml(crs)
+    data = _map_data(built, n_jobs, mosaic)
+    data.update(_picture_sidecars(data, built, t, res, crs))
     parts = [(suffix, data[key]) for key, suffix in _build_suffixes(data)]
     parts.append(("_footprints.geojson", encode_geojson(fc)))
     kinds = {suffix: key for key, suffix in _build_suffixes(data)}
