@@ -420,7 +420,7 @@ def _georef_of(path: Path):
     """(width, height, transform, crs) of a raster without reading its pixels."""
     if _check_file(path):
         with GeoTiffRaster(path) as r:
-            return r.width, r.height, r.transform, r.crs, 4 if r._ds.count == 4 else 3
+            return r.width, r.height, r.transform, r.crs
     from PIL import Image
 
     try:
@@ -428,7 +428,7 @@ def _georef_of(path: Path):
             w, h = im.size
     except Exception:
         raise ImageReadError(f"{path}: not a readable image{_what_it_is(path)}") from None
-    return w, h, read_world_file(path), read_prj_file(path), 3
+    return w, h, read_world_file(path), read_prj_file(path)
 
 
 class MosaicRaster:
@@ -489,7 +489,7 @@ def _mosaic_layout(paths: list[Path]):
     """(tile infos, (W, H, transform, crs), per-tile (col, row) offsets), with one-line errors for misfits."""
     infos = []
     for p in paths:
-        w, h, t, crs, _ = _georef_of(p)
+        w, h, t, crs = _georef_of(p)
         if t is None:
             raise ImageReadError(f"{p}: no georeference (GeoTIFF transform or world file), so it cannot be "
                                  f"placed in a mosaic")
