@@ -239,3 +239,62 @@ def test_coarser_occupancy_picture_is_placed_at_the_map_resolution(tmp_path):
             left, bottom, right, top = ds.bounds
             assert (left, top) == pytest.approx(ORIGIN), kind
             assert right - left == pytest.approx(200.25 if kind != "vineyard" else 200.0), kind
+
+
+def _same_files(a, b, kinds=("image", "vineyard", "obstacles", "classes", "overlay", "occupancy")):
+    fa, fb = map_files(a), map_files(b)
+    assert set(fa) - {"mosaic"} == set(fb) - {"mosaic"}
+    for kind in kinds:
+        if kind in fa:
+            assert fa[kind].read_bytes() == fb[kind].read_bytes(), kind
+
+
+@pytest.mark.parametrize("extra", [[], ["--vineyard-only"]])
+def test_mosaic_in_blocks_gives_the_bytes_of_one_raster(sheets, tmp_path, extra):
+    """Blocks of 512 px whose windows cross the sheets' edges (cut at rows 380, columns 430) read the
+    mosaic as one raster: the same bytes as the tile as one GeoTIFF, in blocks or whole."""
+    d, _ = sheets
+    for out, src, bs in (("one", d / "whole.tif", "512"), ("mosaic", d / "parts", "512"),
+                         ("whole", d / "whole.tif", "4096")):
+        r = CliRunner().invoke(main, ["build", str(src), "-o", str(tmp_path / out), "--name", "m",
+                                      "--block-size", bs, *extra])
+        assert r.exit_code == 0, r.output
+    _same_files(tmp_path / "one" / "m.yaml", tmp_path / "mosaic" / "m.yaml")
+    if not extra:  # the default map does not read the halo's last digits (see vinemap.blocks)
+        _same_files(tmp_path / "one" / "m.yaml", tmp_path / "whole" / "m.yaml")
+
+
+def test_dask_workers_give_the_single_process_bytes(sheets, tmp_path):
+    """--workers 2 (a local cluster of two processes, loopback only) and --scheduler (a cluster the test
+    starts) build the mosaic's blocks as tasks: the bytes of the run in one process."""
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    from distributed import LocalCluster
+
+    d, _ = sheets
+    common = ["build", str(d / "parts"), "--name", "m", "--block-size", "512"]
+    r = CliRunner().invoke(main, [*common, "-o", str(tmp_path / "single")])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, [*common, "-o", str(tmp_path / "local"), "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    _same_files(tmp_path / "single" / "m.yaml", tmp_path / "local" / "m.yaml")
+    assert (tmp_path / "single" / "m.yaml").read_bytes() == (tmp_path / "local" / "m.yaml").read_bytes()
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        r = CliRunner().invoke(main, [*common, "-o", str(tmp_path / "remote"), "--scheduler",
+                                      cluster.scheduler_address])
+    assert r.exit_code == 0, r.output
+    _same_files(tmp_path / "single" / "m.yaml", tmp_path / "remote" / "m.yaml")
+
+
+@pytest.mark.parametrize("args, code, message", [
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], 2, "not both"),
+    (["--workers", "2", "--rows"], 2, "the row stage (--rows) runs in one process"),
+    (["--block-size", "1000"], 2, "--block-size == 1000, must be a positive multiple of 512 px"),
+    (["--scheduler", "tcp://127.0.0.1:9"], 1, "--scheduler tcp://127.0.0.1:9: cannot reach the dask scheduler"),
+])
+def test_block_and_cluster_options_fail_in_one_line(tmp_path, args, code, message):
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), *args])
+    assert r.exit_code == code, r.output
+    assert message in r.output and "Traceback" not in r.output
+    assert not list(tmp_path.iterdir())

@@ -271,3 +271,26 @@ def test_downsample_memory_does_not_grow_with_the_factor():
         tracemalloc.stop()
     assert coarse.tolist() == [[100]]
     assert peak < 2_000_000
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("min_cells", [2, 5, 9])
+def test_remove_specks_in_blocks_equals_whole_grid(monkeypatch, seed, min_cells):
+    """Grids larger than SPECK_BLOCK are cleaned block by block, with the whole grid's result."""
+    import vinemap.occupancy as occ
+
+    rng = np.random.default_rng(seed)
+    # blobs of every size, holes, unknown patches, on 100 x 130 cells
+    base = rng.random((25, 33)) < 0.45
+    grid = np.where(np.kron(base, np.ones((4, 4), bool))[:100, :130], 100, 0).astype(np.int8)
+    grid[rng.random(grid.shape) < 0.12] = 0
+    grid[rng.random(grid.shape) < 0.08] = 100
+    grid[rng.random(grid.shape) < 0.01] = -1
+    whole = remove_specks(grid, min_cells)
+    assert not np.array_equal(whole, grid)
+    monkeypatch.setattr(occ, "SPECK_BLOCK", 40)  # 3 x 4 blocks, windows min_cells wider on each side
+    blocked = remove_specks(grid, min_cells)
+    assert np.array_equal(blocked, whole)
+    inplace = grid.copy()
+    assert remove_specks(inplace, min_cells, out=inplace) is inplace
+    assert np.array_equal(inplace, whole)

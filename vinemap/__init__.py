@@ -44,7 +44,7 @@ _API = {
 }
 
 #: submodules reachable as attributes (``vinemap.plan.plan``), imported on first use
-_SUBMODULES = ("classifier", "descriptors", "evaluate", "io", "model", "occupancy", "pipeline", "plan", "render",
+_SUBMODULES = ("blocks", "classifier", "descriptors", "evaluate", "io", "model", "occupancy", "pipeline", "plan", "render",
                "rows", "segment", "testing", "training", "traversability")
 
 __all__ = sorted(_API) + ["__version__"]

@@ -52,6 +52,18 @@ def _use_jobs(jobs: int | None):
         cv2.setNumThreads(before)
 
 
+@contextlib.contextmanager
+def _client(scheduler, workers):
+    """A dask client with --scheduler/--workers, else None."""
+    if scheduler is None and workers is None:
+        yield None
+        return
+    from .blocks import dask_client
+
+    with dask_client(scheduler, workers) as client:
+        yield client
+
+
 def _log_segmented(tile, t, model) -> None:
     import logging
 
@@ -405,6 +417,14 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
               help="Row-level map: vine rows occupied, inter-row corridors free; also writes "
                    "NAME.TAG_rows.geojson (parcels, rows, corridors) and NAME.TAG_rows.png.")
 @vineyard_only_option
+@click.option("--block-size", type=int, default=4096, show_default=True, metavar="PX",
+              help="Rasters larger than this are built in blocks of PX x PX pixels (a multiple of 512) with "
+                   "halos; one block's window is in memory at a time (about 0.8 GB for 4096).")
+@click.option("--workers", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Build the blocks on a local dask cluster of N worker processes (needs the [dask] extra).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Build the blocks on the dask.distributed cluster at ADDRESS (e.g. tcp://head:8786); the "
+                   "rasters must be at the same paths on every worker.")
 @click.option("--row-width", type=float, default=None,
               callback=finite_float("--row-width", min_value=0, min_inclusive=False),
               help="With --rows: width of the occupied band of a vine row (m; default: measured from the image).")
@@ -412,7 +432,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 @overwrite_option
 def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
           map_resolution, occupied_classes, free_classes, min_confidence, crs, reproject, sheet_size, gis, local_frame, with_rows,
-          vineyard_only,
+          vineyard_only, block_size, workers, scheduler,
           row_width, jobs, overwrite):
     """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.TAG.pgm) and pictures.
 
@@ -482,6 +502,15 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
                                  "--resolution and --crs", param_hint="--reproject")
     if row_width is not None and not with_rows:
         raise click.BadParameter("--row-width needs --rows.", param_hint="--row-width")
+    if block_size < 512 or block_size % 512:
+        raise click.BadParameter(f"--block-size == {block_size}, must be a positive multiple of 512 px.",
+                                 param_hint="--block-size")
+    if workers is not None and scheduler is not None:
+        raise click.BadParameter("give --workers (a local cluster) or --scheduler (an existing one), not both",
+                                 param_hint="--workers")
+    if (workers is not None or scheduler is not None) and with_rows:
+        raise click.BadParameter("--workers/--scheduler build the default and vineyard-only maps; the row stage "
+                                 "(--rows) runs in one process", param_hint="--rows")
     row_opts = None
     if with_rows:
         from .rows import RowOptions
@@ -539,9 +568,14 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
         out_dir = check_writable_dir(out_dir, create=False)
         # the YAML is the map (its other files carry generation tags): refuse before segmenting
         _refuse_existing([out_dir / f"{name}.yaml"], overwrite)
-        with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
+        with _use_jobs(jobs), _client(scheduler, workers) as client, \
+                progress_bar(f"segmenting {tile.name}") as progress:
+            if client is not None and jobs is None and workers is not None:
+                from .blocks import local_jobs
+
+                jobs = local_jobs(workers)
             built = build_map(source, model, opts, gsd=resolution, n_jobs=jobs, progress=progress, rows=row_opts,
-                              name=name, traversability=fusion)
+                              name=name, traversability=fusion, block_size=block_size, client=client)
     finally:
         if hasattr(source, "close"):
             source.close()

@@ -360,7 +360,7 @@ def lbp_code_lut(uniform):
 
 
 @njit(nogil=True, cache=True, parallel=True)
-def lbp_8_2(gray, rp, cp, lut, row0, out):
+def lbp_8_2(gray, rp, cp, lut, row0, col0, out):
     """LBP(8, 2) codes, bit-identical to ``skimage.feature.local_binary_pattern``.
 
     Follows scikit-image's arithmetic exactly (same double-precision sample
@@ -370,10 +370,10 @@ def lbp_8_2(gray, rp, cp, lut, row0, out):
     columns, so their floors, ceilings and weights are computed once per row
     and once per column; the image is read from a zero-padded float64 copy, so
     no pixel needs a bounds test.  ``lut`` maps the 8-bit pattern to the code
-    (:func:`lbp_code_lut`).  ``gray`` may be a strip of a larger image starting
-    at row ``row0``: sample positions use absolute rows, so the codes of every
-    strip row at least 2 rows from a cut equal those of the whole image.  Rows
-    run in parallel.
+    (:func:`lbp_code_lut`).  ``gray`` may be a window of a larger image starting
+    at row ``row0``, column ``col0``: sample positions use absolute rows and
+    columns, so the codes of every pixel at least 2 pixels from a cut equal
+    those of the whole image.  Rows run in parallel.
     """
     H, W = gray.shape
     P = 8
@@ -388,12 +388,12 @@ def lbp_8_2(gray, rp, cp, lut, row0, out):
     c_w0 = np.empty((P, W), np.float64)
     for i in range(P):
         for c in range(W):
-            cc = c + cp[i]
+            cc = (c + col0) + cp[i]
             minc = int(np.floor(cc))
             maxc = int(np.ceil(cc))
             dc = cc - minc
-            c_lo[i, c] = min(max(minc, -pad), W + pad - 1) + pad
-            c_hi[i, c] = min(max(maxc, -pad), W + pad - 1) + pad
+            c_lo[i, c] = min(max(minc - col0, -pad), W + pad - 1) + pad
+            c_hi[i, c] = min(max(maxc - col0, -pad), W + pad - 1) + pad
             c_w1[i, c] = dc
             c_w0[i, c] = 1 - dc
     for r in prange(H):

@@ -19,7 +19,8 @@ Conventions (all exact, integer arithmetic):
   (256 codes), computed on the whole tile (scikit-image's own border rule:
   neighbours outside the image read as 0).  scikit-image's bilinear weights
   come from absolute pixel positions, so a near-tie can fall differently in a
-  crop: strips are computed with their absolute row offset (``row0``).
+  crop: strips and blocks are computed with their absolute offsets
+  (``row0``, ``col0``).
 * **Colour range**: the RGB octant, each channel split at 128:
   ``4 * (R >= 128) + 2 * (G >= 128) + (B >= 128)``, in 0..7.
 * **Histogram**: counts divided by the number of pixels in the block, so the
@@ -137,7 +138,7 @@ _CP = np.round(LBP_RADIUS * np.cos(2 * np.pi * np.arange(LBP_POINTS, dtype=np.do
 _LUT = {"nri_uniform": _dense.lbp_code_lut(True), "default": _dense.lbp_code_lut(False)}
 
 
-def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0,
+def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0, col0: int = 0,
               n_jobs: int | None = None) -> np.ndarray:
     """LBP(8, 2) codes of a grey image, bit-identical to scikit-image's, as uint8.
 
@@ -149,9 +150,10 @@ def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0,
     ----------
     gray : (M, N) uint8 array
     method : {'nri_uniform', 'default'}
-    row0 : int
-        Row of the whole image where ``gray`` starts, when ``gray`` is a strip:
-        codes at least 2 rows from a cut then equal the whole image's.
+    row0, col0 : int
+        Row and column of the whole image where ``gray`` starts, when ``gray``
+        is a strip or a window: codes at least 2 pixels from a cut then equal
+        the whole image's.
     n_jobs : int, optional
         Threads (at most numba's ``NUMBA_NUM_THREADS``); default: numba's
         setting, every CPU unless set otherwise.
@@ -167,14 +169,14 @@ def lbp_codes(gray: np.ndarray, method: str = "nri_uniform", *, row0: int = 0,
     note_compile("the LBP and SVM kernels", _dense.lbp_8_2, _dense.rbf_band, _dense.window_sqnorms,
                  _dense.init_vertical)
     if n_jobs is None:
-        _dense.lbp_8_2(gray, _RP, _CP, _LUT[method], int(row0), out)
+        _dense.lbp_8_2(gray, _RP, _CP, _LUT[method], int(row0), int(col0), out)
         return out
     import numba
 
     before = numba.get_num_threads()
     numba.set_num_threads(max(1, min(int(n_jobs), numba.config.NUMBA_NUM_THREADS)))
     try:
-        _dense.lbp_8_2(gray, _RP, _CP, _LUT[method], int(row0), out)
+        _dense.lbp_8_2(gray, _RP, _CP, _LUT[method], int(row0), int(col0), out)
     finally:
         numba.set_num_threads(before)
     return out
@@ -189,7 +191,7 @@ def lbp_codes_reference(gray: np.ndarray, method: str = "nri_uniform") -> np.nda
 
 
 def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: bool = False,
-               row0: int = 0, n_jobs: int | None = None) -> np.ndarray:
+               row0: int = 0, col0: int = 0, n_jobs: int | None = None) -> np.ndarray:
     """The histogram bins every pixel contributes to.
 
     Parameters
@@ -199,8 +201,9 @@ def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: b
     descriptor : {'by-colour', 'plus-colour'}
     reference : bool
         Use scikit-image's LBP instead of the (identical) fast kernel.
-    row0 : int
-        First row of ``image`` in the whole tile (strips); see :func:`lbp_codes`.
+    row0, col0 : int
+        First row and column of ``image`` in the whole tile (strips, blocks);
+        see :func:`lbp_codes`.
     n_jobs : int, optional
         Threads for the LBP kernel; see :func:`lbp_codes`.
 
@@ -214,11 +217,11 @@ def pixel_bins(image: np.ndarray, descriptor: str = "by-colour", *, reference: b
     colour = colour_ranges(image)
     gray = rgb_to_gray(image)
     if reference:
-        if row0:
-            raise ValueError("the scikit-image reference works on whole tiles only (row0 must be 0)")
+        if row0 or col0:
+            raise ValueError("the scikit-image reference works on whole tiles only (row0 and col0 must be 0)")
         codes = lbp_codes_reference(gray, d.lbp_method)
     else:
-        codes = lbp_codes(gray, d.lbp_method, row0=row0, n_jobs=n_jobs)
+        codes = lbp_codes(gray, d.lbp_method, row0=row0, col0=col0, n_jobs=n_jobs)
     if d.name == "by-colour":
         bins = np.empty((1,) + codes.shape, np.int16)
         np.multiply(colour, d.n_codes, out=bins[0], dtype=np.int16)

@@ -86,16 +86,19 @@ def _check_grid(grid) -> np.ndarray:
     grid = _check_2d("grid", grid)
     if grid.dtype == np.bool_ or not np.issubdtype(grid.dtype, np.integer):
         raise UsageError(f"grid: should be an integer occupancy grid, got dtype {grid.dtype}.")
-    if grid.dtype == np.int8:  # a 256-entry lookup is much faster than np.isin
-        allowed = np.zeros(256, dtype=bool)
-        allowed[np.array(_CELL_VALUES, dtype=np.int8).view(np.uint8)] = True
-        bad = ~allowed[grid.view(np.uint8)]
-    else:
-        bad = ~((grid == UNKNOWN) | (grid == FREE) | (grid == OCCUPIED))
-    if bad.any():
-        raise UsageError(
-            f"grid: cell values must be -1, 0 or 100, found {grid[bad].flat[0]}."
-        )
+    step = max(1, (1 << 24) // max(1, grid.shape[1]))  # rows per check: a bounded mask, whatever the grid
+    for r in range(0, grid.shape[0], step):
+        part = grid[r:r + step]
+        if part.dtype == np.int8:  # a 256-entry lookup is much faster than np.isin
+            allowed = np.zeros(256, dtype=bool)
+            allowed[np.array(_CELL_VALUES, dtype=np.int8).view(np.uint8)] = True
+            bad = ~allowed[part.view(np.uint8)]
+        else:
+            bad = ~((part == UNKNOWN) | (part == FREE) | (part == OCCUPIED))
+        if bad.any():
+            raise UsageError(
+                f"grid: cell values must be -1, 0 or 100, found {part[bad].flat[0]}."
+            )
     return grid.astype(np.int8, copy=False)
 
 
@@ -291,7 +294,11 @@ def occupancy_from_classes(
 # --------------------------------------------------------------------------- clean-up
 
 
-def remove_specks(grid, min_cells: int) -> np.ndarray:
+#: grids larger than this many cells a side are cleaned block by block (same result, bounded memory)
+SPECK_BLOCK = 4096
+
+
+def remove_specks(grid, min_cells: int, *, out: np.ndarray | None = None) -> np.ndarray:
     """Remove small obstacle specks and fill small holes in obstacles.
 
     Two passes, both with 8-connectivity:
@@ -312,11 +319,23 @@ def remove_specks(grid, min_cells: int) -> np.ndarray:
     min_cells : int
         Smallest component size kept, in cells; 0 or 1 return the grid
         unchanged.
+    out : (M, N) int8 array, optional
+        Where to write the result (may be ``grid`` itself); default: a new
+        grid.
 
     Returns
     -------
     grid : (M, N) array of int8
-        A new grid.
+        A new grid (or ``out``).
+
+    Notes
+    -----
+    A grid larger than :data:`SPECK_BLOCK` cells a side is processed in
+    blocks whose windows add ``min_cells`` cells on each side: a component
+    smaller than ``min_cells`` cells lies wholly inside the window of every
+    block it touches, and one that reaches a window's cut edge has more
+    cells than that, so the result is the same as for the whole grid while
+    the labels in memory are those of one window.
 
     Raises
     ------
@@ -338,31 +357,53 @@ def remove_specks(grid, min_cells: int) -> np.ndarray:
            [100, 100, 100],
            [100, 100, 100]], dtype=int8)
     """
-    out = _check_grid(grid).copy()
+    checked = _check_grid(grid)
     min_cells = _check_count("min_cells", min_cells, min_value=0)
+    if out is None:
+        out = checked.copy()
+    elif out is not checked:
+        out[...] = checked
     if min_cells <= 1 or out.size == 0:
         return out
-
-    # 1. occupied specks -> free
-    _, labels, stats, _ = cv2.connectedComponentsWithStats(
-        (out == OCCUPIED).astype(np.uint8), connectivity=8
-    )
-    small = stats[:, cv2.CC_STAT_AREA] < min_cells
-    small[0] = False  # label 0 is the background (not occupied)
-    out[small[labels]] = FREE
-
-    # 2. small free holes enclosed by obstacles -> occupied
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(
-        (out == FREE).astype(np.uint8), connectivity=8
-    )
-    open_ = np.zeros(n, dtype=bool)  # components touching unknown cells or the edge
-    near_unknown = cv2.dilate((out == UNKNOWN).astype(np.uint8), np.ones((3, 3), np.uint8))
-    open_[labels[near_unknown.astype(bool)]] = True
-    for edge in (labels[0, :], labels[-1, :], labels[:, 0], labels[:, -1]):
-        open_[edge] = True
-    fill = (stats[:, cv2.CC_STAT_AREA] < min_cells) & ~open_
-    fill[0] = False
-    out[fill[labels]] = OCCUPIED
+    H, W = out.shape
+    block = SPECK_BLOCK
+    if max(H, W) <= block or min_cells > block // 4:
+        windows = [((0, H, 0, W), (slice(None), slice(None)), (slice(0, H), slice(0, W)))]
+    else:
+        h = min_cells  # a component reaching the window's cut edge from the block has > min_cells cells
+        windows = []
+        for a in range(0, H, block):
+            b = min(H, a + block)
+            for c in range(0, W, block):
+                d = min(W, c + block)
+                r0, r1, c0, c1 = max(0, a - h), min(H, b + h), max(0, c - h), min(W, d + h)
+                windows.append(((r0, r1, c0, c1), (slice(a - r0, b - r0), slice(c - c0, d - c0)),
+                                (slice(a, b), slice(c, d))))
+    # every block's pass 1 before any pass 2: the holes are judged after the specks are gone
+    for (r0, r1, c0, c1), core, dst in windows:  # 1. occupied specks -> free
+        win = out[r0:r1, c0:c1]
+        _, labels, stats, _ = cv2.connectedComponentsWithStats((win == OCCUPIED).astype(np.uint8), connectivity=8)
+        small = stats[:, cv2.CC_STAT_AREA] < min_cells
+        small[0] = False  # label 0 is the background (not occupied)
+        if small.any():
+            view = out[dst]
+            view[small[labels[core]]] = FREE
+    for (r0, r1, c0, c1), core, dst in windows:  # 2. small free holes enclosed by obstacles -> occupied
+        win = out[r0:r1, c0:c1]
+        n, labels, stats, _ = cv2.connectedComponentsWithStats((win == FREE).astype(np.uint8), connectivity=8)
+        fill = stats[:, cv2.CC_STAT_AREA] < min_cells
+        fill[0] = False
+        if not fill.any():
+            continue
+        open_ = np.zeros(n, dtype=bool)  # components touching unknown cells or the window's edge
+        near_unknown = cv2.dilate((win == UNKNOWN).astype(np.uint8), np.ones((3, 3), np.uint8))
+        open_[labels[near_unknown.astype(bool)]] = True
+        for edge in (labels[0, :], labels[-1, :], labels[:, 0], labels[:, -1]):
+            open_[edge] = True
+        fill &= ~open_
+        if fill.any():
+            view = out[dst]
+            view[fill[labels[core]]] = OCCUPIED
     return out
 
 

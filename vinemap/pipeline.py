@@ -252,24 +252,30 @@ class BuiltMap:
 
 def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None,
               n_jobs: int | None = None, progress=None, strip_rows: int = 2048, rows=None,
-              name: str = "map", traversability=None) -> BuiltMap:
-    """Segment a raster strip by strip and turn it into an occupancy grid and pictures.
+              name: str = "map", traversability=None, block_size: int | None = None, client=None) -> BuiltMap:
+    """Segment a raster block by block and turn it into an occupancy grid and pictures.
 
-    ``source`` is a :class:`~vinemap.io.image.Tile` or an open
-    :class:`~vinemap.io.image.GeoTiffRaster`; only a strip of it (plus halos)
-    is in memory at a time, besides the grid (1 byte per pixel) and the
-    pictures (subsampled to at most ``PREVIEW_MAX`` pixels on a side).  A
-    raster whose resolution differs from the model's is resampled in memory.
-
-    With ``rows`` (a :class:`~vinemap.rows.RowOptions`) the row stage
-    refines the vineyard into vine rows (occupied) and corridors (free), and
-    the result carries the rows and their GeoJSON; the tile is then held in
-    memory whole.
+    ``source`` is a :class:`~vinemap.io.image.Tile`, an open
+    :class:`~vinemap.io.image.GeoTiffRaster` or a
+    :class:`~vinemap.io.image.MosaicRaster`.  A raster larger than
+    ``block_size`` pixels (default :data:`vinemap.blocks.BLOCK_SIZE`) is
+    processed in blocks with halos (:mod:`vinemap.blocks`): only one block's
+    window is in memory at a time, besides the grid (1 byte per pixel), the
+    pictures (subsampled to at most ``PREVIEW_MAX`` pixels on a side) and,
+    with ``opts.gis``, the GIS rasters (1 byte per pixel each).  With a
+    dask.distributed ``client`` the blocks are tasks on its workers, with the
+    same bytes as a run in this process.
 
     With ``traversability`` (a :class:`~vinemap.traversability.TraversabilityModel`
     trained on ``model``'s vineyard probability) the map is the traversability map:
     cells whose fused obstacle probability reaches the stage's threshold are
-    occupied, the others free; the tile is held in memory whole.
+    occupied, the others free.
+
+    With ``rows`` (a :class:`~vinemap.rows.RowOptions`) the row stage
+    refines the vineyard into vine rows (occupied) and corridors (free), and
+    the result carries the rows and their GeoJSON; the raster is then held in
+    memory whole (read in strips), as is a raster whose resolution differs
+    from the model's (resampled in memory); neither runs on dask.
 
     Returns
     -------
@@ -287,8 +293,131 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         if svm_fingerprint(model) != traversability.svm_sha256:
             raise VinemapError("the traversability stage was trained on another SVM model: use it with the "
                                "model it names, or build a vineyard-only map (--vineyard-only)")
+    resample = own_gsd is not None and abs(own_gsd / model.gsd - 1.0) > 0.01
+    if rows is None and not resample:
+        from .blocks import BLOCK_SIZE
+
+        grid, pics, rasters, any_valid = _build_blocks(source, model, traversability, opts, f,
+                                                       BLOCK_SIZE if block_size is None else int(block_size),
+                                                       n_jobs=n_jobs, progress=progress, client=client)
+        vine = vine_grid = None
+    else:
+        if client is not None:
+            raise UsageError("--workers/--scheduler build the default and vineyard-only maps; the row stage "
+                             "(--rows) and rasters resampled to the model's resolution run in one process")
+        grid, pics, rasters, any_valid, vine, vine_grid = _build_whole(
+            source, model, traversability, opts, f, own_gsd, resample, rows, n_jobs=n_jobs, progress=progress,
+            strip_rows=strip_rows)
+    if not any_valid:
+        raise VinemapError(f"{source.path}: no valid pixels (all no-data or fully transparent)")
+    min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
+    grid = remove_specks(grid, min_cells, out=grid)
+    if vine_grid is not None:
+        vine_grid = grid if traversability is None else remove_specks(vine_grid, min_cells)
+    log.info("%s: segmented %dx%d px; %.1f%% of the cells occupied, %.1f%% unknown", source.path, W, H,
+             100.0 * np.count_nonzero(grid > 0) / grid.size, 100.0 * np.count_nonzero(grid < 0) / grid.size)
+    row_result = None
+    if rows is not None:
+        from .rows import detect_rows
+
+        image, valid = (source.image, source.valid) if isinstance(source, Tile) else source.read_rows(0, H)
+        row_result = detect_rows(image, vine & (vine_grid > 0), vine_grid, resolution=res, options=rows,
+                                 n_jobs=n_jobs, valid=valid)
+        if traversability is None:
+            grid = row_result.grid
+        else:  # the row stage's grid inside its vineyard blocks, the traversability map elsewhere
+            grid = np.where(row_result.parcel_labels > 0, row_result.grid, grid)
+        pats = [q.pattern for q in row_result.parcels]
+        log.info("row stage: %d parcels (%d rows, %d grid, %d unclear), %d row lines, %d corridors",
+                 len(pats), pats.count("rows"), pats.count("grid"), pats.count("unclear"), len(row_result.rows),
+                 len(row_result.corridors))
+        from .render import rows_image
+
+        pics["rows"] = rows_image(image, grid, row_result, step=f)
+        del image, valid
+    top = oy + H * res
+    factor = _map_factor(opts, res)
+    if factor > 1:
+        grid = downsample_occupancy(grid, factor)
+        res = float(opts.map_resolution)
+        oy = top - grid.shape[0] * res  # the top edge stays; a partial bottom row extends the map down
+    g = max(1, math.ceil(max(grid.shape) / PREVIEW_MAX))
+    pics["occupancy"] = occupancy_image(grid[::g, ::g])
+    extras = {"source_image": str(source.path)}
+    if crs:
+        extras["crs"] = crs
+    extras["transform"] = [float(v) for v in transform]
+    origin = (float(ox), float(oy), 0.0)
+    if opts.local_frame:
+        # a local map frame (robot_localization's navsat_transform style): the map's lower-left corner is
+        # (0, 0) and its CRS coordinates are the recorded datum; map frame = CRS - datum
+        extras["datum"] = {"x": float(ox), "y": float(oy), "crs": crs}
+        origin = (0.0, 0.0, 0.0)
+    meta = MapMetadata(image="map.pgm", resolution=float(res), origin=origin,
+                       occupied_thresh=0.65, free_thresh=0.196, extras=extras)
+    geojson = None
+    if row_result is not None:
+        from .io.vector import rows_feature_collection
+
+        # with --origin the coordinates are in the map frame given, not in the raster's CRS
+        geojson = rows_feature_collection(row_result, transform=transform, crs=crs,
+                                          resolution=transform[0], name=f"{name}_rows")
+    steps = {k: f for k in pics}
+    steps["occupancy"] = g
+    parcels = None
+    if rasters:
+        from .io.gis import parcels_feature_collection
+
+        vine_p = np.where(rasters["vineyard"] == 255, np.nan, rasters["vineyard"] / np.float32(100))
+        parcels = parcels_feature_collection(rasters["classes"], vine_p, model.classes, transform=transform, crs=crs,
+                                             resolution=transform[0], name=f"{name}_parcels")
+        rasters["grid"] = grid
+    return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, tuple(model.classes),
+                    int(opts.sheet_size))
+
+
+def _build_blocks(source, model, traversability, opts, f, block_size, *, n_jobs, progress, client):
+    """The grid, pictures and GIS rasters of a raster built block by block (:mod:`vinemap.blocks`)."""
+    from .blocks import block_halo, map_blocks, plan_blocks
+
+    H, W = source.height, source.width
+    _check_window(source, (H, W), model)
+    blocks = plan_blocks((H, W), block_size, block_halo(model, traversability))
+    if len(blocks) > 1:
+        log.info("%s: %d blocks of %d px (halo %d px)%s", source.path, len(blocks), block_size,
+                 block_halo(model, traversability), " on dask" if client is not None else "")
+    grid = np.empty((H, W), np.int8)
+    ph, pw = -(-H // f), -(-W // f)
+    keys = ("vineyard", "classes", "overlay") + (("obstacles",) if traversability is not None else ())
+    pics = {k: np.empty((ph, pw, 3), np.uint8) for k in keys}
+    rasters = {}
+    if opts.gis:
+        rasters = {k: np.full((H, W), 255, np.uint8) for k in ("vineyard", "classes")}
+        if traversability is not None:
+            rasters["obstacles"] = np.full((H, W), 255, np.uint8)
+    any_valid = False
+    for res in map_blocks(source, model, traversability, opts, blocks, f, n_jobs=n_jobs, progress=progress,
+                          client=client):
+        (a, b), (c, d) = blocks[res.index].rows, blocks[res.index].cols
+        grid[a:b, c:d] = res.grid
+        for k, p in res.pictures.items():
+            pics[k][-(-a // f):-(-b // f), -(-c // f):-(-d // f)] = p
+        for k, r in res.rasters.items():
+            rasters[k][a:b, c:d] = r
+        any_valid = any_valid or res.any_valid
+    return grid, pics, rasters, any_valid
+
+
+def _build_whole(source, model, traversability, opts, f, own_gsd, resample, rows, *, n_jobs, progress,
+                 strip_rows):
+    """The grid, pictures and rasters of a raster held whole (the row stage, or resampling to the model's
+    GSD), with the row stage's vineyard mask and grid."""
+    if traversability is not None:
+        from .traversability import obstacle_probability
+
+    H, W = source.height, source.width
     pobs_full = None
-    if own_gsd is not None and abs(own_gsd / model.gsd - 1.0) > 0.01:
+    if resample:
         tile = source if isinstance(source, Tile) else Tile(*source.read_rows(0, H), source.transform,
                                                              source.crs, source.path)
         if traversability is None:
@@ -357,72 +486,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
             ok = st.valid & ~np.isnan(pv)
             rasters["vineyard"][a:b][ok] = np.rint(pv[ok] * 100).astype(np.uint8)
             rasters["classes"][a:b] = np.where(st.valid, labels, 255).astype(np.uint8)
-    if not any_valid:
-        raise VinemapError(f"{source.path}: no valid pixels (all no-data or fully transparent)")
-    min_cells = int(math.ceil(opts.min_area / (res * res))) if opts.min_area > 0 else 0
-    grid = remove_specks(grid, min_cells)
-    if vine_grid is not None:
-        vine_grid = grid if traversability is None else remove_specks(vine_grid, min_cells)
-    log.info("%s: segmented %dx%d px; %.1f%% of the cells occupied, %.1f%% unknown", source.path, W, H,
-             100.0 * np.count_nonzero(grid > 0) / grid.size, 100.0 * np.count_nonzero(grid < 0) / grid.size)
-    row_result = None
-    if rows is not None:
-        from .rows import detect_rows
-
-        image, valid = (source.image, source.valid) if isinstance(source, Tile) else source.read_rows(0, H)
-        row_result = detect_rows(image, vine & (vine_grid > 0), vine_grid, resolution=res, options=rows,
-                                 n_jobs=n_jobs, valid=valid)
-        if traversability is None:
-            grid = row_result.grid
-        else:  # the row stage's grid inside its vineyard blocks, the traversability map elsewhere
-            grid = np.where(row_result.parcel_labels > 0, row_result.grid, grid)
-        pats = [q.pattern for q in row_result.parcels]
-        log.info("row stage: %d parcels (%d rows, %d grid, %d unclear), %d row lines, %d corridors",
-                 len(pats), pats.count("rows"), pats.count("grid"), pats.count("unclear"), len(row_result.rows),
-                 len(row_result.corridors))
-        from .render import rows_image
-
-        pics["rows"] = rows_image(image, grid, row_result, step=f)
-        del image, valid
-    top = oy + H * res
-    factor = _map_factor(opts, res)
-    if factor > 1:
-        grid = downsample_occupancy(grid, factor)
-        res = float(opts.map_resolution)
-        oy = top - grid.shape[0] * res  # the top edge stays; a partial bottom row extends the map down
-    g = max(1, math.ceil(max(grid.shape) / PREVIEW_MAX))
-    pics["occupancy"] = occupancy_image(grid[::g, ::g])
-    extras = {"source_image": str(source.path)}
-    if crs:
-        extras["crs"] = crs
-    extras["transform"] = [float(v) for v in transform]
-    origin = (float(ox), float(oy), 0.0)
-    if opts.local_frame:
-        # a local map frame (robot_localization's navsat_transform style): the map's lower-left corner is
-        # (0, 0) and its CRS coordinates are the recorded datum; map frame = CRS - datum
-        extras["datum"] = {"x": float(ox), "y": float(oy), "crs": crs}
-        origin = (0.0, 0.0, 0.0)
-    meta = MapMetadata(image="map.pgm", resolution=float(res), origin=origin,
-                       occupied_thresh=0.65, free_thresh=0.196, extras=extras)
-    geojson = None
-    if row_result is not None:
-        from .io.vector import rows_feature_collection
-
-        # with --origin the coordinates are in the map frame given, not in the raster's CRS
-        geojson = rows_feature_collection(row_result, transform=transform, crs=crs,
-                                          resolution=transform[0], name=f"{name}_rows")
-    steps = {k: f for k in pics}
-    steps["occupancy"] = g
-    parcels = None
-    if rasters:
-        from .io.gis import parcels_feature_collection
-
-        vine_p = np.where(rasters["vineyard"] == 255, np.nan, rasters["vineyard"] / np.float32(100))
-        parcels = parcels_feature_collection(rasters["classes"], vine_p, model.classes, transform=transform, crs=crs,
-                                             resolution=transform[0], name=f"{name}_parcels")
-        rasters["grid"] = grid
-    return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, tuple(model.classes),
-                    int(opts.sheet_size))
+    return grid, pics, rasters, any_valid, vine, vine_grid
 
 
 #: the files of a build besides the YAML, as (picture key or file kind, suffix), in writing order

@@ -223,9 +223,20 @@ def _rows_decisions(bins, model: SegmentationModel, blocks: list[_SVBlock], clip
                 progress((r1 - r0) * (c1 - c0))
 
 
+def _tile_starts(W: int, col0: int) -> list[int]:
+    """Column tile starts of a ``W``-column array whose first column is image column ``col0``."""
+    first = (-col0) % TILE_COLS
+    return [0] + list(range(first or TILE_COLS, W, TILE_COLS))
+
+
+def _tile_bounds(W: int, col0: int) -> list[tuple[int, int]]:
+    starts = _tile_starts(W, col0)
+    return list(zip(starts, starts[1:] + [W]))
+
+
 def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int | None = None,
                   band_rows: int = 16, bins: np.ndarray | None = None, rows: tuple[int, int] | None = None,
-                  row0: int = 0, progress: Callable[[int, int], None] | None = None) -> np.ndarray:
+                  row0: int = 0, col0: int = 0, progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """Exact SVM decision values at every pixel (fast path).
 
     Parameters
@@ -269,9 +280,9 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int | 
     out += model.svm.intercept.astype(np.float32)[:, None, None]
     if n_rows <= 0 or W == 0:
         return out
-    units = [(u0, u1, c0, min(W, c0 + TILE_COLS))
+    units = [(u0, u1, c0, c1)
              for u0, u1 in _work_units(start, stop, int(row0), _smoothing_radius(model) % UNIT_ROWS)
-             for c0 in range(0, W, TILE_COLS)]
+             for c0, c1 in _tile_bounds(W, int(col0))]
     n_jobs = min(n_jobs, len(units))
     tick = None
     if progress is not None:
@@ -335,7 +346,7 @@ def probabilities_from_decisions(decision: np.ndarray, model: SegmentationModel)
 def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]], shape: tuple[int, int],
                    model: SegmentationModel, *, n_jobs: int | None = None, strip_rows: int = 2048,
                    progress: Callable[[int, int], None] | None = None,
-                   unsmoothed: bool = False) -> Iterator[StripResult]:
+                   unsmoothed: bool = False, origin: tuple[int, int] = (0, 0)) -> Iterator[StripResult]:
     """Dense segmentation of a raster read strip by strip.
 
     Each strip of ``strip_rows`` rows is processed with the halo its results
@@ -358,6 +369,9 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
     unsmoothed : bool
         Also give each strip's probabilities without the model's smoothing
         (``StripResult.unsmoothed``), from the same decisions.
+    origin : (row, col)
+        Where the raster starts in a larger image (a block's window): LBP
+        samples, work units and column tiles then fall as in that image.
 
     Yields
     ------
@@ -379,7 +393,8 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
     for a in range(0, H, strip_rows):
         b = min(H, a + strip_rows)
         d0, d1 = max(0, a - halo_dec), min(H, b + halo_dec)  # decision rows the smoothing needs
-        d0 = _unit_floor(d0, halo_dec % UNIT_ROWS)  # ... from a work-unit boundary, as for the whole tile
+        # ... from a work-unit boundary, as for the whole tile (of which this raster may be a window)
+        d0 = max(0, _unit_floor(origin[0] + d0, halo_dec % UNIT_ROWS) - origin[0])
         strips.append((a, b, d0, d1))
     total = sum(d1 - d0 for _, _, d0, d1 in strips) * W * n_blocks
     done_before = 0
@@ -387,13 +402,14 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
         b0, b1 = max(0, d0 - lo), min(H, d1 + hi)  # bin rows their windows need
         i0, i1 = max(0, b0 - LBP_HALO), min(H, b1 + LBP_HALO)  # image rows their LBP codes need
         rgb, valid = read_rows(i0, i1)
-        bins = pixel_bins(rgb, model.descriptor, row0=i0, n_jobs=n_jobs)[:, b0 - i0:b1 - i0]
+        bins = pixel_bins(rgb, model.descriptor, row0=origin[0] + i0, col0=origin[1],
+                          n_jobs=n_jobs)[:, b0 - i0:b1 - i0]
         report = None
         if progress is not None:
             def report(done, _total, before=done_before):
                 progress(before + done, total)
-        dec = decision_maps(None, model, bins=bins, rows=(d0 - b0, d1 - b0), row0=b0, n_jobs=n_jobs,
-                            progress=report)
+        dec = decision_maps(None, model, bins=bins, rows=(d0 - b0, d1 - b0), row0=origin[0] + b0,
+                            col0=origin[1], n_jobs=n_jobs, progress=report)
         prob = probabilities_from_decisions(dec, model)[:, a - d0:b - d0]
         raw = None
         if unsmoothed:
@@ -422,7 +438,7 @@ class StripResult:
 
 def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndarray | None = None,
                   n_jobs: int | None = None, progress: Callable[[int, int], None] | None = None,
-                  strip_rows: int = 2048) -> Segmentation:
+                  strip_rows: int = 2048, origin: tuple[int, int] = (0, 0)) -> Segmentation:
     """Dense segmentation of an RGB tile in memory (strip by strip, see :func:`segment_strips`).
 
     Parameters
@@ -436,6 +452,8 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
         See :func:`decision_maps`.
     strip_rows : int
         Rows per strip (the result does not depend on it).
+    origin : (row, col)
+        Where ``image`` starts in a larger image (see :func:`segment_strips`).
 
     Returns
     -------
@@ -447,7 +465,7 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
     valid = np.ones(image.shape[:2], bool) if valid is None else np.asarray(valid, bool)
     prob = np.empty((len(model.classes),) + image.shape[:2], np.float32)
     for strip in segment_strips(lambda r0, r1: (image[r0:r1], valid[r0:r1]), image.shape[:2], model,
-                                n_jobs=n_jobs, strip_rows=strip_rows, progress=progress):
+                                n_jobs=n_jobs, strip_rows=strip_rows, progress=progress, origin=origin):
         a, b = strip.rows
         prob[:, a:b] = strip.probabilities
     return Segmentation(prob, model.classes, valid)

@@ -95,6 +95,14 @@ class Tile:
         """Rows ``r0 <= r < r1``: (RGB, valid)."""
         return self.image[r0:r1], self.valid[r0:r1]
 
+    def read_window(self, r0: int, r1: int, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rows ``r0 <= r < r1``, columns ``c0 <= c < c1``: (RGB, valid)."""
+        return (np.ascontiguousarray(self.image[r0:r1, c0:c1]), np.ascontiguousarray(self.valid[r0:r1, c0:c1]))
+
+    def spec(self):
+        """None: a tile in memory is not reopened elsewhere (block tasks carry their windows)."""
+        return None
+
 
 def _gsd(transform) -> float | None:
     if transform is None:
@@ -118,6 +126,7 @@ class GeoTiffRaster:
         import rasterio
 
         self.path = path
+        self._reproject = reproject
         self._src = self._ds = _open_geotiff(path, rasterio)
         if reproject is not None:
             self._ds = _warped(self._src, reproject, path)
@@ -132,16 +141,24 @@ class GeoTiffRaster:
         return _gsd(self.transform)
 
     def read_rows(self, r0: int, r1: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.read_window(r0, r1, 0, self.width)
+
+    def spec(self):
+        """What reopens this raster in another process (a dask worker): ``("raster", path, reproject)``."""
+        return ("raster", os.path.abspath(self.path), self._reproject)
+
+    def read_window(self, r0: int, r1: int, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rows ``r0 <= r < r1``, columns ``c0 <= c < c1``: (RGB, valid)."""
         from rasterio.windows import Window
 
-        window = Window(0, r0, self.width, r1 - r0)
+        window = Window(c0, r0, c1 - c0, r1 - r0)
         try:
             # bands 1-3 are RGB; a 4th band is alpha only where GDAL says so, and GDAL's dataset mask
             # then holds it (with nodata values and internal masks); any other 4th band (NIR) is ignored
             data = self._ds.read(indexes=[1, 2, 3], window=window)
             mask = self._ds.dataset_mask(window=window) > 0
         except Exception as exc:  # truncated tiles fail only when their blocks are read
-            raise ImageReadError(f"{self.path}: corrupt or truncated GeoTIFF (rows {r0}-{r1}: "
+            raise ImageReadError(f"{self.path}: corrupt or truncated GeoTIFF (rows {r0}-{r1}, columns {c0}-{c1}: "
                                  f"{type(exc).__name__})") from None
         return np.ascontiguousarray(np.moveaxis(data, 0, -1)), mask
 
@@ -377,6 +394,16 @@ def read_tile(path: str | os.PathLike) -> Tile:
     return Tile(image, valid, transform, crs, path)
 
 
+def open_spec(spec):
+    """Reopen a raster from its ``spec()`` (in a dask worker: the paths must be readable there)."""
+    kind = spec[0]
+    if kind == "raster":
+        return GeoTiffRaster(Path(spec[1]), reproject=spec[2])
+    if kind == "mosaic":
+        return MosaicRaster([Path(p) for p in spec[1]], spec[2])
+    raise ValueError(f"unknown raster spec {kind!r}")
+
+
 def open_raster(path: str | os.PathLike, *, reproject: str | None = None) -> Tile | GeoTiffRaster:
     """A tile to read in row strips: GeoTIFFs and VRTs stay on disk, PNG/JPEG are decoded (:func:`read_tile`).
 
@@ -446,6 +473,11 @@ class MosaicRaster:
         self.tiles, (self.width, self.height, self.transform, self.crs), self.offsets = _mosaic_layout(paths)
         self.path = Path(f"{name} (a mosaic of {len(paths)} tiles)")
         self._open: dict[int, object] = {}
+        self._spec = ("mosaic", tuple(os.path.abspath(p) for p in paths), name)
+
+    def spec(self):
+        """What reopens this mosaic in another process (a dask worker): ``("mosaic", paths, name)``."""
+        return self._spec
 
     @property
     def gsd(self) -> float | None:
@@ -458,15 +490,21 @@ class MosaicRaster:
         return self._open[i]
 
     def read_rows(self, r0: int, r1: int) -> tuple[np.ndarray, np.ndarray]:
-        image = np.zeros((r1 - r0, self.width, 3), np.uint8)
-        valid = np.zeros((r1 - r0, self.width), bool)
+        return self.read_window(r0, r1, 0, self.width)
+
+    def read_window(self, r0: int, r1: int, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rows ``r0 <= r < r1``, columns ``c0 <= c < c1`` of the mosaic: (RGB, valid); only the tiles
+        the window meets are read, and only their part of it."""
+        image = np.zeros((r1 - r0, c1 - c0, 3), np.uint8)
+        valid = np.zeros((r1 - r0, c1 - c0), bool)
         for i, ((p, w, h, *_), (col, row)) in enumerate(zip(self.tiles, self.offsets)):
             a, b = max(r0, row), min(r1, row + h)
-            if a >= b:
+            c, d = max(c0, col), min(c1, col + w)
+            if a >= b or c >= d:
                 continue
-            img, ok = self._reader(i).read_rows(a - row, b - row)
-            dst_img = image[a - r0:b - r0, col:col + w]
-            dst_ok = valid[a - r0:b - r0, col:col + w]
+            img, ok = self._reader(i).read_window(a - row, b - row, c - col, d - col)
+            dst_img = image[a - r0:b - r0, c - c0:d - c0]
+            dst_ok = valid[a - r0:b - r0, c - c0:d - c0]
             dst_img[ok] = img[ok]
             dst_ok |= ok
         return image, valid
