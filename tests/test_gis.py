@@ -98,6 +98,25 @@ def test_parcels_are_the_class_maps_vineyard_regions(gis_map):
         assert f["properties"]["mean_probability"] == pytest.approx(prob[one].mean() / 100, abs=1e-3)
 
 
+def test_with_rows_the_parcels_file_also_holds_the_rows_and_corridors(tmp_path):
+    """--gis --rows: the parcels GeoJSON holds the class map's parcels (layer "parcels") and every feature of
+    the rows GeoJSON (layer "rows"): parcels, row centrelines and corridor mid-lines, in one file."""
+    pyogrio = pytest.importorskip("pyogrio", reason="pyogrio (GDAL) is in the test extra")
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--gis", "--rows"])
+    assert r.exit_code == 0, r.output
+    files = map_files(tmp_path / "sample_tile.yaml")
+    both = json.loads(files["parcels_geojson"].read_text())
+    rows = json.loads(files["rows_geojson"].read_text())
+    layers = [f["properties"]["layer"] for f in both["features"]]
+    assert layers.count("parcels") > 0 and layers.count("rows") == len(rows["features"])
+    kinds = {f["properties"]["kind"] for f in both["features"] if f["properties"]["layer"] == "rows"}
+    assert {"parcel", "row", "corridor"} <= kinds
+    back = [dict(f, properties={k: v for k, v in f["properties"].items() if k != "layer"})
+            for f in both["features"] if f["properties"]["layer"] == "rows"]
+    assert back == rows["features"]
+    assert pyogrio.read_info(files["parcels_geojson"])["features"] == len(both["features"])
+
+
 def test_a_map_over_the_sheet_size_is_written_as_sheets_with_an_index(tmp_path):
     """--sheet-size 300 on the 800 x 800 sample: 3 x 3 map_server sheets whose cells, placed by their own
     origins, are the single map's; an index (YAML + footprints GeoJSON) that info reads; GDAL places each

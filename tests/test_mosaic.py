@@ -241,7 +241,8 @@ def test_coarser_occupancy_picture_is_placed_at_the_map_resolution(tmp_path):
             assert right - left == pytest.approx(200.25 if kind != "vineyard" else 200.0), kind
 
 
-def _same_files(a, b, kinds=("image", "vineyard", "obstacles", "classes", "overlay", "occupancy")):
+def _same_files(a, b, kinds=("image", "vineyard", "obstacles", "classes", "overlay", "occupancy", "vineyard_tif",
+                             "obstacles_tif", "classes_tif", "occupancy_tif", "parcels_geojson")):
     fa, fb = map_files(a), map_files(b)
     assert set(fa) - {"mosaic"} == set(fb) - {"mosaic"}
     for kind in kinds:
@@ -271,7 +272,7 @@ def test_dask_workers_give_the_single_process_bytes(sheets, tmp_path):
     from distributed import LocalCluster
 
     d, _ = sheets
-    common = ["build", str(d / "parts"), "--name", "m", "--block-size", "512"]
+    common = ["build", str(d / "parts"), "--name", "m", "--block-size", "512", "--gis"]
     r = CliRunner().invoke(main, [*common, "-o", str(tmp_path / "single")])
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(main, [*common, "-o", str(tmp_path / "local"), "--workers", "2"])

@@ -417,9 +417,9 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
               help="Row-level map: vine rows occupied, inter-row corridors free; also writes "
                    "NAME.TAG_rows.geojson (parcels, rows, corridors) and NAME.TAG_rows.png.")
 @vineyard_only_option
-@click.option("--block-size", type=int, default=4096, show_default=True, metavar="PX",
+@click.option("--block-size", type=int, default=3072, show_default=True, metavar="PX",
               help="Rasters larger than this are built in blocks of PX x PX pixels (a multiple of 512) with "
-                   "halos; one block's window is in memory at a time (about 0.8 GB for 4096).")
+                   "halos; one block's window is in memory at a time (about 0.6 GB for 3072).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, metavar="N",
               help="Build the blocks on a local dask cluster of N worker processes (needs the [dask] extra).")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
@@ -464,12 +464,18 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
     the single raster they make, cell for cell, and its VRT is written beside
     it (NAME.TAG_mosaic.vrt, the map's source_image).
 
+    Rasters larger than --block-size are built block by block (in memory:
+    one block's window, the grid and the pictures); --workers N or
+    --scheduler ADDRESS build the blocks as tasks on a dask.distributed
+    cluster, with the bytes of a run in one process.
+
     \b
     $ vinemap build tile.png                       # -> maps/tile.yaml, maps/tile.TAG.pgm, pictures
     $ vinemap build tile.tif --rows                # row-level map + its rows GeoJSON
     $ vinemap build west.tif east.tif --name estate   # one map of both sheets
     $ vinemap build sheets/ --name estate          # every raster in the folder
     $ vinemap build mosaic.vrt
+    $ vinemap build sheets/ --name region --workers 4   # a local dask cluster of 4 processes
     $ vinemap build ortho.tif -o maps/ --map-resolution 0.5
     $ vinemap build tile.png --model vineyard-4class --occupied-classes vineyard,trees
     """

@@ -49,8 +49,8 @@ __all__ = ["BLOCK_SIZE", "Block", "BlockResult", "plan_blocks", "block_halo", "r
 
 log = logging.getLogger("vinemap")
 
-#: default block side (pixels): a 4096 px block with its halos needs about 0.8 GB
-BLOCK_SIZE = 4096
+#: default block side (pixels): a 3072 px block with its halos (3456 px windows) needs about 0.6 GB
+BLOCK_SIZE = 3072
 #: block sides are multiples of this many pixels: the SVM kernel's column tiles and work units
 #: (``vinemap.segment.TILE_COLS``, ``UNIT_ROWS``) start at blocks' edges
 BLOCK_ALIGN = 512
@@ -143,36 +143,37 @@ def run_block(read_window, model, traversability, opts, block: Block, step: int 
     (a, b), (c, d) = block.rows, block.cols
     image, valid = read_window(wr0, wr1, wc0, wc1)
     core = (slice(a - wr0, b - wr0), slice(c - wc0, d - wc0))
-    if traversability is None:
-        seg = segment_image(image, model, valid=valid, n_jobs=n_jobs, progress=progress, origin=(wr0, wc0))
-        pobs = None
-    else:  # the fusion stage reads the unsmoothed probabilities
-        from .traversability import obstacle_probability
-
-        seg = segment_image(image, replace(model, smooth_sigma=0.0), valid=valid, n_jobs=n_jobs, progress=progress,
-                            origin=(wr0, wc0))
-        pobs = obstacle_probability(image, seg.vineyard, traversability, resolution=model.gsd, valid=valid)[core]
+    # the fusion stage reads the unsmoothed probabilities
+    svm = model if traversability is None else replace(model, smooth_sigma=0.0)
+    seg = segment_image(image, svm, valid=valid, n_jobs=n_jobs, progress=progress, origin=(wr0, wc0))
+    pv = None
+    if traversability is not None:  # the window's vineyard probability, for the fusion stage's cues
+        pv = np.array(seg.vineyard)
     valid_c = np.ascontiguousarray(valid[core])
-    seg = Segmentation(np.ascontiguousarray(seg.probabilities[(slice(None),) + core]), model.classes, valid_c)
-    image = image[core]
+    seg = Segmentation(seg.probabilities[(slice(None),) + core], model.classes, valid_c)
     labels, confidence = seg.labels_and_confidence()
-    if pobs is None:
-        grid = _occupancy(seg, opts, labels, confidence)
-    else:
-        grid = np.where(pobs >= np.float32(traversability.threshold), OCCUPIED, FREE).astype(np.int8)
-        grid[~valid_c | np.isnan(pobs)] = UNKNOWN  # NaN: no data to decide from
     sl = (_steps(a, b, step), _steps(c, d, step))
     classes = class_map_image(labels[sl], seg.classes)
-    pics = {"vineyard": heatmap(seg.vineyard[sl]), "classes": classes, "overlay": overlay(image[sl], classes)}
-    if pobs is not None:
-        pics["obstacles"] = heatmap(pobs[sl])
+    pics = {"vineyard": heatmap(seg.vineyard[sl]), "classes": classes, "overlay": overlay(image[core][sl], classes)}
     rasters = {}
     if opts.gis:
-        pv = seg.vineyard
-        ok = valid_c & ~np.isnan(pv)
-        rasters["vineyard"] = np.where(ok, np.rint(np.nan_to_num(pv) * 100), 255).astype(np.uint8)
+        p = seg.vineyard
+        ok = valid_c & ~np.isnan(p)
+        rasters["vineyard"] = np.where(ok, np.rint(np.nan_to_num(p) * 100), 255).astype(np.uint8)
         rasters["classes"] = np.where(valid_c, labels, 255).astype(np.uint8)
-        if pobs is not None:
+    if traversability is None:
+        grid = _occupancy(seg, opts, labels, confidence)
+        del seg
+    else:
+        from .traversability import obstacle_probability
+
+        del seg, labels, confidence  # the window's probabilities: only pv is needed from here
+        pobs = obstacle_probability(image, pv, traversability, resolution=model.gsd, valid=valid)[core]
+        del pv
+        grid = np.where(pobs >= np.float32(traversability.threshold), OCCUPIED, FREE).astype(np.int8)
+        grid[~valid_c | np.isnan(pobs)] = UNKNOWN  # NaN: no data to decide from
+        pics["obstacles"] = heatmap(pobs[sl])
+        if opts.gis:
             ok = ~np.isnan(pobs)
             rasters["obstacles"] = np.where(ok, np.rint(np.nan_to_num(pobs) * 100), 255).astype(np.uint8)
     return BlockResult(block.index, np.ascontiguousarray(grid, np.int8), pics, rasters, bool(valid_c.any()),
@@ -180,6 +181,26 @@ def run_block(read_window, model, traversability, opts, block: Block, step: int 
 
 
 # ------------------------------------------------------------------ running the blocks
+def _trim() -> None:
+    """Give the heap's free pages back to the system after a block (glibc keeps them otherwise, and the next
+    block's peak would come on top)."""
+    global _LIBC
+    if _LIBC is None:
+        import ctypes
+        import ctypes.util
+
+        try:
+            _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            _LIBC.malloc_trim  # noqa: B018 - glibc only
+        except (OSError, AttributeError):
+            _LIBC = False
+    if _LIBC:
+        _LIBC.malloc_trim(0)
+
+
+_LIBC = None
+
+
 def _eta(seconds: float) -> str:
     s = int(round(seconds))
     return f"{s // 60} min {s % 60:02d} s" if s >= 60 else f"{s} s"
@@ -212,6 +233,7 @@ def map_blocks(source, model, traversability, opts, blocks: list[Block], step: i
                     progress(done + px * d / max(t, 1), total)
             res = run_block(source.read_window, model, traversability, opts, bl, step, n_jobs=n_jobs,
                             progress=report)
+            _trim()
             finished(res)
             yield res
         return
@@ -329,6 +351,7 @@ def _block_task(src, svm: bytes, fusion: bytes | None, opts, block: Block, step:
         return run_block(read, model, trav, opts, block, step, n_jobs=n_jobs)
     finally:
         cv2.setNumThreads(before)
+        _trim()
 
 
 def _peak_rss() -> int:

@@ -230,8 +230,9 @@ def _whole(strips: list[StripResult], H: int) -> StripResult:
                        np.concatenate([s.probabilities for s in strips], axis=1), raw)
 
 
-#: pictures of rasters larger than this (pixels on a side) are subsampled to fit
-PREVIEW_MAX = 8192
+#: pictures of rasters larger than this (pixels on a side) are subsampled to fit: they are previews, and
+#: a 400 MP raster's four pictures then take 0.2 GB, not 0.5 (``--gis`` writes full-resolution GeoTIFFs)
+PREVIEW_MAX = 4096
 
 
 @dataclass(frozen=True)
@@ -314,8 +315,13 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     grid = remove_specks(grid, min_cells, out=grid)
     if vine_grid is not None:
         vine_grid = grid if traversability is None else remove_specks(vine_grid, min_cells)
-    log.info("%s: segmented %dx%d px; %.1f%% of the cells occupied, %.1f%% unknown", source.path, W, H,
-             100.0 * np.count_nonzero(grid > 0) / grid.size, 100.0 * np.count_nonzero(grid < 0) / grid.size)
+    if log.isEnabledFor(logging.INFO):
+        occ = unk = 0
+        for r in range(0, H, 4096):  # in strips: no grid-sized mask
+            occ += np.count_nonzero(grid[r:r + 4096] > 0)
+            unk += np.count_nonzero(grid[r:r + 4096] < 0)
+        log.info("%s: segmented %dx%d px; %.1f%% of the cells occupied, %.1f%% unknown", source.path, W, H,
+                 100.0 * occ / grid.size, 100.0 * unk / grid.size)
     row_result = None
     if rows is not None:
         from .rows import detect_rows
@@ -371,6 +377,11 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         vine_p = np.where(rasters["vineyard"] == 255, np.nan, rasters["vineyard"] / np.float32(100))
         parcels = parcels_feature_collection(rasters["classes"], vine_p, model.classes, transform=transform, crs=crs,
                                              resolution=transform[0], name=f"{name}_parcels")
+        if geojson is not None:  # the row stage's parcels, rows and corridors in the same file, told apart
+            for feat in parcels["features"]:
+                feat["properties"]["layer"] = "parcels"
+            parcels["features"] += [dict(feat, properties=dict(feat["properties"], layer="rows"))
+                                    for feat in geojson["features"]]
         rasters["grid"] = grid
     return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, tuple(model.classes),
                     int(opts.sheet_size))
@@ -651,6 +662,10 @@ def _write_sheets(out_dir, name: str, built: BuiltMap, *, overwrite: bool, n_job
 
             written += [p for p in write_map_set(out_dir, sname, parts, make_yaml, overwrite=overwrite)
                         if p.suffix in (".pgm", ".yaml")]
+            del parts
+            from .blocks import _trim
+
+            _trim()  # a sheet's PGM bytes are hundreds of MB: give them back before the next
             sheets.append({"yaml": f"{sname}.yaml", "row": i, "col": j, "origin": [float(v) for v in origin],
                            "width": int(w), "height": int(h)})
             ring = [[x0, y0], [x0 + w * res, y0], [x0 + w * res, y0 - h * res], [x0, y0 - h * res], [x0, y0]]

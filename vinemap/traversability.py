@@ -120,36 +120,65 @@ def traversability_features(image: np.ndarray, p_vineyard: np.ndarray, *, resolu
     def down(a):
         return _down(a, half, shape)
 
-    pv = _down(np.nan_to_num(p_vineyard, nan=0.0).astype(np.float32), cell, shape)
-    out = [pv, _box(pv, 5), _box(pv, 15)]
+    # each feature goes straight into X and every intermediate is dropped as soon as it has served: a
+    # block's features take about 40 bytes per pixel at their peak
+    X = np.empty((len(FEATURES),) + shape, np.float32)
+    n = 0
+
+    def put(a):
+        nonlocal n
+        X[n] = a
+        n += 1
+
+    pv = np.nan_to_num(p_vineyard, nan=0.0).astype(np.float32, copy=False)
+    pv = _down(pv, cell, shape)
+    put(pv), put(_box(pv, 5)), put(_box(pv, 15))
     for k in (3, 7, 21):
         for a in (L, green, chroma):
-            out.append(down(_box(a, k)))
+            put(down(_box(a, k)))
+    del chroma
     Lbg = _box(L, 31)
-    out.append(down(Lbg))
+    put(down(Lbg))
     dark = (L < Lbg - np.float32(0.06)).astype(np.float32)
+    del Lbg
     blob = cv2.morphologyEx(dark, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
-    out += [down(_box(dark, k)) for k in (5, 13)]
-    out += [down(_box(blob, k)) for k in (5, 13)]
-    out += [down(_box(dark, 31)), down(_box(green, 61)), down(_box(L, 61))]
+    for k in (5, 13):
+        put(down(_box(dark, k)))
+    for k in (5, 13):
+        put(down(_box(blob, k)))
+    del blob
+    put(down(_box(dark, 31)))
+    del dark
+    put(down(_box(green, 61)))
+    del green
+    put(down(_box(L, 61)))
     band = _gauss(L, 0.75) - _gauss(L, 2.5)
-    out += [down(np.sqrt(_box(band * band, k))) for k in (7, 17)]
-    out.append(down(_gauss(L, 2.0) - _gauss(L, 6.0)))
+    for k in (7, 17):
+        put(down(np.sqrt(_box(band * band, k))))
+    del band
+    put(down(_gauss(L, 2.0) - _gauss(L, 6.0)))
     m1, m2 = _box(L, 5), _box(L * L, 5)
-    out.append(down(np.sqrt(np.maximum(m2 - m1 * m1, 0))))
+    put(down(np.sqrt(np.maximum(m2 - m1 * m1, 0))))
+    del m1, m2
     grey = L * np.float32(255)
     for lo, hi in ((2.2, 4.4), (4.4, 9.0)):
         cells, _ = periodic_windows(grey, resolution * f, RowOptions(min_spacing=lo, max_spacing=hi))
         c = cells.astype(np.float32)
-        out += [down(c), down(_box(c, 33))]
+        del cells
+        put(down(c)), put(down(_box(c, 33)))
+        del c
+    del grey
     b = _gauss(L, 1.0) - _gauss(L, 3.0)
+    del L
     bx, by = cv2.Sobel(b, cv2.CV_32F, 1, 0), cv2.Sobel(b, cv2.CV_32F, 0, 1)
+    del b
     jxx, jyy, jxy = _box(bx * bx, 17), _box(by * by, 17), _box(bx * by, 17)
+    del bx, by
     tr = jxx + jyy
-    out.append(down(np.sqrt((jxx - jyy) ** 2 + 4 * jxy ** 2) / (tr + np.float32(1e-6))))
-    out.append(down(np.log(tr + np.float32(1e-6))))
-    X = np.stack(out)
-    assert X.shape[0] == len(FEATURES)
+    put(down(np.sqrt((jxx - jyy) ** 2 + 4 * jxy ** 2) / (tr + np.float32(1e-6))))
+    del jxx, jyy, jxy
+    put(down(np.log(tr + np.float32(1e-6))))
+    assert n == len(FEATURES)
     X[~np.isfinite(X)] = 0.0
     return X
 
@@ -295,7 +324,11 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
     H, W = image.shape[:2]
     X = traversability_features(image, p_vineyard, resolution=resolution, cell=model.cell)
     F, h, w = X.shape
-    p = model.ensemble.probability(X.reshape(F, -1).T).reshape(h, w)
+    p = np.empty((h, w), np.float32)
+    step = max(1, (1 << 18) // max(1, w))  # cells per call: the (cells, features) copy stays small
+    for r in range(0, h, step):
+        p[r:r + step] = model.ensemble.probability(X[:, r:r + step].reshape(F, -1).T).reshape(-1, w)
+    del X
     c = model.cell
     if c > 1:
         # cell centres -> pixel centres, bilinear

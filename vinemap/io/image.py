@@ -31,6 +31,10 @@ import numpy as np
 
 from ..errors import ImageReadError, MaskError
 
+# GDAL keeps decoded raster blocks in a cache of 5 % of the RAM by default: with windows read once each,
+# that is memory held for nothing (set GDAL_CACHEMAX yourself to override)
+os.environ.setdefault("GDAL_CACHEMAX", "128")
+
 __all__ = ["Tile", "GeoTiffRaster", "MosaicRaster", "read_tile", "open_raster", "read_mask", "MAX_PIXELS",
            "encode_png", "read_world_file", "read_prj_file", "mosaic_inputs", "mosaic_vrt"]
 

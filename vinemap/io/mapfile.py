@@ -438,14 +438,17 @@ def _check_trinary_grid(grid) -> np.ndarray:
         raise MapFormatError(f"grid: should be an integer occupancy grid, got dtype {grid.dtype}")
     if grid.shape[0] == 0 or grid.shape[1] == 0:
         raise MapFormatError(f"grid: should have at least one row and column, got shape {grid.shape}")
-    if grid.dtype == np.int8:  # a 256-entry lookup is much faster than np.isin
-        allowed = np.zeros(256, dtype=bool)
-        allowed[[0, 100, 255]] = True  # 255 is the byte of int8 -1
-        bad = ~allowed[grid.view(np.uint8)]
-    else:
-        bad = ~((grid == 0) | (grid == 100) | (grid == -1))
-    if bad.any():
-        raise MapFormatError(f"grid: cell values must be -1, 0 or 100, found {grid[bad].flat[0]}")
+    step = max(1, (1 << 24) // grid.shape[1])  # rows per check: a bounded mask, whatever the grid
+    for r in range(0, grid.shape[0], step):
+        part = grid[r:r + step]
+        if part.dtype == np.int8:  # a 256-entry lookup is much faster than np.isin
+            allowed = np.zeros(256, dtype=bool)
+            allowed[[0, 100, 255]] = True  # 255 is the byte of int8 -1
+            bad = ~allowed[part.view(np.uint8)]
+        else:
+            bad = ~((part == 0) | (part == 100) | (part == -1))
+        if bad.any():
+            raise MapFormatError(f"grid: cell values must be -1, 0 or 100, found {part[bad].flat[0]}")
     return grid.astype(np.int8, copy=False)
 
 
@@ -490,7 +493,7 @@ def _encode_pgm(grid: np.ndarray, creator: str) -> bytes:
     pixels = lut[grid.view(np.uint8)]
     height, width = grid.shape
     header = f"P5\n# CREATOR: {creator}\n{width} {height}\n255\n".encode("ascii")
-    return header + pixels.tobytes()
+    return b"".join((header, np.ascontiguousarray(pixels).data))  # one copy of the pixels, not two
 
 
 def _yaml_scalar(key: str, value: str) -> str:
