@@ -299,3 +299,16 @@ def test_block_and_cluster_options_fail_in_one_line(tmp_path, args, code, messag
     assert r.exit_code == code, r.output
     assert message in r.output and "Traceback" not in r.output
     assert not list(tmp_path.iterdir())
+
+
+def test_blocks_log_the_share_done_and_the_time_left(tmp_path):
+    """-v: every finished block logs how much of the raster is done and how long the rest should take."""
+    import re
+
+    r = CliRunner().invoke(main, ["-v", "build", str(SAMPLE), "-o", str(tmp_path), "--block-size", "512"])
+    assert r.exit_code == 0, r.output
+    lines = re.findall(r"INFO: block (\d)/4 done \([\d.]+ s\); (\d+)% of the raster in \d+ s, about \d+ s left",
+                       r.output)
+    assert sorted(int(b) for b, _ in lines) == [1, 2, 3, 4]
+    assert [int(p) for _, p in lines] == sorted(int(p) for _, p in lines) and lines[-1][1] == "100"
+    assert "4 blocks of 512 px (halo 192 px)" in r.output
