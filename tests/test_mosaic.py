@@ -312,3 +312,61 @@ def test_blocks_log_the_share_done_and_the_time_left(tmp_path):
     assert sorted(int(b) for b, _ in lines) == [1, 2, 3, 4]
     assert [int(p) for _, p in lines] == sorted(int(p) for _, p in lines) and lines[-1][1] == "100"
     assert "4 blocks of 512 px (halo 192 px)" in r.output
+
+
+def test_cluster_options_refuse_what_runs_in_one_process_before_starting_workers(tmp_path):
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    import time
+
+    t = time.perf_counter()
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--resolution", "0.3",
+                                  "--workers", "2"])
+    assert r.exit_code == 2, r.output
+    assert "is resampled to the model's 0.25 m/px, which runs in one process" in r.output
+    assert time.perf_counter() - t < 5  # refused before a cluster was started
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--scheduler", "ucx://127.0.0.1:1"])
+    assert r.exit_code == 2 and "tcp:// or tls://" in r.output and "Traceback" not in r.output
+    assert not list(tmp_path.iterdir())
+
+
+def test_dask_workers_reopen_a_raster_that_was_replaced(tmp_path):
+    """A worker keeps rasters open between builds; one replaced on disk (new inode/mtime) is read anew."""
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    import os
+
+    from distributed import LocalCluster
+
+    img = _sample_bands()
+    _tif(tmp_path / "t.tif", img, *ORIGIN)
+    _tif(tmp_path / "flipped.tif", img[:, ::-1].copy(), *ORIGIN)
+    common = ["--block-size", "512", "--vineyard-only", "--name", "m"]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        for out in ("first", "second"):
+            if out == "second":
+                os.replace(tmp_path / "flipped.tif", tmp_path / "t.tif")
+            r = CliRunner().invoke(main, ["build", str(tmp_path / "t.tif"), "-o", str(tmp_path / out), *common,
+                                          "--scheduler", cluster.scheduler_address])
+            assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["build", str(tmp_path / "t.tif"), "-o", str(tmp_path / "alone"), *common])
+    assert r.exit_code == 0, r.output
+    _same_files(tmp_path / "second" / "m.yaml", tmp_path / "alone" / "m.yaml")
+    assert map_files(tmp_path / "first" / "m.yaml")["image"].read_bytes() != \
+        map_files(tmp_path / "second" / "m.yaml")["image"].read_bytes()
+
+
+def test_a_mosaic_keeps_few_tiles_open(sheets, monkeypatch):
+    """At most MAX_OPEN tiles are open at a time (least recently used closed first), with the same pixels."""
+    from vinemap.io.image import MosaicRaster, mosaic_inputs
+
+    d, _ = sheets
+    windows = [(0, 800, 0, 800), (300, 500, 350, 520), (0, 100, 700, 800), (700, 800, 0, 50), (0, 800, 0, 800)]
+    with MosaicRaster(mosaic_inputs([d / "parts"])) as m:
+        want = [m.read_window(*w) for w in windows]
+    monkeypatch.setattr(MosaicRaster, "MAX_OPEN", 1)
+    with MosaicRaster(mosaic_inputs([d / "parts"])) as m:
+        for w, (img, ok) in zip(windows, want):
+            got = m.read_window(*w)
+            assert len(m._open) == 1
+            np.testing.assert_array_equal(got[0], img)
+            np.testing.assert_array_equal(got[1], ok)

@@ -574,6 +574,13 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
         out_dir = check_writable_dir(out_dir, create=False)
         # the YAML is the map (its other files carry generation tags): refuse before segmenting
         _refuse_existing([out_dir / f"{name}.yaml"], overwrite)
+        if workers is not None or scheduler is not None:
+            from .pipeline import _resamples
+
+            gsd = resolution if resolution is not None else source.gsd
+            if _resamples(gsd, model):
+                raise UsageError(f"--workers/--scheduler: {tile} ({gsd:g} m/px) is resampled to the model's "
+                                 f"{model.gsd:g} m/px, which runs in one process; drop --workers/--scheduler")
         with _use_jobs(jobs), _client(scheduler, workers) as client, \
                 progress_bar(f"segmenting {tile.name}") as progress:
             if client is not None and jobs is None and workers is not None:

@@ -15,12 +15,15 @@ gives the same bytes.  The block grid barely matters either: every kernel
 works in whole-raster coordinates (LBP samples, the SVM's work units and
 column tiles, the fusion stage's 1 m cells, 2 x 2 averages and 16 m
 periodicity grid), so a block's cells see what they would see in the whole
-raster; only the float32 running sums of the SVM restart at a window's edge,
-inside the halo, which moves a probability there by ~1e-7.  (On the real
-tiles, blocks of 512 px gave the whole raster's map byte for byte; with
-``--vineyard-only``, whose 16 px smoothing reads that part of the halo, 59
-pixels of one tile's heatmap moved by one or two of 1024 levels.)  A raster
-that fits one block is processed whole.
+raster; only the float32 running sums of the SVM restart at a window's edge
+instead of at the whole raster's 256-row unit or 512-column tile, which moves
+the SVM's probabilities in the halo by up to ~2e-4 and the fusion stage's
+features of the block's own cells by up to ~4e-6 (measured on the sample).
+On the real tiles and the sample, blocks of 512 px gave the whole raster's
+default map byte for byte; a cell whose score sits on a tree split could
+still flip.  With ``--vineyard-only``, whose 16 px smoothing reads that part
+of the halo, 59 pixels of one tile's heatmap moved by one or two of 1024
+levels (its grid did not change).  A raster that fits one block is processed whole.
 
 Dask: :func:`dask_client` opens a client on an existing scheduler or on a
 local cluster of worker processes (loopback only); :func:`map_blocks` submits
@@ -62,8 +65,18 @@ ALIGN = 64
 FUSION_REACH_M = 48.0
 
 
+def block_align(model, traversability=None) -> int:
+    """Pixels that block sides and halos are multiples of: :data:`ALIGN` at the shipped 0.25 m, more where
+    a finer model's 16 m periodicity grid spans more pixels."""
+    if traversability is None:
+        return ALIGN
+    res = model.gsd * 2  # the fusion stage's image cues are on the image averaged 2 x 2
+    win = 1 << max(5, int(round(math.log2(32.0 / res))))  # vinemap.rows._periodic_windows_at
+    return math.lcm(ALIGN, win, 2 * traversability.cell)  # its stride (win / 2) in full pixels
+
+
 def block_halo(model, traversability=None) -> int:
-    """Pixels of context a block's window needs on each side (a multiple of :data:`ALIGN`)."""
+    """Pixels of context a block's window needs on each side (a multiple of :func:`block_align`)."""
     from .descriptors import LBP_HALO
     from .segment import _smoothing_radius
 
@@ -72,7 +85,8 @@ def block_halo(model, traversability=None) -> int:
         need = svm + _smoothing_radius(model)
     else:
         need = max(svm + 8 * traversability.cell, int(math.ceil(FUSION_REACH_M / model.gsd)))
-    return -(-need // ALIGN) * ALIGN
+    align = block_align(model, traversability)
+    return -(-need // align) * align
 
 
 @dataclass(frozen=True)
@@ -90,11 +104,12 @@ class Block:
         return (self.rows[1] - self.rows[0]) * (self.cols[1] - self.cols[0])
 
 
-def plan_blocks(shape: tuple[int, int], block_size: int = BLOCK_SIZE, halo: int = 0) -> list[Block]:
+def plan_blocks(shape: tuple[int, int], block_size: int = BLOCK_SIZE, halo: int = 0,
+                align: int = BLOCK_ALIGN) -> list[Block]:
     """The blocks of an (H, W) raster, row by row; one block (the whole raster, no halo) when it fits."""
     H, W = shape
-    if block_size < BLOCK_ALIGN or block_size % BLOCK_ALIGN:
-        raise UsageError(f"--block-size == {block_size}, must be a positive multiple of {BLOCK_ALIGN} px")
+    if block_size < align or block_size % align:
+        raise UsageError(f"--block-size == {block_size}, must be a positive multiple of {align} px")
     if H <= block_size and W <= block_size:
         return [Block(0, (0, H), (0, W), (0, H, 0, W))]
     out = []
@@ -246,22 +261,28 @@ def _dask_blocks(client, source, model, traversability, opts, blocks, step, n_jo
     from .io.model import model_bytes
 
     spec = source.spec() if hasattr(source, "spec") else None
+    try:
+        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+    except (TimeoutError, OSError):
+        raise VinemapError(f"no dask worker joined the scheduler within {WORKER_WAIT_S:.0f} s (are the workers "
+                           f"started, and pointed at this scheduler?)") from None
     svm = client.scatter(model_bytes(model), broadcast=True)
     fusion = None
     if traversability is not None:
         from .traversability import traversability_bytes
 
         fusion = client.scatter(traversability_bytes(traversability), broadcast=True)
-    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     pending = list(blocks)
-    in_flight = 2 * n_workers  # a few tasks per worker: the client holds few windows and results at a time
+
+    def in_flight():  # a few tasks per worker thread (workers may join): few windows and results held
+        return 2 * max(1, sum(client.nthreads().values()))
 
     def submit(bl):
         src = spec if spec is not None else source.read_window(*bl.window)
         return client.submit(_block_task, src, svm, fusion, opts, bl, step, n_jobs, pure=False,
                              key=f"vinemap-block-{bl.index}-{os.getpid()}-{time.monotonic_ns()}")
 
-    futures = as_completed([submit(pending.pop(0)) for _ in range(min(in_flight, len(pending)))])
+    futures = as_completed([submit(pending.pop(0)) for _ in range(min(in_flight(), len(pending)))])
     try:
         for fut in futures:
             try:
@@ -271,7 +292,7 @@ def _dask_blocks(client, source, model, traversability, opts, blocks, step, n_jo
             except Exception as exc:
                 raise _task_error(exc) from None
             fut.release()
-            if pending:
+            while pending and futures.count() < in_flight():
                 futures.add(submit(pending.pop(0)))
             finished(res)
             yield res
@@ -294,15 +315,35 @@ def _task_error(exc: Exception) -> VinemapError:
     return VinemapError(f"a dask task failed: {name}: {exc}")
 
 
+#: how long a build waits for a first worker on --scheduler (Slurm jobs may still be queued)
+WORKER_WAIT_S = 300.0
+
 _WORKER_CACHE: dict = {}
 
 
 def _cached(key, make):
     if key not in _WORKER_CACHE:
         if len(_WORKER_CACHE) > 8:
+            for v in _WORKER_CACHE.values():
+                if hasattr(v, "close"):
+                    v.close()
             _WORKER_CACHE.clear()
         _WORKER_CACHE[key] = make()
     return _WORKER_CACHE[key]
+
+
+def _file_state(spec) -> tuple:
+    """What a raster's files are now (inode, mtime, size of each): a worker that kept a raster open from an
+    earlier build reopens it when a file was replaced or rewritten."""
+    paths = spec[1] if isinstance(spec[1], tuple) else (spec[1],)
+    out = []
+    for p in paths:
+        try:
+            st = os.stat(p)
+            out.append((st.st_ino, st.st_mtime_ns, st.st_size))
+        except OSError:
+            out.append(None)
+    return tuple(out)
 
 
 def _load_bytes(data: bytes, loader):
@@ -327,6 +368,7 @@ def _block_task(src, svm: bytes, fusion: bytes | None, opts, block: Block, step:
     from .io.model import load_model
     from .traversability import load_traversability
 
+    os.environ.setdefault("GDAL_CACHEMAX", "128")  # as the command line (see vinemap.cli)
     if n_jobs is None:  # this worker's share of its machine's CPUs
         from distributed import get_worker
 
@@ -338,7 +380,7 @@ def _block_task(src, svm: bytes, fusion: bytes | None, opts, block: Block, step:
     if isinstance(src, tuple) and src and isinstance(src[0], str):
         from .io.image import open_spec
 
-        raster = _cached(("raster", src), lambda: open_spec(src))
+        raster = _cached(("raster", src, _file_state(src)), lambda: open_spec(src))
         read = raster.read_window
     else:
         image, valid = src
@@ -371,7 +413,7 @@ def _probe(address: str) -> None:
 
     u = urlsplit(address if "://" in address else f"tcp://{address}")
     if u.scheme not in ("tcp", "tls"):
-        return
+        raise UsageError(f"--scheduler {address}: vinemap connects to tcp:// or tls:// scheduler addresses")
     try:
         host, port = u.hostname, u.port
     except ValueError:
@@ -395,13 +437,19 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
         raise UsageError("--workers/--scheduler need dask.distributed: pip install 'vinemap-robotics[dask]'") \
             from None
     cluster = None
+    quiet = {}
+    if not log.isEnabledFor(logging.DEBUG):  # dask's own tracebacks (a lost scheduler) only at -vv
+        for name in ("distributed", "tornado", "asyncio"):
+            quiet[name] = logging.getLogger(name).level
+            logging.getLogger(name).setLevel(logging.CRITICAL + 10)
     try:
         if scheduler is not None:
             _probe(scheduler)
             try:
                 client = Client(scheduler, timeout="20s")
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise VinemapError(f"--scheduler {scheduler}: cannot reach the dask scheduler ({exc})") from None
+            except Exception as exc:  # dask raises a zoo of errors for addresses it cannot use
+                raise VinemapError(f"--scheduler {scheduler}: cannot connect to the dask scheduler "
+                                   f"({type(exc).__name__}: {exc})") from None
         else:
             import warnings
 
@@ -424,6 +472,8 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
     finally:
         if cluster is not None:
             cluster.close()
+        for name, level in quiet.items():
+            logging.getLogger(name).setLevel(level)
 
 
 def local_jobs(workers: int) -> int:

@@ -24,6 +24,16 @@ def main(ctx: click.Context, verbose: int, quiet: int) -> None:
     ctx.meta["vinemap.verbose"] = verbose
     configure_logging(verbose, quiet)
     _keep_freed_memory()
+    _small_gdal_cache()
+
+
+def _small_gdal_cache() -> None:
+    """GDAL keeps decoded raster blocks in a cache of 5 % of the RAM by default; the builds read each
+    window once, so that is memory held for nothing: 128 MB unless GDAL_CACHEMAX is set.  Only the
+    command line (and vinemap's dask tasks) do this: a library should not change its host's GDAL."""
+    import os
+
+    os.environ.setdefault("GDAL_CACHEMAX", "128")
 
 
 def _keep_freed_memory() -> None:
@@ -32,7 +42,9 @@ def _keep_freed_memory() -> None:
     Dense segmentation allocates many strip-sized temporaries; returning each to
     the kernel and faulting fresh pages back in costs more than the work on VMs
     (measured: numpy passes over a 5 MP strip ~40 % faster).  Only the command
-    line does this: a library should not change its host's allocator.
+    line does this: a library should not change its host's allocator.  Builds
+    in blocks give the freed heap back between blocks (``malloc_trim``), so a
+    block's peak does not come on top of the last one's.
     """
     import ctypes
     import sys

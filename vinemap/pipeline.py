@@ -74,6 +74,11 @@ def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = No
     return (seg, extra(image, valid, seg)) if extra is not None else seg
 
 
+def _resamples(gsd: float | None, model: SegmentationModel) -> bool:
+    """Whether a raster of this GSD is resampled to the model's (and so segmented whole, in one process)."""
+    return gsd is not None and abs(gsd / model.gsd - 1.0) > 0.01
+
+
 def _check_window(tile, shape, model: SegmentationModel) -> None:
     w = min(model.windows)
     if shape[0] < w or shape[1] < w:
@@ -294,7 +299,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         if svm_fingerprint(model) != traversability.svm_sha256:
             raise VinemapError("the traversability stage was trained on another SVM model: use it with the "
                                "model it names, or build a vineyard-only map (--vineyard-only)")
-    resample = own_gsd is not None and abs(own_gsd / model.gsd - 1.0) > 0.01
+    resample = _resamples(own_gsd, model)
     if rows is None and not resample:
         from .blocks import BLOCK_SIZE
 
@@ -389,11 +394,12 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
 
 def _build_blocks(source, model, traversability, opts, f, block_size, *, n_jobs, progress, client):
     """The grid, pictures and GIS rasters of a raster built block by block (:mod:`vinemap.blocks`)."""
-    from .blocks import block_halo, map_blocks, plan_blocks
+    from .blocks import BLOCK_ALIGN, block_align, block_halo, map_blocks, plan_blocks
 
     H, W = source.height, source.width
     _check_window(source, (H, W), model)
-    blocks = plan_blocks((H, W), block_size, block_halo(model, traversability))
+    blocks = plan_blocks((H, W), block_size, block_halo(model, traversability),
+                         align=math.lcm(BLOCK_ALIGN, block_align(model, traversability)))
     if len(blocks) > 1:
         log.info("%s: %d blocks of %d px (halo %d px)%s", source.path, len(blocks), block_size,
                  block_halo(model, traversability), " on dask" if client is not None else "")

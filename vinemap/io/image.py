@@ -31,9 +31,6 @@ import numpy as np
 
 from ..errors import ImageReadError, MaskError
 
-# GDAL keeps decoded raster blocks in a cache of 5 % of the RAM by default: with windows read once each,
-# that is memory held for nothing (set GDAL_CACHEMAX yourself to override)
-os.environ.setdefault("GDAL_CACHEMAX", "128")
 
 __all__ = ["Tile", "GeoTiffRaster", "MosaicRaster", "read_tile", "open_raster", "read_mask", "MAX_PIXELS",
            "encode_png", "read_world_file", "read_prj_file", "mosaic_inputs", "mosaic_vrt"]
@@ -487,10 +484,20 @@ class MosaicRaster:
     def gsd(self) -> float | None:
         return _gsd(self.transform)
 
+    #: tiles kept open at a time (least recently used closed first): a region's thousands of sheets
+    #: neither exhaust the file handles nor stay decoded in memory
+    MAX_OPEN = 16
+
     def _reader(self, i: int):
-        if i not in self._open:
-            p = self.tiles[i][0]
-            self._open[i] = GeoTiffRaster(p) if _check_file(p) else read_tile(p)
+        if i in self._open:
+            self._open[i] = self._open.pop(i)  # most recently used last
+            return self._open[i]
+        while len(self._open) >= self.MAX_OPEN:
+            old = self._open.pop(next(iter(self._open)))
+            if hasattr(old, "close"):
+                old.close()
+        p = self.tiles[i][0]
+        self._open[i] = GeoTiffRaster(p) if _check_file(p) else read_tile(p)
         return self._open[i]
 
     def read_rows(self, r0: int, r1: int) -> tuple[np.ndarray, np.ndarray]:
