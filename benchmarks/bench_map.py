@@ -8,7 +8,9 @@ España / ITACyL), best of 3 after a warm-up:
 2. the stage's features (:func:`vinemap.traversability.traversability_features`);
 3. the tree ensemble on every 1 m cell: the compiled kernel against a plain
    NumPy traversal (one vectorised step per tree level), whose scores must agree;
-4. ``build_map`` whole, default (traversability) and ``--vineyard-only``.
+4. the edge-aware refinement (a guided filter on the obstacle probability)
+   against a plain float64 version with SciPy's box means;
+5. ``build_map`` whole, default (traversability) and ``--vineyard-only``.
 """
 
 from __future__ import annotations
@@ -86,6 +88,32 @@ def main() -> int:
     res["ensemble_plain_s_per_mp"] = (time.perf_counter() - t0) / mp
     res["ensemble_max_abs_diff"] = float(np.abs(ref - fast).max())
     res["ensemble_ratio"] = res["ensemble_plain_s_per_mp"] / res["ensemble_s_per_mp"]
+    # the edge-aware refinement: the guided filter against a plain float64 version with SciPy's box means
+    from scipy.ndimage import uniform_filter
+
+    from vinemap.traversability import guided_filter
+
+    L = (image.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)) / np.float32(255)
+    p = np.nan_to_num(seg.vineyard, nan=0.0).astype(np.float32)
+    r, eps = fus.edge_radius or 8, fus.edge_eps
+    t, tm, fast_q = best(lambda: guided_filter(L, p, r, eps))
+    res["guided_filter_s_per_mp"], res["guided_filter_radius"] = t / mp, int(r)
+
+    def plain_guided(I, q):
+        I, q = I.astype(np.float64), q.astype(np.float64)
+
+        def box(a):
+            return uniform_filter(a, 2 * r + 1, mode="reflect")
+
+        mi, mq = box(I), box(q)
+        a = (box(I * q) - mi * mq) / (box(I * I) - mi * mi + eps)
+        b = mq - a * mi
+        return box(a) * I + box(b)
+
+    t0 = time.perf_counter()
+    ref_q = plain_guided(L, p)
+    res["guided_filter_plain_s_per_mp"] = (time.perf_counter() - t0) / mp
+    res["guided_filter_max_abs_diff"] = float(np.abs(ref_q - fast_q).max())
     tile = Tile(image, np.ones(image.shape[:2], bool), None, None, Path("mosaic.png"))
     t, tm, _ = best(lambda: build_map(tile, model, MapOptions(), traversability=fus))
     res["build_map_default_s"], res["build_map_default_s_median"] = t, tm
@@ -97,6 +125,8 @@ def main() -> int:
     print(f"  traversability features         {res['features_s_per_mp']:.3f} s/MP")
     print(f"  tree ensemble: compiled {res['ensemble_s_per_mp']:.4f} s/MP, plain {res['ensemble_plain_s_per_mp']:.3f} "
           f"s/MP ({res['ensemble_ratio']:.0f}x), max |d score| {res['ensemble_max_abs_diff']:.2e}")
+    print(f"  guided filter (r = {r} px): {res['guided_filter_s_per_mp']:.4f} s/MP, plain float64 "
+          f"{res['guided_filter_plain_s_per_mp']:.3f} s/MP, max |d| {res['guided_filter_max_abs_diff']:.1e}")
     print(f"  build_map: default {res['build_map_default_s']:.2f} s, --vineyard-only "
           f"{res['build_map_vineyard_only_s']:.2f} s (best of 3)")
     if a.json:

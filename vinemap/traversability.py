@@ -23,7 +23,9 @@ with a gradient-boosted tree ensemble trained on the labelled tiles
 (``scripts/train_default_models.py``: obstacle = vineyard or trees, free =
 road or other; every feature of a training tile comes from an SVM that never
 saw that tile).  The image cues are computed on the image averaged 2 x 2; the
-obstacle probability is upsampled to the pixel grid and thresholded.  The
+obstacle probability is upsampled to the pixel grid, guided-filtered with the
+image's luminance as the guide (17 x 17 px windows, so its edges move onto the
+image's: boundary F at 2 m +0.03 by leave-one-tile-out) and thresholded.  The
 ensemble is stored as plain arrays (feature, threshold, children, leaf
 values) and evaluated by a compiled kernel; nothing is unpickled.
 """
@@ -55,7 +57,7 @@ FEATURES = (
 )
 
 FORMAT = "vinemap-traversability"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the edge-aware refinement (edge_radius, edge_eps); 1 had none
 ARRAYS = ("feature", "threshold", "left", "right", "value", "roots")
 DEFAULT_FILE = "traversability.npz"
 
@@ -316,6 +318,26 @@ class TraversabilityModel:
     threshold: float = 0.5  # obstacle probability at or above which a cell is occupied
     features: tuple[str, ...] = FEATURES
     info: dict = field(default_factory=dict)
+    #: edge-aware refinement: the probability is guided-filtered (He et al.) with the image's luminance as
+    #: the guide over (2 r + 1)^2 pixel windows, so its edges move onto the image's; 0: none
+    edge_radius: int = 0
+    edge_eps: float = 1e-3
+
+
+def guided_filter(guide: np.ndarray, p: np.ndarray, radius: int, eps: float) -> np.ndarray:
+    """He, Sun and Tang's guided filter: ``p`` smoothed where ``guide`` is flat, its edges kept where
+    ``guide`` has them (box windows of ``2 radius + 1`` pixels, reflected at the borders)."""
+    k = (2 * radius + 1, 2 * radius + 1)
+
+    def box(a):
+        return cv2.boxFilter(a, -1, k, borderType=cv2.BORDER_REFLECT)
+
+    mi, mp = box(guide), box(p)
+    a = box(guide * p) - mi * mp
+    a /= box(guide * guide) - mi * mi + np.float32(eps)
+    b = mp - a * mi
+    del mp
+    return box(a) * guide + box(b)
 
 
 def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: TraversabilityModel, *,
@@ -336,6 +358,12 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
     else:
         up = p
     up = np.ascontiguousarray(up, np.float32)
+    if model.edge_radius > 0:
+        rgb = np.asarray(image, np.float32)
+        L = (rgb[..., 0] * np.float32(0.299) + rgb[..., 1] * np.float32(0.587) + rgb[..., 2] * np.float32(0.114))
+        del rgb
+        L *= np.float32(1 / 255)
+        up = np.clip(guided_filter(L, up, int(model.edge_radius), float(model.edge_eps)), 0, 1).astype(np.float32)
     if valid is not None:
         up[~valid] = np.nan
     return up
@@ -355,7 +383,8 @@ def traversability_bytes(model: TraversabilityModel) -> bytes:
     arrays = {k: np.ascontiguousarray(v, _DTYPES[k]) for k, v in model.ensemble.arrays().items()}
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "cell": int(model.cell), "gsd": float(model.gsd),
             "svm_sha256": model.svm_sha256, "threshold": float(model.threshold),
-            "baseline": float(model.ensemble.baseline), "features": list(model.features), "info": model.info}
+            "baseline": float(model.ensemble.baseline), "features": list(model.features), "info": model.info,
+            "edge_radius": int(model.edge_radius), "edge_eps": float(model.edge_eps)}
     meta["sha256"] = _checksum(arrays, meta)
     from .io.model import npz_bytes
 
@@ -415,8 +444,9 @@ def _no_constant(name):
 def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         fail(f"not a {FORMAT} file")
-    if meta.get("format_version") != FORMAT_VERSION:
-        fail(f"format_version {meta.get('format_version')!r}, this vinemap reads {FORMAT_VERSION}")
+    version = meta.get("format_version")
+    if isinstance(version, bool) or version not in (1, FORMAT_VERSION):
+        fail(f"format_version {version!r}, this vinemap reads 1 and {FORMAT_VERSION}")
     for k, dt in _DTYPES.items():
         if arrays[k].dtype != dt:
             fail(f"{k} has dtype {arrays[k].dtype}, expected {np.dtype(dt)}")
@@ -433,19 +463,24 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
         fail(f"cell == {cell!r}, must be an integer in 1..64")
     if not isinstance(thr, float) or not 0.0 < thr < 1.0:
         fail(f"threshold == {thr!r}, must be in (0, 1)")
+    radius, eps = (meta.get("edge_radius"), meta.get("edge_eps")) if version >= 2 else (0, 1e-3)
+    if isinstance(radius, bool) or not isinstance(radius, int) or not 0 <= radius <= 64:
+        fail(f"edge_radius == {radius!r}, must be an integer in 0..64")
+    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps <= 0:
+        fail(f"edge_eps == {eps!r}, must be a finite number > 0")
     ens = TreeEnsemble(baseline=float(meta["baseline"]), **arrays)
     try:
         ens.validate(len(FEATURES))
     except ValueError as exc:
         fail(str(exc))
     return TraversabilityModel(ens, cell, float(meta["gsd"]), str(meta.get("svm_sha256", "")), thr, FEATURES,
-                               meta.get("info", {}))
+                               meta.get("info", {}), int(radius), float(eps))
 
 
 # ------------------------------------------------------------------ training
 #: the fusion recipe (chosen by leave-one-tile-out on the four training tiles; see the README)
 RECIPE = {"cell": 4, "max_iter": 50, "max_depth": 6, "learning_rate": 0.2, "per_class": 10000, "threshold": 0.6,
-          "seed": 0}
+          "seed": 0, "edge_radius": 8, "edge_eps": 1e-3}
 
 
 def training_samples(image: np.ndarray, mask: np.ndarray, p_vineyard: np.ndarray, *, cell: int = 4,
@@ -486,7 +521,8 @@ def fit_fusion(X: np.ndarray, labels: np.ndarray, *, recipe: dict | None = None,
                                          random_state=r["seed"]).fit(X, y, sample_weight=w)
     ens = TreeEnsemble.from_sklearn(clf)
     return TraversabilityModel(ens, int(r["cell"]), 0.25, svm_sha256, float(r["threshold"]), FEATURES,
-                               dict(info or {}, recipe=r, n_samples=int(len(y))))
+                               dict(info or {}, recipe=r, n_samples=int(len(y))), int(r["edge_radius"]),
+                               float(r["edge_eps"]))
 
 
 def svm_fingerprint(model) -> str:
