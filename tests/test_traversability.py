@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import zipfile
 
+import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -51,6 +52,39 @@ def test_file_round_trip_is_exact(tmp_path):
     assert back.ensemble.baseline == m.ensemble.baseline
     assert (back.cell, back.threshold, back.svm_sha256, back.info) == (4, 0.55, "ab" * 32, {"note": "test"})
     assert traversability_bytes(back) == p.read_bytes()  # deterministic bytes
+
+
+def test_edge_refinement_round_trips_and_format_1_files_have_none(tmp_path):
+    from dataclasses import replace
+
+    m = replace(_model(), edge_radius=5, edge_eps=0.02)
+    back = load_traversability(save_traversability(m, tmp_path / "t.npz"))
+    assert (back.edge_radius, back.edge_eps) == (5, 0.02)
+
+    def as_v1(meta):
+        meta.update(format_version=1)
+        del meta["edge_radius"], meta["edge_eps"]
+
+    _resave(tmp_path / "t.npz", tmp_path / "v1.npz", edit_meta=as_v1)
+    old = load_traversability(tmp_path / "v1.npz")
+    assert old.edge_radius == 0 and old.threshold == 0.55
+
+
+def test_guided_filter_known_values():
+    from vinemap.traversability import guided_filter
+
+    rng = np.random.default_rng(0)
+    p = rng.random((60, 70), dtype=np.float32)
+    box = lambda a: cv2.boxFilter(a, -1, (7, 7), borderType=cv2.BORDER_REFLECT)  # noqa: E731
+    # a flat guide has no edges to keep: the output is the mean of the window means
+    flat = np.full_like(p, 0.4)
+    np.testing.assert_allclose(guided_filter(flat, p, 3, 1e-3), box(box(p)), atol=1e-5)
+    # a step edge in the guide stays a step: p = the guide comes back (nearly) unchanged, where a box
+    # mean of it would smear the step over the window
+    step = np.zeros((60, 70), np.float32)
+    step[:, 35:] = 1.0
+    q = guided_filter(step, step.copy(), 3, 1e-3)
+    assert np.abs(q - step).max() < 0.01 and np.abs(box(step) - step).max() > 0.4
 
 
 def _rewrite(src, dst, edit):
@@ -259,6 +293,11 @@ def _resave(src, dst, edit_meta=None, edit_arrays=None):
     (lambda m: m.update(gsd=float("nan")), "not JSON|gsd"),
     (lambda m: m.update(features=5), "features differ|malformed"),
     (lambda m: m.update(cell=True), "cell == True"),
+    (lambda m: m.update(edge_radius=65), "edge_radius == 65, must be an integer in 0..64"),
+    (lambda m: m.update(edge_radius=2.5), "edge_radius == 2.5"),
+    (lambda m: m.update(edge_eps=0), "edge_eps == 0, must be a finite number > 0"),
+    (lambda m: m.pop("edge_eps"), "edge_eps == None"),
+    (lambda m: m.update(format_version=3), "format_version 3, this vinemap reads 1 and 2"),
 ])
 def test_crafted_metadata_is_a_model_error(tmp_path, edit, message):
     p = save_traversability(_model(), tmp_path / "t.npz")
