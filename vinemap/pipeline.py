@@ -196,8 +196,7 @@ def check_map_options(source, model: SegmentationModel, opts: MapOptions, rows=N
     if rows is not None and rows.min_spacing / res < 3:
         raise UsageError(f"--rows: vine rows {rows.min_spacing:g} m apart are not resolvable at {res:g} m/px "
                          f"(the row stage needs 3 px between rows); check --resolution")
-    factor = _map_factor(opts, res)
-    rows, cols = -(-source.height // factor), -(-source.width // factor)
+    _map_factor(opts, res)  # a --map-resolution that is no whole multiple fails here
     if not 1 <= opts.sheet_size <= 32767:
         raise UsageError(f"--sheet-size == {opts.sheet_size}, must be 1..32767 cells (nav2's limit)")
     if len(model.classes) > 2:
@@ -294,7 +293,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     f = max(1, math.ceil(max(H, W) / PREVIEW_MAX))
     own_gsd = gsd if gsd is not None else source.gsd
     if traversability is not None:
-        from .traversability import obstacle_probability, svm_fingerprint
+        from .traversability import svm_fingerprint
 
         if svm_fingerprint(model) != traversability.svm_sha256:
             raise VinemapError("the traversability stage was trained on another SVM model: use it with the "

@@ -223,14 +223,11 @@ def _rows_decisions(bins, model: SegmentationModel, blocks: list[_SVBlock], clip
                 progress((r1 - r0) * (c1 - c0))
 
 
-def _tile_starts(W: int, col0: int) -> list[int]:
-    """Column tile starts of a ``W``-column array whose first column is image column ``col0``."""
-    first = (-col0) % TILE_COLS
-    return [0] + list(range(first or TILE_COLS, W, TILE_COLS))
-
-
 def _tile_bounds(W: int, col0: int) -> list[tuple[int, int]]:
-    starts = _tile_starts(W, col0)
+    """Column tiles (start, stop) of a ``W``-column array whose first column is image column ``col0``:
+    they break where the image column is a multiple of ``TILE_COLS``."""
+    first = (-col0) % TILE_COLS
+    starts = [0] + list(range(first or TILE_COLS, W, TILE_COLS))
     return list(zip(starts, starts[1:] + [W]))
 
 
