@@ -257,10 +257,10 @@ def test_default_map_on_the_real_tiles_held_out(pnoa_dir, loto_cache, tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     pooled = json.loads(out.read_text())["pooled"]["default"]
     assert pooled["vineyard_occupied"] >= 0.89
-    assert pooled["trees_occupied"] >= 0.59
-    assert pooled["roads_free"] >= 0.79
-    assert pooled["other_free"] >= 0.88
-    assert pooled["boundary_f"] >= 0.50
+    assert pooled["trees_occupied"] >= 0.85  # 0.61 without the orchard rule
+    assert pooled["roads_free"] >= 0.84  # 0.82 without the track rule
+    assert pooled["other_free"] >= 0.89
+    assert pooled["boundary_f"] >= 0.55
 
 
 def _resave(src, dst, edit_meta=None, edit_arrays=None):
@@ -297,7 +297,14 @@ def _resave(src, dst, edit_meta=None, edit_arrays=None):
     (lambda m: m.update(edge_radius=2.5), "edge_radius == 2.5"),
     (lambda m: m.update(edge_eps=0), "edge_eps == 0, must be a finite number > 0"),
     (lambda m: m.pop("edge_eps"), "edge_eps == None"),
-    (lambda m: m.update(format_version=3), "format_version 3, this vinemap reads 1 and 2"),
+    (lambda m: m.update(format_version=4), "format_version 4, this vinemap reads 1 to 3"),
+    (lambda m: m.update(orchard={"spacing": [9, 4]}), "orchard spacing == \\(9, 4\\), must be two numbers"),
+    (lambda m: m.update(orchard={"min_trees": 2}), "orchard min_trees == 2, must be an integer >= 5"),
+    (lambda m: m.update(orchard={"colour": 1}), "unknown orchard rule key\\(s\\): colour"),
+    (lambda m: m.update(orchard=[1]), "orchard rule must be a mapping, not list"),
+    (lambda m: m.update(tracks={"length": -1}), "track length == -1, must be a finite number >= 0"),
+    (lambda m: m.update(tracks={"min_width": 12}), "track widths must satisfy 0 < min_width < max_width"),
+    (lambda m: m.update(tracks={"angles": 2}), "track angles == 2, must be an integer in 4..64"),
 ])
 def test_crafted_metadata_is_a_model_error(tmp_path, edit, message):
     p = save_traversability(_model(), tmp_path / "t.npz")

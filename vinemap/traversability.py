@@ -57,7 +57,7 @@ FEATURES = (
 )
 
 FORMAT = "vinemap-traversability"
-FORMAT_VERSION = 2  # 2: the edge-aware refinement (edge_radius, edge_eps); 1 had none
+FORMAT_VERSION = 3  # 3: the track and orchard rules (tracks, orchard); 2: the edge-aware refinement (edge_radius, edge_eps)
 ARRAYS = ("feature", "threshold", "left", "right", "value", "roots")
 DEFAULT_FILE = "traversability.npz"
 
@@ -322,6 +322,10 @@ class TraversabilityModel:
     #: the guide over (2 r + 1)^2 pixel windows, so its edges move onto the image's; 0: none
     edge_radius: int = 0
     edge_eps: float = 1e-3
+    #: orchards (regular lattices of crowns, :mod:`vinemap.orchards`) are occupied whole; None: no such rule
+    orchard: "OrchardRule | None" = None
+    #: tracks (long straight bright strips, :mod:`vinemap.tracks`) are free; None: no such rule
+    tracks: "TrackRule | None" = None
 
 
 def guided_filter(guide: np.ndarray, p: np.ndarray, radius: int, eps: float) -> np.ndarray:
@@ -364,6 +368,14 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
         del rgb
         L *= np.float32(1 / 255)
         up = np.clip(guided_filter(L, up, int(model.edge_radius), float(model.edge_eps)), 0, 1).astype(np.float32)
+    if model.tracks is not None:
+        from .tracks import track_mask
+
+        up[track_mask(image, model.tracks, resolution=resolution) & (up < np.float32(model.tracks.keep_above))] = 0.0
+    if model.orchard is not None:
+        from .orchards import orchard_mask
+
+        up[orchard_mask(image, model.orchard, resolution=resolution)] = 1.0
     if valid is not None:
         up[~valid] = np.nan
     return up
@@ -384,7 +396,9 @@ def traversability_bytes(model: TraversabilityModel) -> bytes:
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "cell": int(model.cell), "gsd": float(model.gsd),
             "svm_sha256": model.svm_sha256, "threshold": float(model.threshold),
             "baseline": float(model.ensemble.baseline), "features": list(model.features), "info": model.info,
-            "edge_radius": int(model.edge_radius), "edge_eps": float(model.edge_eps)}
+            "edge_radius": int(model.edge_radius), "edge_eps": float(model.edge_eps),
+            "orchard": None if model.orchard is None else model.orchard.to_dict(),
+            "tracks": None if model.tracks is None else model.tracks.to_dict()}
     meta["sha256"] = _checksum(arrays, meta)
     from .io.model import npz_bytes
 
@@ -445,8 +459,8 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         fail(f"not a {FORMAT} file")
     version = meta.get("format_version")
-    if isinstance(version, bool) or version not in (1, FORMAT_VERSION):
-        fail(f"format_version {version!r}, this vinemap reads 1 and {FORMAT_VERSION}")
+    if isinstance(version, bool) or version not in (1, 2, FORMAT_VERSION):
+        fail(f"format_version {version!r}, this vinemap reads 1 to {FORMAT_VERSION}")
     for k, dt in _DTYPES.items():
         if arrays[k].dtype != dt:
             fail(f"{k} has dtype {arrays[k].dtype}, expected {np.dtype(dt)}")
@@ -468,19 +482,32 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
         fail(f"edge_radius == {radius!r}, must be an integer in 0..64")
     if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps <= 0:
         fail(f"edge_eps == {eps!r}, must be a finite number > 0")
+    orchard = tracks = None
+    if version >= 3:
+        from .orchards import OrchardRule
+        from .tracks import TrackRule
+
+        try:
+            if meta.get("orchard") is not None:
+                orchard = OrchardRule.from_dict(meta["orchard"])
+            if meta.get("tracks") is not None:
+                tracks = TrackRule.from_dict(meta["tracks"])
+        except (TypeError, ValueError) as exc:
+            fail(str(exc))
     ens = TreeEnsemble(baseline=float(meta["baseline"]), **arrays)
     try:
         ens.validate(len(FEATURES))
     except ValueError as exc:
         fail(str(exc))
     return TraversabilityModel(ens, cell, float(meta["gsd"]), str(meta.get("svm_sha256", "")), thr, FEATURES,
-                               meta.get("info", {}), int(radius), float(eps))
+                               meta.get("info", {}), int(radius), float(eps), orchard, tracks)
 
 
 # ------------------------------------------------------------------ training
 #: the fusion recipe (chosen by leave-one-tile-out on the four training tiles; see the README)
 RECIPE = {"cell": 4, "max_iter": 50, "max_depth": 6, "learning_rate": 0.2, "per_class": 10000, "threshold": 0.6,
-          "seed": 0, "edge_radius": 8, "edge_eps": 1e-3}
+          "seed": 0, "edge_radius": 8, "edge_eps": 1e-3, "orchard": True,
+          "tracks": True}
 
 
 def training_samples(image: np.ndarray, mask: np.ndarray, p_vineyard: np.ndarray, *, cell: int = 4,
@@ -520,9 +547,15 @@ def fit_fusion(X: np.ndarray, labels: np.ndarray, *, recipe: dict | None = None,
                                          learning_rate=r["learning_rate"], early_stopping=False,
                                          random_state=r["seed"]).fit(X, y, sample_weight=w)
     ens = TreeEnsemble.from_sklearn(clf)
+    from .orchards import OrchardRule
+    from .tracks import TrackRule
+
+    orchard, tracks = r.get("orchard"), r.get("tracks")
+    orchard = OrchardRule() if orchard is True else OrchardRule.from_dict(orchard) if orchard else None
+    tracks = TrackRule() if tracks is True else TrackRule.from_dict(tracks) if tracks else None
     return TraversabilityModel(ens, int(r["cell"]), 0.25, svm_sha256, float(r["threshold"]), FEATURES,
                                dict(info or {}, recipe=r, n_samples=int(len(y))), int(r["edge_radius"]),
-                               float(r["edge_eps"]))
+                               float(r["edge_eps"]), orchard, tracks)
 
 
 def svm_fingerprint(model) -> str:

@@ -1,0 +1,132 @@
+"""The orchard and track rules of the default map, on drawn images with known answers."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+
+from vinemap.orchards import OrchardRule, crown_candidates, orchard_mask
+from vinemap.tracks import TrackRule, track_mask
+from vinemap.traversability import load_traversability, save_traversability
+
+RES = 0.25  # m/px
+SOIL = (205, 180, 140)
+CROWN = (70, 80, 50)
+
+
+def _field(h=1000, w=1000, seed=0):
+    rng = np.random.default_rng(seed)
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = SOIL
+    noise = rng.integers(-6, 7, (h, w, 1))
+    return np.clip(img.astype(int) + noise, 0, 255).astype(np.uint8)
+
+
+def _lattice(img, x0, y0, x1, y1, dx_m, dy_m, radius_m=1.0, jitter_m=0.0, seed=1):
+    rng = np.random.default_rng(seed)
+    pts = []
+    for y in np.arange(y0, y1, dy_m / RES):
+        for x in np.arange(x0, x1, dx_m / RES):
+            j = rng.normal(0, jitter_m / RES, 2) if jitter_m else (0, 0)
+            p = (int(round(x + j[0])), int(round(y + j[1])))
+            cv2.circle(img, p, int(round(radius_m / RES)), CROWN, -1)
+            pts.append(p)
+    return np.array(pts)
+
+
+def test_crowns_are_found_at_their_centres():
+    img = _field()
+    pts = _lattice(img, 100, 100, 900, 900, 6.0, 6.0)
+    xy = crown_candidates(img, OrchardRule())
+    assert len(xy) == len(pts)
+    d = np.hypot(*(xy[:, None, :] - pts[None, :, :]).transpose(2, 0, 1)).min(1)
+    assert d.max() < 1.5  # px
+
+
+def test_a_regular_orchard_is_occupied_whole_with_a_margin():
+    img = _field()
+    _lattice(img, 200, 200, 800, 800, 6.0, 5.0)  # 150 m x 150 m of trees 6 x 5 m apart
+    m = orchard_mask(img)
+    inside = m[220:770, 220:770]  # (the four corner trees have two neighbours, not four: corners are cut)
+    assert inside.all()  # the soil between the trees too
+    assert not m[:100].any() and not m[900:].any() and not m[:, :100].any() and not m[:, 900:].any()
+    # the parcel ends about one spacing (5-6 m = 20-24 px) beyond the outer trees
+    rows = np.flatnonzero(m[:, 500])
+    assert 200 - 30 <= rows.min() <= 200 - 12
+
+
+@pytest.mark.parametrize("what", ["goblet vines 2.5 m apart", "scattered trees", "too few trees"])
+def test_what_is_not_an_orchard(what):
+    img = _field()
+    if what == "goblet vines 2.5 m apart":
+        _lattice(img, 100, 100, 900, 900, 2.5, 2.5, radius_m=0.6)
+    elif what == "scattered trees":
+        rng = np.random.default_rng(3)
+        for x, y in rng.integers(50, 950, (120, 2)):
+            cv2.circle(img, (int(x), int(y)), 5, CROWN, -1)
+    else:
+        _lattice(img, 300, 300, 300 + 7 * 24, 300 + 6 * 24, 6.0, 6.0)  # 7 x 6 = 42 trees < 60
+    assert not orchard_mask(img).any()
+
+
+def test_two_orchards_across_a_road_are_not_bridged():
+    img = _field(800, 1200)
+    _lattice(img, 40, 40, 560, 760, 6.0, 6.0)
+    _lattice(img, 640, 40, 1160, 760, 6.0, 6.0)  # the outer rows 80 px = 20 m apart
+    m = orchard_mask(img)
+    assert m[400, 300] and m[400, 900]
+    assert not m[100:700, 598:602].any()
+
+
+def test_a_straight_bright_track_is_found_and_narrow_strips_are_not():
+    rng = np.random.default_rng(0)
+    img = np.empty((800, 800, 3), np.uint8)
+    img[:] = (120, 110, 80)
+    img = np.clip(img.astype(int) + rng.integers(-8, 9, (800, 800, 1)), 0, 255).astype(np.uint8)
+    cv2.line(img, (0, 100), (799, 500), (215, 205, 185), int(round(5 / RES)))  # a 5 m track, 200 m long
+    for y in range(560, 790, 12):  # 1.5 m bright strips 3 m apart: vine inter-rows
+        img[y:y + 6, 100:700] = (215, 205, 185)
+    cv2.circle(img, (650, 150), int(round(8 / RES)), (215, 205, 185), -1)  # a round bare patch
+    t = track_mask(img)
+    on = np.array([t[int(round(100 + 400 * x / 799)), x] for x in range(50, 750, 25)])
+    assert on.all()
+    assert not t[560:790, 120:680].any()
+    assert not t[150, 650]
+    assert t.sum() < 1.6 * (5 + 2 * 1.0) / RES * np.hypot(800, 400)  # the track and its 1 m growth only
+
+
+def test_rules_round_trip_and_older_files_have_none(tmp_path):
+    from test_traversability import _model, _resave
+
+    m = replace(_model(), orchard=OrchardRule(min_trees=80), tracks=TrackRule(length=50.0))
+    back = load_traversability(save_traversability(m, tmp_path / "t.npz"))
+    assert back.orchard == OrchardRule(min_trees=80) and back.tracks == TrackRule(length=50.0)
+
+    def as_v2(meta):
+        meta.update(format_version=2)
+
+    _resave(tmp_path / "t.npz", tmp_path / "v2.npz", edit_meta=as_v2)
+    old = load_traversability(tmp_path / "v2.npz")
+    assert old.orchard is None and old.tracks is None
+
+
+def test_the_shipped_stage_has_both_rules():
+    m = load_traversability()
+    assert m.orchard == OrchardRule() and m.tracks == TrackRule()
+
+
+def test_the_rules_shape_the_obstacle_probability():
+    from vinemap.traversability import obstacle_probability
+
+    m = replace(load_traversability(), edge_radius=0)
+    img = _field()
+    _lattice(img, 200, 200, 800, 800, 6.0, 6.0)
+    pv = np.zeros(img.shape[:2], np.float32)
+    with_rules = obstacle_probability(img, pv, m)
+    without = obstacle_probability(img, pv, replace(m, orchard=None, tracks=None))
+    orchard = orchard_mask(img)
+    assert (with_rules[orchard] == 1.0).all()
+    np.testing.assert_array_equal(with_rules[~orchard & ~track_mask(img)], without[~orchard & ~track_mask(img)])
