@@ -10,7 +10,9 @@ España / ITACyL), best of 3 after a warm-up:
    NumPy traversal (one vectorised step per tree level), whose scores must agree;
 4. the edge-aware refinement (a guided filter on the obstacle probability)
    against a plain float64 version with SciPy's box means;
-5. ``build_map`` whole, default (traversability) and ``--vineyard-only``.
+5. the track rule against a plain version with scikit-image's openings (the same footprints,
+   float64 means; the pixels where the masks differ are counted) and the orchard rule;
+6. ``build_map`` whole, default (traversability) and ``--vineyard-only``.
 """
 
 from __future__ import annotations
@@ -45,6 +47,41 @@ def plain_decision(ens, X: np.ndarray) -> np.ndarray:
             node = np.where(inner, np.where(go_left, ens.left[node], ens.right[node]), node)
         s += ens.value[node]
     return s
+
+
+def plain_tracks(image, rule, resolution=0.25):
+    """:func:`vinemap.tracks.track_mask` with scikit-image's openings and a float64 box mean."""
+    import math
+
+    import cv2
+    from scipy.ndimage import uniform_filter
+    from skimage.morphology import dilation, opening
+
+    from vinemap.tracks import _disk, _line
+
+    H, W = image.shape[:2]
+    f = max(1, int(round(rule.cell_m / resolution)))
+    h, w = -(-H // f), -(-W // f)
+    img = cv2.copyMakeBorder(image, 0, h * f - H, 0, w * f - W, cv2.BORDER_REPLICATE)
+    s = img.reshape(h, f, w, f, 3).astype(np.float64).mean(axis=(1, 3)) / 255
+    L = s @ np.array([0.299, 0.587, 0.114])
+    rm = resolution * f
+    k = int(round(rule.background_m / rm)) | 1
+    bright = L > uniform_filter(L, k, mode="reflect") + rule.contrast
+    def binary_opening(a, fp):
+        return opening(a, fp.astype(bool), mode="ignore")
+
+    narrow = binary_opening(bright, _disk(max(1, int(round(rule.min_width / 2 / rm)))))
+    wide = binary_opening(bright, _disk(max(1, int(round(rule.max_width / 2 / rm)))))
+    narrow &= ~wide
+    n = int(round(rule.length / rm)) | 1
+    lines = np.zeros_like(narrow)
+    for i in range(rule.angles):
+        lines |= binary_opening(narrow, _line(n, math.pi * i / rule.angles))
+    g = int(round(rule.grow / rm))
+    if g:
+        lines = dilation(lines, _disk(g).astype(bool), mode="ignore")
+    return np.repeat(np.repeat(lines, f, 0), f, 1)[:H, :W]
 
 
 def best(fn, repeats=3):
@@ -114,6 +151,18 @@ def main() -> int:
     ref_q = plain_guided(L, p)
     res["guided_filter_plain_s_per_mp"] = (time.perf_counter() - t0) / mp
     res["guided_filter_max_abs_diff"] = float(np.abs(ref_q - fast_q).max())
+    # the track and orchard rules
+    from vinemap.orchards import orchard_mask
+    from vinemap.tracks import track_mask
+
+    t, tm, trk = best(lambda: track_mask(image, fus.tracks))
+    res["tracks_s_per_mp"], res["tracks_cells"] = t / mp, int(trk.sum())
+    t0 = time.perf_counter()
+    ref_trk = plain_tracks(image, fus.tracks)
+    res["tracks_plain_s_per_mp"] = (time.perf_counter() - t0) / mp
+    res["tracks_pixels_differing"] = int(np.count_nonzero(ref_trk != trk))
+    t, tm, orc = best(lambda: orchard_mask(image, fus.orchard))
+    res["orchards_s_per_mp"], res["orchard_cells"] = t / mp, int(orc.sum())
     tile = Tile(image, np.ones(image.shape[:2], bool), None, None, Path("mosaic.png"))
     t, tm, _ = best(lambda: build_map(tile, model, MapOptions(), traversability=fus))
     res["build_map_default_s"], res["build_map_default_s_median"] = t, tm
@@ -127,6 +176,10 @@ def main() -> int:
           f"s/MP ({res['ensemble_ratio']:.0f}x), max |d score| {res['ensemble_max_abs_diff']:.2e}")
     print(f"  guided filter (r = {r} px): {res['guided_filter_s_per_mp']:.4f} s/MP, plain float64 "
           f"{res['guided_filter_plain_s_per_mp']:.3f} s/MP, max |d| {res['guided_filter_max_abs_diff']:.1e}")
+    print(f"  track rule: {res['tracks_s_per_mp']:.4f} s/MP, plain (scikit-image openings) "
+          f"{res['tracks_plain_s_per_mp']:.3f} s/MP, {res['tracks_pixels_differing']} of {res['tracks_cells']} "
+          "track pixels differ")
+    print(f"  orchard rule: {res['orchards_s_per_mp']:.4f} s/MP ({res['orchard_cells']} orchard pixels)")
     print(f"  build_map: default {res['build_map_default_s']:.2f} s, --vineyard-only "
           f"{res['build_map_vineyard_only_s']:.2f} s (best of 3)")
     if a.json:
