@@ -10,7 +10,7 @@ import pytest
 
 from vinemap.orchards import OrchardRule, crown_candidates, orchard_mask
 from vinemap.tracks import TrackRule, track_mask
-from vinemap.traversability import load_traversability, save_traversability
+from vinemap.traversability import GroundRule, load_traversability, save_traversability
 
 RES = 0.25  # m/px
 SOIL = (205, 180, 140)
@@ -101,21 +101,24 @@ def test_a_straight_bright_track_is_found_and_narrow_strips_are_not():
 def test_rules_round_trip_and_older_files_have_none(tmp_path):
     from test_traversability import _model, _resave
 
-    m = replace(_model(), orchard=OrchardRule(min_trees=80), tracks=TrackRule(length=50.0))
+    m = replace(_model(), orchard=OrchardRule(min_trees=80), tracks=TrackRule(length=50.0),
+                ground=GroundRule(luminance=0.3))
     back = load_traversability(save_traversability(m, tmp_path / "t.npz"))
     assert back.orchard == OrchardRule(min_trees=80) and back.tracks == TrackRule(length=50.0)
+    assert back.ground == GroundRule(luminance=0.3)
 
     def as_v2(meta):
         meta.update(format_version=2)
 
     _resave(tmp_path / "t.npz", tmp_path / "v2.npz", edit_meta=as_v2)
     old = load_traversability(tmp_path / "v2.npz")
-    assert old.orchard is None and old.tracks is None
+    assert old.orchard is None and old.tracks is None and old.ground is None
 
 
-def test_the_shipped_stage_has_both_rules():
+def test_the_shipped_stage_has_the_three_rules():
     m = load_traversability()
-    assert m.orchard == OrchardRule() and m.tracks == TrackRule()
+    assert m.orchard == OrchardRule() and m.tracks == TrackRule() and m.ground == GroundRule()
+    assert m.threshold == 0.45
 
 
 def test_the_rules_shape_the_obstacle_probability():
@@ -125,8 +128,29 @@ def test_the_rules_shape_the_obstacle_probability():
     img = _field()
     _lattice(img, 200, 200, 800, 800, 6.0, 6.0)
     pv = np.zeros(img.shape[:2], np.float32)
-    with_rules = obstacle_probability(img, pv, m)
-    without = obstacle_probability(img, pv, replace(m, orchard=None, tracks=None))
+    with_rules = obstacle_probability(img, pv, replace(m, ground=None))
+    without = obstacle_probability(img, pv, replace(m, orchard=None, tracks=None, ground=None))
     orchard = orchard_mask(img)
     assert (with_rules[orchard] == 1.0).all()
     np.testing.assert_array_equal(with_rules[~orchard & ~track_mask(img)], without[~orchard & ~track_mask(img)])
+
+
+def test_bright_ground_without_vineyard_evidence_is_freed_and_dark_crowns_are_kept():
+    from vinemap.traversability import TraversabilityModel, TreeEnsemble, obstacle_probability
+
+    # an ensemble of one leaf: every cell's probability is sigmoid(2) = 0.88 (an obstacle)
+    ens = TreeEnsemble(feature=np.array([-1], np.int32), threshold=np.array([0.0]), left=np.array([-1], np.int32),
+                       right=np.array([-1], np.int32), value=np.array([0.0]), roots=np.array([0], np.int32),
+                       baseline=2.0)
+    m = TraversabilityModel(ens, threshold=0.45, ground=GroundRule())
+    img = np.full((400, 400, 3), 150, np.uint8)  # luminance 0.59: bright ground
+    cv2.circle(img, (200, 200), 40, (40, 60, 30), -1)  # a dark crown, 20 m across
+    pv = np.zeros((400, 400), np.float32)
+    p = obstacle_probability(img, pv, m)
+    assert (p[200, 200] > 0.85) and (p[190:210, 190:210] > 0.85).all()
+    assert (p[:100] == 0).all() and (p[:, 300:] == 0).all()
+    # with vineyard evidence (the SVM's 15 m mean >= 0.5) the same bright ground stays an obstacle
+    p2 = obstacle_probability(img, np.full((400, 400), 0.9, np.float32), m)
+    assert (p2 > 0.85).all()
+    # and without the rule nothing is freed
+    assert (obstacle_probability(img, pv, replace(m, ground=None)) > 0.85).all()

@@ -152,7 +152,7 @@ def test_fit_fusion_learns_a_separable_cue():
     m = fit_fusion(X, labels)
     p = m.ensemble.probability(X)
     assert ((p >= m.threshold) == np.isin(labels, (1, 2))).mean() > 0.99
-    assert m.threshold == 0.6 and m.info["n_samples"] == 4000
+    assert m.threshold == 0.45 and m.info["n_samples"] == 4000
 
 
 def test_shipped_stage_is_bound_to_the_shipped_svm():
@@ -256,11 +256,12 @@ def test_default_map_on_the_real_tiles_held_out(pnoa_dir, loto_cache, tmp_path):
                        env={**__import__("os").environ, "VINEMAP_DATA": str(pnoa_dir)})
     assert r.returncode == 0, r.stderr[-2000:]
     pooled = json.loads(out.read_text())["pooled"]["default"]
-    assert pooled["vineyard_occupied"] >= 0.89
+    # the targets (the README reports 0.914, 0.869, 0.914, 0.953, 0.672)
+    assert pooled["vineyard_occupied"] >= 0.90
     assert pooled["trees_occupied"] >= 0.85  # 0.61 without the orchard rule
-    assert pooled["roads_free"] >= 0.84  # 0.82 without the track rule
-    assert pooled["other_free"] >= 0.89
-    assert pooled["boundary_f"] >= 0.55
+    assert pooled["roads_free"] >= 0.90  # 0.82 without the track and ground rules
+    assert pooled["other_free"] >= 0.90
+    assert pooled["boundary_f"] >= 0.65  # 0.55 without the rules
 
 
 def _resave(src, dst, edit_meta=None, edit_arrays=None):
@@ -305,6 +306,9 @@ def _resave(src, dst, edit_meta=None, edit_arrays=None):
     (lambda m: m.update(tracks={"length": -1}), "track length == -1, must be a finite number >= 0"),
     (lambda m: m.update(tracks={"min_width": 12}), "track widths must satisfy 0 < min_width < max_width"),
     (lambda m: m.update(tracks={"angles": 2}), "track angles == 2, must be an integer in 4..64"),
+    (lambda m: m.update(ground={"luminance": 1.5}), "ground luminance == 1.5, must be a number in \\[0, 1\\]"),
+    (lambda m: m.update(ground={"smooth_m": 0}), "ground smooth_m == 0, must be a number in \\(0, 1\\]"),
+    (lambda m: m.update(ground={"shade": 1}), "unknown ground rule key\\(s\\): shade"),
 ])
 def test_crafted_metadata_is_a_model_error(tmp_path, edit, message):
     p = save_traversability(_model(), tmp_path / "t.npz")
@@ -360,7 +364,7 @@ def test_rows_on_a_resampled_tile_use_the_models_own_vineyard(tmp_path, monkeypa
 def test_vineyard_thresholds_with_the_default_map_warn(tmp_path):
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--occupied-thresh", "0.8"])
     assert r.exit_code == 0, r.output
-    assert "the default traversability map uses its stage's threshold (0.6)" in r.output
+    assert "the default traversability map uses its stage's threshold (0.45)" in r.output
 
 
 def test_overwrite_with_another_kind_of_map_removes_its_pictures(tmp_path):

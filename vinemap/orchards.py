@@ -26,9 +26,9 @@ texture:
    trees), each orchard on its own so that a road between two orchards is
    not bridged.
 
-Measured by leave-one-tile-out on the four training tiles (``scripts/map_eval.py``):
-trees occupied 0.607 -> 0.871 pooled (the held-out orchard tile 0.10 -> 0.87),
-every other share unchanged to 0.002.
+Measured by leave-one-tile-out on the four training tiles (``scripts/map_eval.py``),
+added alone to the stage with no rules: trees occupied 0.607 -> 0.865 pooled
+(the held-out orchard tile 0.10 -> 0.86), every other share unchanged to 0.001.
 """
 
 from __future__ import annotations

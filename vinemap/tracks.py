@@ -8,7 +8,7 @@ shape, on the image averaged to 1 m (``4 x 4`` pixels at 0.25 m/px):
 1. **Bright.**  Cells brighter (luminance, 0-1) than their ``background_m``
    mean by ``contrast``: a gravel track beside vines, pines or stubble.
 2. **Width.**  What survives an opening with a disk of ``min_width``
-   (vine inter-rows, 1.5-2.5 m of soil between rows, do not) and is not
+   (most vine inter-rows, 1.5-2 m of soil between rows, do not) and is not
    left by an opening with a disk of ``max_width`` (a whole bright field is
    no track).
 3. **Length.**  What survives an opening with a straight line of
@@ -18,8 +18,9 @@ shape, on the image averaged to 1 m (``4 x 4`` pixels at 0.25 m/px):
 The strips, grown by ``grow`` m, are free where the fusion stage's obstacle
 probability is below ``keep_above`` (a strip deep inside a parcel, where the
 stage is sure, stays as it is: headlands and missing rows are labelled as
-the parcel).  Measured by leave-one-tile-out (``scripts/map_eval.py``, see the
-README): roads free 0.820 -> 0.860 pooled, boundary F at 2 m 0.560 -> 0.572.
+the parcel).  Measured by leave-one-tile-out (``scripts/map_eval.py``; the
+README's table has each rule's share): with the shipped recipe roads come out
+free 0.914 pooled, 0.820 with no rules.
 """
 
 from __future__ import annotations
@@ -39,12 +40,12 @@ class TrackRule:
 
     contrast: float = 0.04
     background_m: float = 15.0
-    min_width: float = 3.0
+    min_width: float = 2.0
     max_width: float = 10.0
     length: float = 40.0
     angles: int = 16
     grow: float = 1.0
-    keep_above: float = 0.9
+    keep_above: float = 0.98
     cell_m: float = 1.0
 
     def __post_init__(self):

@@ -25,7 +25,12 @@ road or other; every feature of a training tile comes from an SVM that never
 saw that tile).  The image cues are computed on the image averaged 2 x 2; the
 obstacle probability is upsampled to the pixel grid, guided-filtered with the
 image's luminance as the guide (17 x 17 px windows, so its edges move onto the
-image's: boundary F at 2 m +0.03 by leave-one-tile-out) and thresholded.  The
+image's: boundary F at 2 m +0.03 by leave-one-tile-out).  Three geometric rules
+then act on it: long straight bright strips are free (:mod:`vinemap.tracks`),
+bright ground with no vineyard evidence is free (:class:`GroundRule`: tree
+crowns are dark, so the map's tree edges follow them) and regular lattices of
+tree crowns are occupied whole (:mod:`vinemap.orchards`); the result is
+thresholded at the stage's threshold (0.45).  The
 ensemble is stored as plain arrays (feature, threshold, children, leaf
 values) and evaluated by a compiled kernel; nothing is unpickled.
 """
@@ -45,7 +50,7 @@ import numpy as np
 
 from .errors import ModelError, ModelNotFoundError
 
-__all__ = ["FEATURES", "TreeEnsemble", "TraversabilityModel", "traversability_features", "obstacle_probability",
+__all__ = ["FEATURES", "TreeEnsemble", "TraversabilityModel", "GroundRule", "traversability_features", "obstacle_probability",
            "save_traversability", "load_traversability", "default_traversability_path"]
 
 #: feature names, in the order of :func:`traversability_features`
@@ -57,7 +62,7 @@ FEATURES = (
 )
 
 FORMAT = "vinemap-traversability"
-FORMAT_VERSION = 3  # 3: the track and orchard rules (tracks, orchard); 2: the edge-aware refinement (edge_radius, edge_eps)
+FORMAT_VERSION = 3  # 3: the track, bright-ground and orchard rules (tracks, ground, orchard); 2: the edge-aware refinement (edge_radius, edge_eps)
 ARRAYS = ("feature", "threshold", "left", "right", "value", "roots")
 DEFAULT_FILE = "traversability.npz"
 
@@ -308,6 +313,45 @@ def _ensemble_kernel():
 
 # ------------------------------------------------------------------ model
 @dataclass(frozen=True)
+class GroundRule:
+    """Bright ground with no vineyard evidence is free (tree crowns are dark: the map's tree edges follow them).
+
+    A pixel is set free where its luminance (0-1, Gaussian-smoothed over ``smooth_m``) exceeds
+    ``luminance``, the SVM's 15 m vineyard mean (feature ``p_vineyard_15m``) is below
+    ``max_vineyard`` and the share of row-periodic cells over 16.5 m (``rows_share``) is below
+    ``max_rows``.  On the held-out tiles, pixels the stage called obstacles without vineyard evidence
+    had luminance 0.16-0.38 (10th-90th percentile) where labelled trees and 0.38-0.72 where labelled
+    other land (scrub, bare soil between scattered crowns).
+    """
+
+    luminance: float = 0.40
+    max_vineyard: float = 0.5
+    max_rows: float = 0.4
+    smooth_m: float = 0.5
+
+    def __post_init__(self):
+        for name in ("luminance", "max_vineyard", "max_rows", "smooth_m"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 <= v <= 1 \
+                    or (name == "smooth_m" and v <= 0):
+                raise ValueError(f"ground {name} == {v!r}, must be a number in " + ("(0, 1]" if name == "smooth_m"
+                                                                                     else "[0, 1]"))
+
+    def to_dict(self) -> dict:
+        return {"luminance": self.luminance, "max_vineyard": self.max_vineyard, "max_rows": self.max_rows,
+                "smooth_m": self.smooth_m}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GroundRule":
+        if not isinstance(d, dict):
+            raise ValueError(f"ground rule must be a mapping, not {type(d).__name__}")
+        extra = sorted(set(d) - set(cls().to_dict()))
+        if extra:
+            raise ValueError(f"unknown ground rule key(s): {', '.join(map(str, extra))}")
+        return cls(**d)
+
+
+@dataclass(frozen=True)
 class TraversabilityModel:
     """The fusion stage: a tree ensemble over :data:`FEATURES` on ``cell``-pixel blocks."""
 
@@ -326,6 +370,8 @@ class TraversabilityModel:
     orchard: "OrchardRule | None" = None
     #: tracks (long straight bright strips, :mod:`vinemap.tracks`) are free; None: no such rule
     tracks: "TrackRule | None" = None
+    #: bright ground without vineyard evidence is free (:class:`GroundRule`); None: no such rule
+    ground: GroundRule | None = None
 
 
 def guided_filter(guide: np.ndarray, p: np.ndarray, radius: int, eps: float) -> np.ndarray:
@@ -354,24 +400,38 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
     step = max(1, (1 << 18) // max(1, w))  # cells per call: the (cells, features) copy stays small
     for r in range(0, h, step):
         p[r:r + step] = model.ensemble.probability(X[:, r:r + step].reshape(F, -1).T).reshape(-1, w)
-    del X
     c = model.cell
+    ground_cells = None
+    if model.ground is not None:
+        g = model.ground
+        ground_cells = ((X[FEATURES.index("p_vineyard_15m")] < np.float32(g.max_vineyard))
+                        & (X[FEATURES.index("rows_share")] < np.float32(g.max_rows)))
+    del X
     if c > 1:
         # cell centres -> pixel centres, bilinear
         up = cv2.resize(p, (w * c, h * c), interpolation=cv2.INTER_LINEAR)[:H, :W]
     else:
         up = p
     up = np.ascontiguousarray(up, np.float32)
-    if model.edge_radius > 0:
+    L = None
+    if model.edge_radius > 0 or ground_cells is not None:
         rgb = np.asarray(image, np.float32)
         L = (rgb[..., 0] * np.float32(0.299) + rgb[..., 1] * np.float32(0.587) + rgb[..., 2] * np.float32(0.114))
         del rgb
         L *= np.float32(1 / 255)
+    if model.edge_radius > 0:
         up = np.clip(guided_filter(L, up, int(model.edge_radius), float(model.edge_eps)), 0, 1).astype(np.float32)
     if model.tracks is not None:
         from .tracks import track_mask
 
         up[track_mask(image, model.tracks, resolution=resolution) & (up < np.float32(model.tracks.keep_above))] = 0.0
+    if ground_cells is not None:
+        bright = cv2.GaussianBlur(L, (0, 0), model.ground.smooth_m / resolution) > np.float32(model.ground.luminance)
+        if c > 1:
+            ground_cells = np.repeat(np.repeat(ground_cells, c, 0), c, 1)[:H, :W]
+        up[bright & ground_cells] = 0.0
+        del bright, ground_cells
+    del L
     if model.orchard is not None:
         from .orchards import orchard_mask
 
@@ -398,7 +458,8 @@ def traversability_bytes(model: TraversabilityModel) -> bytes:
             "baseline": float(model.ensemble.baseline), "features": list(model.features), "info": model.info,
             "edge_radius": int(model.edge_radius), "edge_eps": float(model.edge_eps),
             "orchard": None if model.orchard is None else model.orchard.to_dict(),
-            "tracks": None if model.tracks is None else model.tracks.to_dict()}
+            "tracks": None if model.tracks is None else model.tracks.to_dict(),
+            "ground": None if model.ground is None else model.ground.to_dict()}
     meta["sha256"] = _checksum(arrays, meta)
     from .io.model import npz_bytes
 
@@ -482,7 +543,7 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
         fail(f"edge_radius == {radius!r}, must be an integer in 0..64")
     if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps <= 0:
         fail(f"edge_eps == {eps!r}, must be a finite number > 0")
-    orchard = tracks = None
+    orchard = tracks = ground = None
     if version >= 3:
         from .orchards import OrchardRule
         from .tracks import TrackRule
@@ -492,6 +553,8 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
                 orchard = OrchardRule.from_dict(meta["orchard"])
             if meta.get("tracks") is not None:
                 tracks = TrackRule.from_dict(meta["tracks"])
+            if meta.get("ground") is not None:
+                ground = GroundRule.from_dict(meta["ground"])
         except (TypeError, ValueError) as exc:
             fail(str(exc))
     ens = TreeEnsemble(baseline=float(meta["baseline"]), **arrays)
@@ -500,14 +563,14 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
     except ValueError as exc:
         fail(str(exc))
     return TraversabilityModel(ens, cell, float(meta["gsd"]), str(meta.get("svm_sha256", "")), thr, FEATURES,
-                               meta.get("info", {}), int(radius), float(eps), orchard, tracks)
+                               meta.get("info", {}), int(radius), float(eps), orchard, tracks, ground)
 
 
 # ------------------------------------------------------------------ training
 #: the fusion recipe (chosen by leave-one-tile-out on the four training tiles; see the README)
-RECIPE = {"cell": 4, "max_iter": 50, "max_depth": 6, "learning_rate": 0.2, "per_class": 10000, "threshold": 0.6,
+RECIPE = {"cell": 4, "max_iter": 50, "max_depth": 6, "learning_rate": 0.2, "per_class": 10000, "threshold": 0.45,
           "seed": 0, "edge_radius": 8, "edge_eps": 1e-3, "orchard": True,
-          "tracks": True}
+          "tracks": True, "ground": True}
 
 
 def training_samples(image: np.ndarray, mask: np.ndarray, p_vineyard: np.ndarray, *, cell: int = 4,
@@ -550,12 +613,13 @@ def fit_fusion(X: np.ndarray, labels: np.ndarray, *, recipe: dict | None = None,
     from .orchards import OrchardRule
     from .tracks import TrackRule
 
-    orchard, tracks = r.get("orchard"), r.get("tracks")
+    orchard, tracks, ground = r.get("orchard"), r.get("tracks"), r.get("ground")
+    ground = GroundRule() if ground is True else GroundRule.from_dict(ground) if ground else None
     orchard = OrchardRule() if orchard is True else OrchardRule.from_dict(orchard) if orchard else None
     tracks = TrackRule() if tracks is True else TrackRule.from_dict(tracks) if tracks else None
     return TraversabilityModel(ens, int(r["cell"]), 0.25, svm_sha256, float(r["threshold"]), FEATURES,
                                dict(info or {}, recipe=r, n_samples=int(len(y))), int(r["edge_radius"]),
-                               float(r["edge_eps"]), orchard, tracks)
+                               float(r["edge_eps"]), orchard, tracks, ground)
 
 
 def svm_fingerprint(model) -> str:
