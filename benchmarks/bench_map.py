@@ -12,7 +12,9 @@ España / ITACyL), best of 3 after a warm-up:
    against a plain float64 version with SciPy's box means;
 5. the track rule against a plain version with scikit-image's openings (the same footprints,
    float64 means; the pixels where the masks differ are counted) and the orchard rule;
-6. ``build_map`` whole, default (traversability) and ``--vineyard-only``.
+6. the whole stage (:func:`vinemap.traversability.obstacle_probability`) with and without the track,
+   bright-ground and orchard rules;
+7. ``build_map`` whole, default (traversability) and ``--vineyard-only``.
 """
 
 from __future__ import annotations
@@ -163,6 +165,14 @@ def main() -> int:
     res["tracks_pixels_differing"] = int(np.count_nonzero(ref_trk != trk))
     t, tm, orc = best(lambda: orchard_mask(image, fus.orchard))
     res["orchards_s_per_mp"], res["orchard_cells"] = t / mp, int(orc.sum())
+    # the whole stage (features, ensemble, guided filter, rules) with and without the three rules
+    from vinemap.traversability import obstacle_probability
+
+    t, tm, _ = best(lambda: obstacle_probability(image, seg.vineyard, fus))
+    res["stage_s_per_mp"] = t / mp
+    t, tm, _ = best(lambda: obstacle_probability(image, seg.vineyard, replace(fus, tracks=None, ground=None,
+                                                                                 orchard=None)))
+    res["stage_without_rules_s_per_mp"] = t / mp
     tile = Tile(image, np.ones(image.shape[:2], bool), None, None, Path("mosaic.png"))
     t, tm, _ = best(lambda: build_map(tile, model, MapOptions(), traversability=fus))
     res["build_map_default_s"], res["build_map_default_s_median"] = t, tm
@@ -180,6 +190,8 @@ def main() -> int:
           f"{res['tracks_plain_s_per_mp']:.3f} s/MP, {res['tracks_pixels_differing']} of {res['tracks_cells']} "
           "track pixels differ")
     print(f"  orchard rule: {res['orchards_s_per_mp']:.4f} s/MP ({res['orchard_cells']} orchard pixels)")
+    print(f"  the whole stage: {res['stage_s_per_mp']:.3f} s/MP, without the three rules "
+          f"{res['stage_without_rules_s_per_mp']:.3f} s/MP")
     print(f"  build_map: default {res['build_map_default_s']:.2f} s, --vineyard-only "
           f"{res['build_map_vineyard_only_s']:.2f} s (best of 3)")
     if a.json:

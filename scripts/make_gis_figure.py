@@ -60,6 +60,8 @@ def main() -> int:
         parcels = json.loads(files["parcels_geojson"].read_text())
         for f in parcels["features"]:
             g = f["geometry"]
+            if f["properties"].get("layer", "parcels") != "parcels":  # with --rows the file holds the rows too
+                continue
             polys = [g["coordinates"]] if g["type"] == "Polygon" else g["coordinates"]
             for poly in polys:
                 for ring in poly:
