@@ -42,6 +42,10 @@ import numpy as np
 __all__ = ["OrchardRule", "orchard_mask", "crown_candidates"]
 
 
+_UPPER = {"regularity": 10.0, "link": 10.0, "cover": 5.0, "close": 10.0, "contrast": 1.0, "background_m": 200.0,
+          "min_area": 10000.0, "max_area": 10000.0, "max_side": 100.0}
+
+
 @dataclass(frozen=True)
 class OrchardRule:
     """Parameters of :func:`orchard_mask` (lengths in metres, areas in m²)."""
@@ -74,6 +78,15 @@ class OrchardRule:
                 raise ValueError(f"orchard {f.name} == {v!r}, must be a finite number > 0")
         if self.regularity < 1 or self.min_area >= self.max_area:
             raise ValueError("orchard regularity must be >= 1 and min_area < max_area")
+        # bounds that keep the work small (a file is data: no parameter may make a build hang)
+        if self.spacing[1] > 50:
+            raise ValueError(f"orchard spacing == {self.spacing!r}, its high end must be at most 50 (m)")
+        if self.min_trees > 1_000_000:
+            raise ValueError(f"orchard min_trees == {self.min_trees!r}, must be at most 1000000")
+        for name, hi in _UPPER.items():
+            v = getattr(self, name)
+            if v > hi:
+                raise ValueError(f"orchard {name} == {v!r}, must be at most {hi:g}")
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -61,6 +61,13 @@ class TrackRule:
             raise ValueError("track widths must satisfy 0 < min_width < max_width, and cell_m, length > 0")
         if not 0 < self.keep_above <= 1:
             raise ValueError(f"track keep_above == {self.keep_above!r}, must be in (0, 1]")
+        # bounds that keep the kernels small (a file is data: no parameter may make a build hang)
+        for name, hi in _UPPER.items():
+            v = getattr(self, name)
+            if v > hi:
+                raise ValueError(f"track {name} == {v!r}, must be at most {hi:g}")
+        if self.cell_m < 0.05:
+            raise ValueError(f"track cell_m == {self.cell_m!r}, must be at least 0.05 (m)")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -73,6 +80,10 @@ class TrackRule:
         if extra:
             raise ValueError(f"unknown track rule key(s): {', '.join(map(str, extra))}")
         return cls(**d)
+
+
+_UPPER = {"contrast": 1.0, "background_m": 200.0, "min_width": 50.0, "max_width": 50.0, "length": 200.0,
+          "grow": 20.0, "cell_m": 10.0}
 
 
 def _disk(r: int) -> np.ndarray:
