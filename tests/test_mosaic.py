@@ -311,7 +311,7 @@ def test_blocks_log_the_share_done_and_the_time_left(tmp_path):
                        r.output)
     assert sorted(int(b) for b, _ in lines) == [1, 2, 3, 4]
     assert [int(p) for _, p in lines] == sorted(int(p) for _, p in lines) and lines[-1][1] == "100"
-    assert "4 blocks of 512 px (halo 192 px)" in r.output
+    assert "4 blocks of 512 px (halo 256 px)" in r.output
 
 
 def test_cluster_options_refuse_what_runs_in_one_process_before_starting_workers(tmp_path):

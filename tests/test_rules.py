@@ -43,7 +43,7 @@ def test_crowns_are_found_at_their_centres():
     xy = crown_candidates(img, OrchardRule())
     assert len(xy) == len(pts)
     d = np.hypot(*(xy[:, None, :] - pts[None, :, :]).transpose(2, 0, 1)).min(1)
-    assert d.max() < 1.5  # px
+    assert d.max() < 0.25  # px: a crown's centroid, not the corner of its cell
 
 
 def test_a_regular_orchard_is_occupied_whole_with_a_margin():
@@ -93,6 +93,13 @@ def test_a_straight_bright_track_is_found_and_narrow_strips_are_not():
     t = track_mask(img)
     on = np.array([t[int(round(100 + 400 * x / 799)), x] for x in range(50, 750, 25)])
     assert on.all()
+    # across the track (it climbs 1 in 2): the 5 m strip grown by 1 m, centred where it was drawn
+    ux, uy = -400 / np.hypot(799, 400), 799 / np.hypot(799, 400)  # the unit normal
+    for off_m, expect in ((0, True), (2.0, True), (-2.0, True), (5.5, False), (-5.5, False)):
+        for x in (200, 400, 600):
+            y = 100 + 400 * x / 799
+            px, py = int(round(x + ux * off_m / RES)), int(round(y + uy * off_m / RES))
+            assert t[py, px] == expect, (off_m, x)
     assert not t[560:790, 120:680].any()
     assert not t[150, 650]
     assert t.sum() < 1.6 * (5 + 2 * 1.0) / RES * np.hypot(800, 400)  # the track and its 1 m growth only
@@ -127,12 +134,15 @@ def test_the_rules_shape_the_obstacle_probability():
     m = replace(load_traversability(), edge_radius=0)
     img = _field()
     _lattice(img, 200, 200, 800, 800, 6.0, 6.0)
+    img[:, 900:920] = (240, 235, 225)  # a 5 m bright track beside the orchard
     pv = np.zeros(img.shape[:2], np.float32)
     with_rules = obstacle_probability(img, pv, replace(m, ground=None))
     without = obstacle_probability(img, pv, replace(m, orchard=None, tracks=None, ground=None))
-    orchard = orchard_mask(img)
+    orchard, track = orchard_mask(img), track_mask(img)
+    assert orchard[250:750, 250:750].all() and track[:, 905:915].all()
     assert (with_rules[orchard] == 1.0).all()
-    np.testing.assert_array_equal(with_rules[~orchard & ~track_mask(img)], without[~orchard & ~track_mask(img)])
+    assert (with_rules[track & ~orchard & (without < 0.98)] == 0.0).all()
+    np.testing.assert_array_equal(with_rules[~orchard & ~track], without[~orchard & ~track])
 
 
 def test_bright_ground_without_vineyard_evidence_is_freed_and_dark_crowns_are_kept():
@@ -154,3 +164,60 @@ def test_bright_ground_without_vineyard_evidence_is_freed_and_dark_crowns_are_ke
     assert (p2 > 0.85).all()
     # and without the rule nothing is freed
     assert (obstacle_probability(img, pv, replace(m, ground=None)) > 0.85).all()
+
+
+def _flat_model(**rules):
+    """A stage whose ensemble is one leaf: every cell's obstacle probability is sigmoid(2) = 0.88."""
+    from vinemap.traversability import TraversabilityModel, TreeEnsemble
+
+    ens = TreeEnsemble(feature=np.array([-1], np.int32), threshold=np.array([0.0]), left=np.array([-1], np.int32),
+                       right=np.array([-1], np.int32), value=np.array([0.0]), roots=np.array([0], np.int32),
+                       baseline=2.0)
+    return TraversabilityModel(ens, threshold=0.45, **rules)
+
+
+def _track_image():
+    rng = np.random.default_rng(0)
+    img = np.empty((600, 600, 3), np.uint8)
+    img[:] = (120, 110, 80)
+    img = np.clip(img.astype(int) + rng.integers(-8, 9, (600, 600, 1)), 0, 255).astype(np.uint8)
+    img[:, 280:300] = (215, 205, 185)  # a 5 m track, north-south
+    return img
+
+
+def test_the_track_rule_frees_a_track_only_below_keep_above():
+    from vinemap.traversability import obstacle_probability
+
+    img, pv = _track_image(), np.zeros((600, 600), np.float32)
+    t = track_mask(img)
+    assert t[:, 285:295].all() and not t[:, :250].any() and not t[:, 330:].any()
+    cols = np.flatnonzero(t[300])
+    assert abs((cols.min() + cols.max()) / 2 - 289.5) <= 2  # centred on the track (within 0.5 m)
+    assert 24 <= cols.size <= 32  # its 5 m, grown by 1 m each side: 6-8 m
+    p = obstacle_probability(img, pv, _flat_model(tracks=TrackRule()))
+    assert (p[t] == 0).all() and np.allclose(p[~t], 0.8808, atol=1e-4)
+    # where the stage is surer than keep_above, the track stays as it is
+    p = obstacle_probability(img, pv, _flat_model(tracks=TrackRule(keep_above=0.5)))
+    assert np.allclose(p, 0.8808, atol=1e-4)
+
+
+def test_no_data_makes_no_track_beside_it():
+    img = _field(600, 600)
+    img[:, :300] = 0  # black no-data, with a straight edge
+    valid = np.ones((600, 600), bool)
+    valid[:, :300] = False
+    assert track_mask(img)[:, 300:340].any()  # read as image, the soil beside the black is "bright"
+    assert not track_mask(img, valid=valid).any()
+
+
+def test_ground_rule_needs_both_no_vineyard_and_no_rows():
+    from vinemap.traversability import obstacle_probability
+
+    img = np.full((400, 400, 3), 150, np.uint8)  # bright ground, luminance 0.59
+    pv = np.zeros((400, 400), np.float32)
+    assert (obstacle_probability(img, pv, _flat_model(ground=GroundRule())) == 0).all()
+    # no cell has a row share below 0 or a vineyard mean below 0: nothing is freed
+    assert (obstacle_probability(img, pv, _flat_model(ground=GroundRule(max_rows=0.0))) > 0.85).all()
+    assert (obstacle_probability(img, pv, _flat_model(ground=GroundRule(max_vineyard=0.0))) > 0.85).all()
+    # the luminance threshold decides too
+    assert (obstacle_probability(img, pv, _flat_model(ground=GroundRule(luminance=0.7))) > 0.85).all()

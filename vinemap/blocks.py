@@ -52,7 +52,7 @@ __all__ = ["BLOCK_SIZE", "Block", "BlockResult", "plan_blocks", "block_halo", "r
 
 log = logging.getLogger("vinemap")
 
-#: default block side (pixels): a 3072 px block with its halos (3456 px windows) needs about 0.6 GB
+#: default block side (pixels): a 3072 px block with its halos (3584 px windows) needs about 0.6-0.7 GB
 BLOCK_SIZE = 3072
 #: block sides are multiples of this many pixels: the SVM kernel's column tiles and work units
 #: (``vinemap.segment.TILE_COLS``, ``UNIT_ROWS``) start at blocks' edges
@@ -85,6 +85,8 @@ def block_halo(model, traversability=None) -> int:
         need = svm + _smoothing_radius(model)
     else:
         need = max(svm + 8 * traversability.cell, int(math.ceil(FUSION_REACH_M / model.gsd)))
+        if getattr(traversability, "tracks", None) is not None:  # the track rule reads farther (about 58 m)
+            need = max(need, int(math.ceil(traversability.tracks.reach_m / model.gsd)))
     align = block_align(model, traversability)
     return -(-need // align) * align
 

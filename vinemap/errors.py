@@ -8,6 +8,8 @@ message and a non-zero exit status; :class:`UsageError` maps to exit status 2.
 
 from __future__ import annotations
 
+import math
+
 __all__ = [
     "VinemapError",
     "UsageError",
@@ -60,3 +62,11 @@ class OutputExistsError(VinemapError, FileExistsError):
 
 class NavigabilityError(VinemapError, AssertionError):
     """A map failed a navigability check (``vinemap check`` / ``assert_navigable``)."""
+
+
+def finite(value) -> bool:
+    """math.isfinite that says False for integers too large for a float (a 400-digit JSON or YAML number)."""
+    try:
+        return math.isfinite(value)
+    except (OverflowError, TypeError):
+        return False

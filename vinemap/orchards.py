@@ -39,11 +39,13 @@ from dataclasses import asdict, dataclass, fields
 import cv2
 import numpy as np
 
+from .errors import finite
+
 __all__ = ["OrchardRule", "orchard_mask", "crown_candidates"]
 
 
-_UPPER = {"regularity": 10.0, "link": 10.0, "cover": 5.0, "close": 10.0, "contrast": 1.0, "background_m": 200.0,
-          "min_area": 10000.0, "max_area": 10000.0, "max_side": 100.0}
+_UPPER = {"regularity": 5.0, "link": 5.0, "cover": 3.0, "close": 4.0, "contrast": 1.0, "background_m": 100.0,
+          "min_area": 1000.0, "max_area": 1000.0, "max_side": 50.0}
 
 
 @dataclass(frozen=True)
@@ -64,7 +66,7 @@ class OrchardRule:
 
     def __post_init__(self):
         lo, hi = (tuple(self.spacing) + (None, None))[:2] if isinstance(self.spacing, (tuple, list)) else (None, None)
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in (lo, hi)) \
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and finite(v) for v in (lo, hi)) \
                 or not 0 < lo < hi or len(self.spacing) != 2:
             raise ValueError(f"orchard spacing == {self.spacing!r}, must be two numbers 0 < low < high (m)")
         object.__setattr__(self, "spacing", (float(lo), float(hi)))
@@ -74,13 +76,13 @@ class OrchardRule:
             if f.name in ("spacing", "min_trees"):
                 continue
             v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not finite(v) or v <= 0:
                 raise ValueError(f"orchard {f.name} == {v!r}, must be a finite number > 0")
         if self.regularity < 1 or self.min_area >= self.max_area:
             raise ValueError("orchard regularity must be >= 1 and min_area < max_area")
         # bounds that keep the work small (a file is data: no parameter may make a build hang)
-        if self.spacing[1] > 50:
-            raise ValueError(f"orchard spacing == {self.spacing!r}, its high end must be at most 50 (m)")
+        if self.spacing[1] > 30:
+            raise ValueError(f"orchard spacing == {self.spacing!r}, its high end must be at most 30 (m)")
         if self.min_trees > 1_000_000:
             raise ValueError(f"orchard min_trees == {self.min_trees!r}, must be at most 1000000")
         for name, hi in _UPPER.items():
@@ -107,21 +109,34 @@ class OrchardRule:
         return cls(**d)
 
 
-def crown_candidates(image: np.ndarray, rule: OrchardRule, resolution: float = 0.25) -> np.ndarray:
-    """(n, 2) float64 crown centres (x = column, y = row, full-resolution pixels), in blob order."""
+def crown_candidates(image: np.ndarray, rule: OrchardRule, resolution: float = 0.25,
+                     valid: np.ndarray | None = None) -> np.ndarray:
+    """(n, 2) float64 crown centres (x = column, y = row, full-resolution pixels), in blob order.
+
+    With ``valid``, no-data pixels take no part (means over valid pixels; a crown lies in valid cells).
+    """
     img = np.asarray(image)
     H, W = img.shape[:2]
     f = 2
     h, w = -(-H // f), -(-W // f)
     if (h * f, w * f) != (H, W):
         img = cv2.copyMakeBorder(img, 0, h * f - H, 0, w * f - W, cv2.BORDER_REPLICATE)
-    small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1 / 255)
-    L = small[..., 0] * np.float32(0.299) + small[..., 1] * np.float32(0.587) + small[..., 2] * np.float32(0.114)
-    del small
     rs = resolution * f
     k = int(round(rule.background_m / rs)) | 1
-    bg = cv2.boxFilter(L, -1, (k, k), borderType=cv2.BORDER_REFLECT)
-    dark = (L < bg - np.float32(rule.contrast)).astype(np.uint8)
+    if valid is None or bool(np.all(valid)):
+        small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1 / 255)
+        L = small[..., 0] * np.float32(0.299) + small[..., 1] * np.float32(0.587) + small[..., 2] * np.float32(0.114)
+        del small
+        bg = cv2.boxFilter(L, -1, (k, k), borderType=cv2.BORDER_REFLECT)
+        dark = (L < bg - np.float32(rule.contrast)).astype(np.uint8)
+    else:
+        from .tracks import _valid_means
+
+        L, v = _valid_means(img, valid, f, (h, w))
+        bg = cv2.boxFilter(L * v, -1, (k, k), borderType=cv2.BORDER_REFLECT)
+        bg /= np.maximum(cv2.boxFilter(v, -1, (k, k), borderType=cv2.BORDER_REFLECT), np.float32(1e-6))
+        dark = ((L < bg - np.float32(rule.contrast)) & (v >= np.float32(1.0))).astype(np.uint8)
+        del v
     del L, bg
     n, _, st, cen = cv2.connectedComponentsWithStats(dark, connectivity=8)
     area = st[1:, cv2.CC_STAT_AREA] * rs * rs
@@ -166,12 +181,14 @@ def _groups(xy: np.ndarray, ok: np.ndarray, d1: np.ndarray, rule: OrchardRule, r
     return out
 
 
-def orchard_mask(image: np.ndarray, rule: OrchardRule | None = None, *, resolution: float = 0.25) -> np.ndarray:
-    """(H, W) bool: the cells of the orchards in ``image`` (RGB) by ``rule`` (see the module's text)."""
+def orchard_mask(image: np.ndarray, rule: OrchardRule | None = None, *, resolution: float = 0.25,
+                 valid: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool: the cells of the orchards in ``image`` (RGB) by ``rule`` (see the module's text);
+    ``valid`` (H, W bool) keeps no-data pixels out of the crowns."""
     rule = rule or OrchardRule()
     H, W = np.asarray(image).shape[:2]
     out = np.zeros((H, W), bool)
-    xy = crown_candidates(image, rule, resolution)
+    xy = crown_candidates(image, rule, resolution, valid)
     if len(xy) < max(5, rule.min_trees):
         return out
     ok, d1 = _lattice(xy, rule, resolution)

@@ -31,6 +31,8 @@ from dataclasses import asdict, dataclass, fields
 import cv2
 import numpy as np
 
+from .errors import finite
+
 __all__ = ["TrackRule", "track_mask"]
 
 
@@ -52,10 +54,10 @@ class TrackRule:
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name == "angles":
-                if isinstance(v, bool) or not isinstance(v, int) or not 4 <= v <= 64:
-                    raise ValueError(f"track angles == {v!r}, must be an integer in 4..64")
+                if isinstance(v, bool) or not isinstance(v, int) or not 4 <= v <= 32:
+                    raise ValueError(f"track angles == {v!r}, must be an integer in 4..32")
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not finite(v) or v < 0:
                 raise ValueError(f"track {f.name} == {v!r}, must be a finite number >= 0")
         if not 0 < self.min_width < self.max_width or self.cell_m <= 0 or self.length <= 0:
             raise ValueError("track widths must satisfy 0 < min_width < max_width, and cell_m, length > 0")
@@ -68,6 +70,12 @@ class TrackRule:
                 raise ValueError(f"track {name} == {v!r}, must be at most {hi:g}")
         if self.cell_m < 0.05:
             raise ValueError(f"track cell_m == {self.cell_m!r}, must be at least 0.05 (m)")
+
+    @property
+    def reach_m(self) -> float:
+        """How far (m) the rule reads around a pixel: the background's half width, the wide opening
+        (its erosion and dilation), the line opening (half its length each way), the growth and a cell."""
+        return self.background_m / 2 + self.max_width + self.length + self.grow + self.cell_m
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -82,8 +90,26 @@ class TrackRule:
         return cls(**d)
 
 
-_UPPER = {"contrast": 1.0, "background_m": 200.0, "min_width": 50.0, "max_width": 50.0, "length": 200.0,
-          "grow": 20.0, "cell_m": 10.0}
+_UPPER = {"contrast": 1.0, "background_m": 60.0, "min_width": 30.0, "max_width": 30.0, "length": 80.0,
+          "grow": 5.0, "cell_m": 4.0}
+
+
+def _valid_means(img: np.ndarray, valid: np.ndarray, f: int, shape: tuple[int, int]):
+    """Luminance (0-1) means over the valid pixels of each f x f cell, and each cell's valid share."""
+    h, w = shape
+    vm = np.asarray(valid, np.float32)
+    if vm.shape != (h * f, w * f):
+        vm = cv2.copyMakeBorder(vm, 0, h * f - vm.shape[0], 0, w * f - vm.shape[1], cv2.BORDER_CONSTANT, value=0)
+    rgb = img.astype(np.float32)
+    L = (rgb[..., 0] * np.float32(0.299) + rgb[..., 1] * np.float32(0.587) + rgb[..., 2] * np.float32(0.114))
+    del rgb
+    L *= np.float32(1 / 255)
+    L *= vm
+    if f > 1:
+        L = cv2.resize(L, (w, h), interpolation=cv2.INTER_AREA)
+        vm = cv2.resize(vm, (w, h), interpolation=cv2.INTER_AREA)
+    L /= np.maximum(vm, np.float32(1e-6))
+    return L, vm
 
 
 def _disk(r: int) -> np.ndarray:
@@ -98,8 +124,14 @@ def _line(n: int, angle: float) -> np.ndarray:
     return k
 
 
-def track_mask(image: np.ndarray, rule: TrackRule | None = None, *, resolution: float = 0.25) -> np.ndarray:
-    """(H, W) bool: the pixels of the tracks in ``image`` (RGB) by ``rule`` (see the module's text)."""
+def track_mask(image: np.ndarray, rule: TrackRule | None = None, *, resolution: float = 0.25,
+               valid: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool: the pixels of the tracks in ``image`` (RGB) by ``rule`` (see the module's text).
+
+    With ``valid`` (H, W bool), no-data pixels take no part: the cell means and the background
+    are means over valid pixels only, and a cell that is mostly no-data is never a track (a
+    straight edge of black no-data would otherwise make the valid strip beside it "bright").
+    """
     rule = rule or TrackRule()
     img = np.asarray(image)
     H, W = img.shape[:2]
@@ -107,13 +139,20 @@ def track_mask(image: np.ndarray, rule: TrackRule | None = None, *, resolution: 
     h, w = -(-H // f), -(-W // f)
     if (h * f, w * f) != (H, W):
         img = cv2.copyMakeBorder(img, 0, h * f - H, 0, w * f - W, cv2.BORDER_REPLICATE)
-    s = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1 / 255)
-    L = s[..., 0] * np.float32(0.299) + s[..., 1] * np.float32(0.587) + s[..., 2] * np.float32(0.114)
-    del s
     rm = resolution * f
     k = int(round(rule.background_m / rm)) | 1
-    bg = cv2.boxFilter(L, -1, (k, k), borderType=cv2.BORDER_REFLECT)
-    bright = (L > bg + np.float32(rule.contrast)).astype(np.uint8)
+    if valid is None or bool(np.all(valid)):
+        s = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1 / 255)
+        L = s[..., 0] * np.float32(0.299) + s[..., 1] * np.float32(0.587) + s[..., 2] * np.float32(0.114)
+        del s
+        bg = cv2.boxFilter(L, -1, (k, k), borderType=cv2.BORDER_REFLECT)
+        bright = (L > bg + np.float32(rule.contrast)).astype(np.uint8)
+    else:
+        L, v = _valid_means(img, valid, f, (h, w))
+        bg = cv2.boxFilter(L * v, -1, (k, k), borderType=cv2.BORDER_REFLECT)
+        bg /= np.maximum(cv2.boxFilter(v, -1, (k, k), borderType=cv2.BORDER_REFLECT), np.float32(1e-6))
+        bright = ((L > bg + np.float32(rule.contrast)) & (v >= np.float32(0.5))).astype(np.uint8)
+        del v
     del L, bg
     narrow = cv2.morphologyEx(bright, cv2.MORPH_OPEN, _disk(max(1, int(round(rule.min_width / 2 / rm)))))
     wide = cv2.morphologyEx(bright, cv2.MORPH_OPEN, _disk(max(1, int(round(rule.max_width / 2 / rm)))))

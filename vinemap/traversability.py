@@ -40,15 +40,19 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import math
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
-from .errors import ModelError, ModelNotFoundError
+from .errors import ModelError, ModelNotFoundError, finite
+
+if TYPE_CHECKING:
+    from .orchards import OrchardRule
+    from .tracks import TrackRule
 
 __all__ = ["FEATURES", "TreeEnsemble", "TraversabilityModel", "GroundRule", "traversability_features", "obstacle_probability",
            "save_traversability", "load_traversability", "default_traversability_path"]
@@ -332,7 +336,7 @@ class GroundRule:
     def __post_init__(self):
         for name in ("luminance", "max_vineyard", "max_rows", "smooth_m"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 <= v <= 1 \
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not finite(v) or not 0 <= v <= 1 \
                     or (name == "smooth_m" and v <= 0):
                 raise ValueError(f"ground {name} == {v!r}, must be a number in " + ("(0, 1]" if name == "smooth_m"
                                                                                      else "[0, 1]"))
@@ -424,7 +428,9 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
     if model.tracks is not None:
         from .tracks import track_mask
 
-        up[track_mask(image, model.tracks, resolution=resolution) & (up < np.float32(model.tracks.keep_above))] = 0.0
+        tm = track_mask(image, model.tracks, resolution=resolution, valid=valid)
+        up[tm & (up < np.float32(model.tracks.keep_above))] = 0.0
+        del tm
     if ground_cells is not None:
         bright = cv2.GaussianBlur(L, (0, 0), model.ground.smooth_m / resolution) > np.float32(model.ground.luminance)
         if c > 1:
@@ -435,7 +441,7 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
     if model.orchard is not None:
         from .orchards import orchard_mask
 
-        up[orchard_mask(image, model.orchard, resolution=resolution)] = 1.0
+        up[orchard_mask(image, model.orchard, resolution=resolution, valid=valid)] = 1.0
     if valid is not None:
         up[~valid] = np.nan
     return up
@@ -508,7 +514,7 @@ def load_traversability(path=None) -> TraversabilityModel:
         return _from_loaded(meta, arrays, fail)
     except ModelError:
         raise
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
         fail(f"malformed metadata ({type(exc).__name__}: {exc})")
 
 
@@ -532,7 +538,7 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
     cell, thr = meta.get("cell"), meta.get("threshold")
     for key in ("baseline", "gsd"):
         v = meta.get(key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (key == "gsd" and v <= 0):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not finite(v) or (key == "gsd" and v <= 0):
             fail(f"{key} == {v!r}, must be a finite number" + (" > 0" if key == "gsd" else ""))
     if isinstance(cell, bool) or not isinstance(cell, int) or not 1 <= cell <= 64:
         fail(f"cell == {cell!r}, must be an integer in 1..64")
@@ -541,7 +547,7 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
     radius, eps = (meta.get("edge_radius"), meta.get("edge_eps")) if version >= 2 else (0, 1e-3)
     if isinstance(radius, bool) or not isinstance(radius, int) or not 0 <= radius <= 64:
         fail(f"edge_radius == {radius!r}, must be an integer in 0..64")
-    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps <= 0:
+    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not finite(eps) or eps <= 0:
         fail(f"edge_eps == {eps!r}, must be a finite number > 0")
     orchard = tracks = ground = None
     if version >= 3:
@@ -555,7 +561,7 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
                 tracks = TrackRule.from_dict(meta["tracks"])
             if meta.get("ground") is not None:
                 ground = GroundRule.from_dict(meta["ground"])
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             fail(str(exc))
     ens = TreeEnsemble(baseline=float(meta["baseline"]), **arrays)
     try:

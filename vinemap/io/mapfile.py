@@ -19,7 +19,6 @@ ROS 1 ``map_server`` (navigation, noetic-devel) ``src/main.cpp``,
 from __future__ import annotations
 
 import dataclasses
-import math
 import numbers
 import os
 import stat
@@ -32,6 +31,7 @@ import numpy as np
 import yaml
 
 from ..errors import MapFormatError
+from ..errors import finite as _finite  # False for a 400-digit YAML number
 from .atomic import write_map_set
 
 __all__ = [
@@ -62,12 +62,6 @@ _STANDARD_KEYS = _REQUIRED_KEYS + ("mode",)
 # --------------------------------------------------------------------------- metadata
 
 
-def _finite(value) -> bool:
-    """math.isfinite that says False for integers too large for a float (a 400-digit YAML number)."""
-    try:
-        return math.isfinite(value)
-    except OverflowError:
-        return False
 
 
 def _short(value) -> str:

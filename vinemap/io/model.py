@@ -24,7 +24,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import math
 import os
 import zipfile
 from importlib import resources
@@ -33,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelError, ModelNotFoundError
+from ..errors import finite as _finite
 from ..model import CLASS_SETS, SegmentationModel, SVMArrays
 from .atomic import write_files_atomically
 
@@ -215,11 +215,11 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
     if not all(isinstance(w, int) and not isinstance(w, bool) and 3 <= w <= 1024 for w in meta["windows"]) \
             or not meta["windows"]:
         _fail(path, f"model windows {meta['windows']!r} must be whole numbers of pixels in 3..1024")
-    if not (math.isfinite(meta["smooth_sigma"]) and 0 <= meta["smooth_sigma"] <= 64):
+    if not (_finite(meta["smooth_sigma"]) and 0 <= meta["smooth_sigma"] <= 64):
         _fail(path, f"model smooth_sigma {meta['smooth_sigma']!r} must be in 0..64 px")
-    if not (math.isfinite(meta["gsd"]) and 0 < meta["gsd"] <= 1000):
+    if not (_finite(meta["gsd"]) and 0 < meta["gsd"] <= 1000):
         _fail(path, f"model gsd {meta['gsd']!r} must be in (0, 1000] m/px")
-    if not (math.isfinite(meta["gamma"]) and 0 < meta["gamma"] <= MAX_GAMMA):
+    if not (_finite(meta["gamma"]) and 0 < meta["gamma"] <= MAX_GAMMA):
         _fail(path, f"model gamma {meta['gamma']!r} must be in (0, {MAX_GAMMA:g}]")
     if tuple(meta["classes"]) not in CLASS_SETS.values():
         _fail(path, f"unknown class names {meta['classes']}")
