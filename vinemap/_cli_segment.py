@@ -419,7 +419,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 @vineyard_only_option
 @click.option("--block-size", type=int, default=3072, show_default=True, metavar="PX",
               help="Rasters larger than this are built in blocks of PX x PX pixels (a multiple of 512) with "
-                   "halos; one block's window is in memory at a time (about 0.6 GB for 3072).")
+                   "halos; one block's window is in memory at a time (about 0.7 GB for 3072).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, metavar="N",
               help="Build the blocks on a local dask cluster of N worker processes (needs the [dask] extra).")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
