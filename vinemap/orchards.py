@@ -121,23 +121,15 @@ def crown_candidates(image: np.ndarray, rule: OrchardRule, resolution: float = 0
     h, w = -(-H // f), -(-W // f)
     if (h * f, w * f) != (H, W):
         img = cv2.copyMakeBorder(img, 0, h * f - H, 0, w * f - W, cv2.BORDER_REPLICATE)
-    rs = resolution * f
-    k = int(round(rule.background_m / rs)) | 1
-    if valid is None or bool(np.all(valid)):
-        small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1 / 255)
-        L = small[..., 0] * np.float32(0.299) + small[..., 1] * np.float32(0.587) + small[..., 2] * np.float32(0.114)
-        del small
-        bg = cv2.boxFilter(L, -1, (k, k), borderType=cv2.BORDER_REFLECT)
-        dark = (L < bg - np.float32(rule.contrast)).astype(np.uint8)
-    else:
-        from .tracks import _valid_means
+    from .tracks import cell_luminance
 
-        L, v = _valid_means(img, valid, f, (h, w))
-        bg = cv2.boxFilter(L * v, -1, (k, k), borderType=cv2.BORDER_REFLECT)
-        bg /= np.maximum(cv2.boxFilter(v, -1, (k, k), borderType=cv2.BORDER_REFLECT), np.float32(1e-6))
-        dark = ((L < bg - np.float32(rule.contrast)) & (v >= np.float32(1.0))).astype(np.uint8)
-        del v
-    del L, bg
+    rs = resolution * f
+    L, bg, v = cell_luminance(img, valid, f, (h, w), int(round(rule.background_m / rs)) | 1)
+    dark = L < bg - np.float32(rule.contrast)
+    if v is not None:
+        dark &= v >= np.float32(1.0)  # a crown lies in whole valid cells
+    dark = dark.astype(np.uint8)
+    del L, bg, v
     n, _, st, cen = cv2.connectedComponentsWithStats(dark, connectivity=8)
     area = st[1:, cv2.CC_STAT_AREA] * rs * rs
     side = np.maximum(st[1:, cv2.CC_STAT_WIDTH], st[1:, cv2.CC_STAT_HEIGHT]) * rs

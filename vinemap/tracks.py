@@ -94,6 +94,25 @@ _UPPER = {"contrast": 1.0, "background_m": 60.0, "min_width": 30.0, "max_width":
           "grow": 5.0, "cell_m": 4.0}
 
 
+def cell_luminance(img: np.ndarray, valid: np.ndarray | None, f: int, shape: tuple[int, int], k: int):
+    """Luminance (0-1) of each ``f`` x ``f`` cell of ``img`` (padded to ``shape`` cells), its ``k`` x ``k``
+    cell background mean, and each cell's valid share (None when every pixel is valid).
+
+    With no-data pixels, both means are over valid pixels only.
+    """
+    h, w = shape
+    if valid is None or bool(np.all(valid)):
+        s = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA) if f > 1 else img
+        s = s.astype(np.float32) * np.float32(1 / 255)
+        L = s[..., 0] * np.float32(0.299) + s[..., 1] * np.float32(0.587) + s[..., 2] * np.float32(0.114)
+        del s
+        return L, cv2.boxFilter(L, -1, (k, k), borderType=cv2.BORDER_REFLECT), None
+    L, v = _valid_means(img, valid, f, shape)
+    bg = cv2.boxFilter(L * v, -1, (k, k), borderType=cv2.BORDER_REFLECT)
+    bg /= np.maximum(cv2.boxFilter(v, -1, (k, k), borderType=cv2.BORDER_REFLECT), np.float32(1e-6))
+    return L, bg, v
+
+
 def _valid_means(img: np.ndarray, valid: np.ndarray, f: int, shape: tuple[int, int]):
     """Luminance (0-1) means over the valid pixels of each f x f cell, and each cell's valid share."""
     h, w = shape
@@ -140,20 +159,12 @@ def track_mask(image: np.ndarray, rule: TrackRule | None = None, *, resolution: 
     if (h * f, w * f) != (H, W):
         img = cv2.copyMakeBorder(img, 0, h * f - H, 0, w * f - W, cv2.BORDER_REPLICATE)
     rm = resolution * f
-    k = int(round(rule.background_m / rm)) | 1
-    if valid is None or bool(np.all(valid)):
-        s = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1 / 255)
-        L = s[..., 0] * np.float32(0.299) + s[..., 1] * np.float32(0.587) + s[..., 2] * np.float32(0.114)
-        del s
-        bg = cv2.boxFilter(L, -1, (k, k), borderType=cv2.BORDER_REFLECT)
-        bright = (L > bg + np.float32(rule.contrast)).astype(np.uint8)
-    else:
-        L, v = _valid_means(img, valid, f, (h, w))
-        bg = cv2.boxFilter(L * v, -1, (k, k), borderType=cv2.BORDER_REFLECT)
-        bg /= np.maximum(cv2.boxFilter(v, -1, (k, k), borderType=cv2.BORDER_REFLECT), np.float32(1e-6))
-        bright = ((L > bg + np.float32(rule.contrast)) & (v >= np.float32(0.5))).astype(np.uint8)
-        del v
-    del L, bg
+    L, bg, v = cell_luminance(img, valid, f, (h, w), int(round(rule.background_m / rm)) | 1)
+    bright = L > bg + np.float32(rule.contrast)
+    if v is not None:
+        bright &= v >= np.float32(0.5)
+    bright = bright.astype(np.uint8)
+    del L, bg, v
     narrow = cv2.morphologyEx(bright, cv2.MORPH_OPEN, _disk(max(1, int(round(rule.min_width / 2 / rm)))))
     wide = cv2.morphologyEx(bright, cv2.MORPH_OPEN, _disk(max(1, int(round(rule.max_width / 2 / rm)))))
     narrow &= 1 - wide
