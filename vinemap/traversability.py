@@ -54,8 +54,8 @@ if TYPE_CHECKING:
     from .orchards import OrchardRule
     from .tracks import TrackRule
 
-__all__ = ["FEATURES", "TreeEnsemble", "TraversabilityModel", "GroundRule", "traversability_features", "obstacle_probability",
-           "save_traversability", "load_traversability", "default_traversability_path"]
+__all__ = ["FEATURES", "TreeEnsemble", "TraversabilityModel", "GroundRule", "traversability_features",
+           "obstacle_probability", "save_traversability", "load_traversability", "default_traversability_path"]
 
 #: feature names, in the order of :func:`traversability_features`
 FEATURES = (
@@ -66,7 +66,9 @@ FEATURES = (
 )
 
 FORMAT = "vinemap-traversability"
-FORMAT_VERSION = 3  # 3: the track, bright-ground and orchard rules (tracks, ground, orchard); 2: the edge-aware refinement (edge_radius, edge_eps)
+#: 3: the track, bright-ground and orchard rules (tracks, ground, orchard); 2: the edge-aware refinement
+#: (edge_radius, edge_eps); 1: neither
+FORMAT_VERSION = 3
 ARRAYS = ("feature", "threshold", "left", "right", "value", "roots")
 DEFAULT_FILE = "traversability.npz"
 
