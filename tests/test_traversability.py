@@ -299,7 +299,7 @@ def _resave(src, dst, edit_meta=None, edit_arrays=None):
     (lambda m: m.update(edge_eps=0), "edge_eps == 0, must be a finite number > 0"),
     (lambda m: m.pop("edge_eps"), "edge_eps == None"),
     (lambda m: m.update(format_version=4), "format_version 4, this vinemap reads 1 to 3"),
-    (lambda m: m.update(orchard={"spacing": [9, 4]}), "orchard spacing == \\(9, 4\\), must be two numbers"),
+    (lambda m: m.update(orchard={"spacing": [9, 4]}), "orchard spacing == \\[9, 4\\], must be two numbers"),
     (lambda m: m.update(orchard={"min_trees": 2}), "orchard min_trees == 2, must be an integer >= 5"),
     (lambda m: m.update(orchard={"colour": 1}), "unknown orchard rule key\\(s\\): colour"),
     (lambda m: m.update(orchard=[1]), "orchard rule must be a mapping, not list"),

@@ -70,3 +70,16 @@ def finite(value) -> bool:
         return math.isfinite(value)
     except (OverflowError, TypeError):
         return False
+
+
+def rule_from_mapping(cls, d, what: str):
+    """``cls(**d)`` for a frozen dataclass of rule parameters read from a file: ValueError (naming
+    ``what``) unless ``d`` is a mapping of known field names; the dataclass checks the values."""
+    import dataclasses
+
+    if not isinstance(d, dict):
+        raise ValueError(f"{what} rule must be a mapping, not {type(d).__name__}")
+    extra = sorted(set(d) - {f.name for f in dataclasses.fields(cls)})
+    if extra:
+        raise ValueError(f"unknown {what} rule key(s): {', '.join(map(str, extra))}")
+    return cls(**d)

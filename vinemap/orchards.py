@@ -39,7 +39,7 @@ from dataclasses import asdict, dataclass, fields
 import cv2
 import numpy as np
 
-from .errors import finite
+from .errors import finite, rule_from_mapping
 
 __all__ = ["OrchardRule", "orchard_mask", "crown_candidates"]
 
@@ -97,16 +97,7 @@ class OrchardRule:
 
     @classmethod
     def from_dict(cls, d: dict) -> "OrchardRule":
-        if not isinstance(d, dict):
-            raise ValueError(f"orchard rule must be a mapping, not {type(d).__name__}")
-        known = {f.name for f in fields(cls)}
-        extra = sorted(set(d) - known)
-        if extra:
-            raise ValueError(f"unknown orchard rule key(s): {', '.join(map(str, extra))}")
-        d = dict(d)
-        if "spacing" in d:
-            d["spacing"] = tuple(d["spacing"]) if isinstance(d["spacing"], (list, tuple)) else d["spacing"]
-        return cls(**d)
+        return rule_from_mapping(cls, d, "orchard")  # a JSON list for spacing becomes a tuple in __post_init__
 
 
 def crown_candidates(image: np.ndarray, rule: OrchardRule, resolution: float = 0.25,

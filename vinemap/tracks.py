@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass, fields
 import cv2
 import numpy as np
 
-from .errors import finite
+from .errors import finite, rule_from_mapping
 
 __all__ = ["TrackRule", "track_mask"]
 
@@ -82,12 +82,7 @@ class TrackRule:
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrackRule":
-        if not isinstance(d, dict):
-            raise ValueError(f"track rule must be a mapping, not {type(d).__name__}")
-        extra = sorted(set(d) - {f.name for f in fields(cls)})
-        if extra:
-            raise ValueError(f"unknown track rule key(s): {', '.join(map(str, extra))}")
-        return cls(**d)
+        return rule_from_mapping(cls, d, "track")
 
 
 _UPPER = {"contrast": 1.0, "background_m": 60.0, "min_width": 30.0, "max_width": 30.0, "length": 80.0,

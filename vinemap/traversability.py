@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from .errors import ModelError, ModelNotFoundError, finite
+from .errors import ModelError, ModelNotFoundError, finite, rule_from_mapping
 
 if TYPE_CHECKING:
     from .orchards import OrchardRule
@@ -349,12 +349,7 @@ class GroundRule:
 
     @classmethod
     def from_dict(cls, d: dict) -> "GroundRule":
-        if not isinstance(d, dict):
-            raise ValueError(f"ground rule must be a mapping, not {type(d).__name__}")
-        extra = sorted(set(d) - set(cls().to_dict()))
-        if extra:
-            raise ValueError(f"unknown ground rule key(s): {', '.join(map(str, extra))}")
-        return cls(**d)
+        return rule_from_mapping(cls, d, "ground")
 
 
 @dataclass(frozen=True)
