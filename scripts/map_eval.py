@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pnoa"))
 sys.path.insert(0, str(ROOT / "scripts"))
-KEYS = ("vineyard_occupied", "trees_occupied", "roads_free", "other_free", "boundary_f")
+KEYS = ("vineyard_occupied", "trees_occupied", "structure_occupied", "roads_free", "other_free", "boundary_f")
 
 
 def load_tiles():
@@ -77,11 +77,13 @@ def error_picture(image, mask, grid, path, width=1600):
     be an obstacle blue, void grey."""
     import cv2
 
-    pal = np.array([[200, 200, 200], [150, 0, 150], [0, 130, 0], [255, 200, 0]], np.uint8)
+    from vinemap.evaluate import OBSTACLE_LABELS
+
+    pal = np.array([[200, 200, 200], [150, 0, 150], [0, 130, 0], [255, 200, 0], [200, 30, 30]], np.uint8)
     lab = np.full(image.shape, 90, np.uint8)
-    k = mask < 4
+    k = mask < 5
     lab[k] = pal[mask[k]]
-    obst = np.isin(mask, (1, 2))
+    obst = np.isin(mask, OBSTACLE_LABELS)
     occ = grid == 100
     err = np.full(image.shape, 255, np.uint8)
     err[occ] = 0
@@ -118,7 +120,7 @@ def fold_models(cache: Path, tiles, held: str):
 
 def pooled(scores: list[dict]) -> dict:
     out = {}
-    for k in KEYS[:4]:
+    for k in KEYS[:5]:
         c = k.split("_")[0]
         den = sum(s["cells"][c] for s in scores)
         out[k] = sum(s[k] * s["cells"][c] for s in scores if s[k] is not None) / den if den else None

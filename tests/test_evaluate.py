@@ -34,6 +34,17 @@ def test_two_class_view_folds_trees_and_road_into_other():
     assert r["accuracy"] == 1.0 and r["vineyard"]["f1"] == 1.0
 
 
+def test_structure_counts_as_other_in_pixel_scores():
+    # mask label 4 (structure) has no SVM class: "other" for 2 and for 4 classes
+    truth = np.array([0, 1, 4, 4, 255], np.uint8)
+    pred = np.array([0, 1, 0, 1, 1], np.uint8)
+    r2 = score_labels(truth, pred, ("other", "vineyard"))
+    r4 = score_labels(truth, pred, ("other", "vineyard", "trees", "road"))
+    for r in (r2, r4):
+        assert r["pixels"] == 4 and r["accuracy"] == pytest.approx(3 / 4)
+        assert r["classes"]["other"]["tp"] == 2 and r["classes"]["other"]["fn"] == 1
+
+
 def test_shape_mismatch():
     with pytest.raises(ValueError, match="mask shape"):
         score_labels(np.zeros((2, 2)), np.zeros((2, 3)), ("other", "vineyard"))

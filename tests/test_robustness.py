@@ -341,7 +341,7 @@ CASES = [
     ("mask-size", {"m": mask_wrong_size}, ["evaluate", str(SAMPLE), "{m}"], 1,
      "mask is 10x10 px but its tile is 800x800 px"),
     ("mask-values", {"m": mask_bad_values}, ["evaluate", str(SAMPLE), "{m}"], 1,
-     "mask holds labels [7] outside {0, 1, 2, 3, 255}"),
+     "mask holds labels [7] outside {0, 1, 2, 3, 4, 255}"),
     ("map-missing-key", {"y": map_missing_key}, ["check", "{y}"], 1, "resolution"),
     ("map-origin", {"y": map_bad_origin}, ["plan", "{y}", "--start", "1", "1", "--goal", "2", "2"], 1,
      "origin: should have 3 elements, not 2"),

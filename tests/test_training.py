@@ -4,9 +4,9 @@ from vinemap.training import THIN_CLASS_PURITY, map_labels, sample_blocks
 
 
 def test_map_labels_two_classes():
-    m = np.array([[0, 1, 2, 3, 255]], np.uint8)
-    assert map_labels(m, 2).tolist() == [[0, 1, 0, 0, 255]]
-    assert map_labels(m, 4).tolist() == m.tolist()
+    m = np.array([[0, 1, 2, 3, 4, 255]], np.uint8)
+    assert map_labels(m, 2).tolist() == [[0, 1, 0, 0, 0, 255]]
+    assert map_labels(m, 4).tolist() == [[0, 1, 2, 3, 0, 255]]  # structure: no SVM class, other
 
 
 def test_sample_blocks_purity_and_void():

@@ -189,11 +189,14 @@ def test_boundary_f_tolerance():
 
 
 def test_score_map_counts_unknown_as_wrong():
-    truth = np.array([[1, 1, 2, 2], [3, 3, 0, 0]], np.uint8)
-    grid = np.array([[100, -1, 100, 0], [0, -1, -1, 0]], np.int8)
+    truth = np.array([[1, 1, 2, 2, 4, 4], [3, 3, 0, 0, 4, 4]], np.uint8)
+    grid = np.array([[100, -1, 100, 0, 100, 0], [0, -1, -1, 0, -1, 100]], np.int8)
     s = score_map(grid, truth, resolution=0.25)
     assert (s["vineyard_occupied"], s["trees_occupied"], s["roads_free"], s["other_free"]) == (0.5, 0.5, 0.5, 0.5)
-    assert s["cells"] == {"vineyard": 2, "trees": 2, "roads": 2, "other": 2}
+    assert s["structure_occupied"] == 0.5
+    assert s["cells"] == {"vineyard": 2, "trees": 2, "structure": 4, "roads": 2, "other": 2}
+    # no structure in the mask: no share, not a zero
+    assert score_map(grid[:, :4], truth[:, :4], resolution=0.25)["structure_occupied"] is None
     with pytest.raises(ValueError, match="differs from the map"):
         score_map(grid[:1], truth, resolution=0.25)
 
@@ -231,6 +234,7 @@ def test_evaluate_json_has_the_map_scores():
     m = json.loads(r.output)["map"]
     for k in ("vineyard_occupied", "trees_occupied", "roads_free", "other_free", "boundary_f"):
         assert 0.0 <= m[k] <= 1.0
+    assert m["structure_occupied"] is None and m["cells"]["structure"] == 0  # the sample crop has none
     assert m["tolerance_m"] == 1.5 and m["kind"] == "traversability"
     r = CliRunner().invoke(main, ["evaluate", str(SAMPLE), str(SAMPLE_MASK), "--vineyard-only"])
     assert r.exit_code == 0, r.output

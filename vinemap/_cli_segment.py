@@ -159,7 +159,8 @@ def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per
           overwrite):
     """Train a segmentation model on tiles with label masks.
 
-    Masks: 8-bit PNG, 0 other, 1 vineyard, 2 trees, 3 road, 255 void (ignored).
+    Masks: 8-bit PNG, 0 other, 1 vineyard, 2 trees, 3 road, 4 structure
+    (trained as other: the SVM has no structure class), 255 void (ignored).
     C and gamma are chosen by leave-one-tile-out cross-validation when not given.
 
     \b
@@ -270,7 +271,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
     """Score a model on a tile with a label mask (every non-void pixel).
 
     MASK: an 8-bit PNG the size of the tile, 0 other, 1 vineyard, 2 trees,
-    3 road, 255 void (not scored).
+    3 road, 4 structure (buildings, water, machinery), 255 void (not scored).
 
     Prints the confusion matrix, overall pixel accuracy, per-class TP / FP /
     FN, precision (the paper's per-class "accuracy", TP/(TP+FP)), recall and
@@ -278,10 +279,11 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 
     It also builds the map exactly as ``vinemap build`` does with the same
     model options and scores its cells (key ``map`` in --json), unknown
-    counted as wrong: vineyard_occupied, trees_occupied, roads_free,
-    other_free (shares of the mask's cells of each class), and boundary_f
-    (with precision and recall): the edges of occupied cells against the
-    edges of the mask's vineyard and trees, within --tolerance metres
+    counted as wrong: vineyard_occupied, trees_occupied,
+    structure_occupied, roads_free, other_free (shares of the mask's cells
+    of each class; null where the mask has none), and boundary_f (with
+    precision and recall): the edges of occupied cells against the edges of
+    the mask's vineyard, trees and structures, within --tolerance metres
     (boundary_f_vineyard: against vineyard edges alone).
 
     With --rows-truth it builds the row-level map as ``build --rows`` does
@@ -349,7 +351,8 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
         return "n/a" if mp[key] is None else f"{mp[key]:.3f}"
 
     click.echo(f"map ({mp['kind']}, unknown counted wrong): vineyard occupied {share('vineyard_occupied')}, trees "
-               f"occupied {share('trees_occupied')}, roads free {share('roads_free')}, other free "
+               f"occupied {share('trees_occupied')}, structures occupied {share('structure_occupied')}, roads "
+               f"free {share('roads_free')}, other free "
                f"{share('other_free')}, boundary F at {tolerance:g} m {mp['boundary_f']:.3f}")
     if "rows" in result:
         r = result["rows"]

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["VOID", "confusion_matrix", "score_labels"]
+__all__ = ["VOID", "STRUCTURE", "confusion_matrix", "score_labels", "score_map", "boundary_f"]
 
 VOID = 255
+#: mask label of structures (buildings, roofs, sheds, walls, pools and other water, parked machinery);
+#: no SVM has this class (structures were painted "other" before the label existed), so pixel scores
+#: count it as other, and the map scores it as an obstacle
+STRUCTURE = 4
 
 
 def confusion_matrix(truth: np.ndarray, predicted: np.ndarray, n_classes: int) -> np.ndarray:
@@ -47,8 +51,10 @@ def score_labels(truth: np.ndarray, predicted: np.ndarray, classes: tuple[str, .
     Parameters
     ----------
     truth : (M, N) uint8
-        Mask labels (0 other, 1 vineyard, 2 trees, 3 road, 255 void).  For a
-        2-class model, trees and road count as "other".
+        Mask labels (0 other, 1 vineyard, 2 trees, 3 road, 4 structure, 255
+        void).  For a 2-class model, trees, road and structure count as
+        "other"; for a 4-class model, structure counts as "other" (the SVM's
+        training labels had no structure class).
     predicted : (M, N) uint8
         Predicted class indices (255 = not classified, skipped).
     classes : tuple of str
@@ -72,6 +78,8 @@ def score_labels(truth: np.ndarray, predicted: np.ndarray, classes: tuple[str, .
     t = truth.astype(np.int64)
     if n == 2:
         t = np.where((t != VOID) & (t != 1), 0, t)
+    else:
+        t = np.where(t == STRUCTURE, 0, t)
     C = confusion_matrix(t, predicted, n)
     total = int(C.sum())
     per_class = {}
@@ -92,7 +100,7 @@ def score_labels(truth: np.ndarray, predicted: np.ndarray, classes: tuple[str, .
 
 
 #: mask labels a ground robot must not drive into, and those it may drive on
-OBSTACLE_LABELS = (1, 2)  # vineyard, trees
+OBSTACLE_LABELS = (1, 2, STRUCTURE)  # vineyard, trees, structures
 
 
 def _edges(binary: np.ndarray, labelled: np.ndarray) -> np.ndarray:
@@ -147,20 +155,22 @@ def score_map(grid: np.ndarray, truth: np.ndarray, *, resolution: float, toleran
 
     Shares of labelled cells that the map gets right, unknown counted as
     wrong: ``vineyard_occupied`` (mask 1), ``trees_occupied`` (2),
-    ``roads_free`` (3), ``other_free`` (0); ``boundary_f`` (with
+    ``structure_occupied`` (4), ``roads_free`` (3), ``other_free`` (0)
+    (None where the mask has no cell of that label); ``boundary_f`` (with
     ``boundary_precision``, ``boundary_recall``): occupied cells' edges
-    against the edges of the mask's obstacle labels (``obstacle_labels``,
-    vineyard and trees), within ``tolerance_m``; ``boundary_f_vineyard``:
-    the same against vineyard edges alone, the edges of occupied cells
-    labelled trees left out.  ``cells`` counts the labelled cells per label.
+    against the edges of the mask's obstacle labels (``obstacle_labels``:
+    vineyard, trees and structures), within ``tolerance_m``;
+    ``boundary_f_vineyard``: the same against vineyard edges alone, the
+    edges of occupied cells labelled trees or structure left out.
+    ``cells`` counts the labelled cells per label.
 
     Examples
     --------
-    >>> truth = np.array([[1, 1, 0, 3], [2, 2, 0, 255]], np.uint8)
-    >>> grid = np.array([[100, -1, 0, 0], [100, 0, 100, 100]], np.int8)
+    >>> truth = np.array([[1, 1, 0, 3, 4], [2, 2, 0, 255, 4]], np.uint8)
+    >>> grid = np.array([[100, -1, 0, 0, 0], [100, 0, 100, 100, 100]], np.int8)
     >>> s = score_map(grid, truth, resolution=1.0)
-    >>> s["vineyard_occupied"], s["trees_occupied"], s["roads_free"], s["other_free"]
-    (0.5, 0.5, 1.0, 0.5)
+    >>> s["vineyard_occupied"], s["trees_occupied"], s["structure_occupied"], s["roads_free"], s["other_free"]
+    (0.5, 0.5, 0.5, 1.0, 0.5)
     """
     grid = np.asarray(grid)
     truth = np.asarray(truth)
@@ -170,7 +180,8 @@ def score_map(grid: np.ndarray, truth: np.ndarray, *, resolution: float, toleran
     out = {}
     cells = {}
     for key, label, want in (("vineyard_occupied", 1, occ), ("trees_occupied", 2, occ),
-                             ("roads_free", 3, free), ("other_free", 0, free)):
+                             ("structure_occupied", STRUCTURE, occ), ("roads_free", 3, free),
+                             ("other_free", 0, free)):
         m = truth == label
         n = int(m.sum())
         cells[key.split("_")[0]] = n
@@ -180,8 +191,9 @@ def score_map(grid: np.ndarray, truth: np.ndarray, *, resolution: float, toleran
     b = boundary_f(np.isin(truth, obstacle_labels), occ, labelled, tol)
     out.update(boundary_f=b["f"], boundary_precision=b["precision"], boundary_recall=b["recall"],
                true_edge_px=b["true_edge_px"], predicted_edge_px=b["predicted_edge_px"])
-    # vineyard edges alone: occupied edges within trees are not counted against the map
-    vb = boundary_f(truth == 1, occ & (truth != 2), labelled & (truth != 2), tol)
+    # vineyard edges alone: occupied edges within trees or structures are not counted against the map
+    other_obstacle = np.isin(truth, (2, STRUCTURE))
+    vb = boundary_f(truth == 1, occ & ~other_obstacle, labelled & ~other_obstacle, tol)
     out["boundary_f_vineyard"] = vb["f"]
     out["tolerance_m"] = float(tolerance_m)
     out["cells"] = cells

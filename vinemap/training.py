@@ -25,7 +25,7 @@ from sklearn.svm import SVC
 
 from .classifier import VineyardClassifier
 from .descriptors import block_descriptors, get_descriptor
-from .evaluate import VOID
+from .evaluate import STRUCTURE, VOID
 from .model import CLASS_SETS, SegmentationModel
 
 __all__ = ["TrainingTile", "map_labels", "sample_blocks", "block_dataset", "train_model"]
@@ -39,10 +39,11 @@ class TrainingTile:
 
 
 def map_labels(mask: np.ndarray, n_classes: int) -> np.ndarray:
-    """Mask labels -> class indices: for 2 classes trees and road become other (0)."""
+    """Mask labels -> class indices: for 2 classes trees, road and structure become other (0); for 4
+    classes structure (label 4) becomes other, as it was painted before it had a label of its own."""
     mask = np.asarray(mask)
     if n_classes == 4:
-        return mask.copy()
+        return np.where(mask == STRUCTURE, 0, mask).astype(np.uint8)
     out = np.where(mask == 1, 1, 0).astype(np.uint8)
     out[mask == VOID] = VOID
     return out

@@ -589,7 +589,7 @@ def training_samples(image: np.ndarray, mask: np.ndarray, p_vineyard: np.ndarray
     lab[np.ix_(inside_y, inside_x)] = mask[np.ix_(cy[inside_y], cx[inside_x])]
     flat = lab.ravel()
     idx = []
-    for c in range(4):
+    for c in range(5):  # other, vineyard, trees, road, structure
         where = np.flatnonzero(flat == c)
         if where.size:
             idx.append(rng.choice(where, min(where.size, per_class), replace=False))
@@ -599,11 +599,14 @@ def training_samples(image: np.ndarray, mask: np.ndarray, p_vineyard: np.ndarray
 
 def fit_fusion(X: np.ndarray, labels: np.ndarray, *, recipe: dict | None = None, svm_sha256: str = "",
                info: dict | None = None) -> TraversabilityModel:
-    """Fit the tree ensemble: obstacle = mask labels 1 (vineyard) and 2 (trees); every class weighs the same."""
+    """Fit the tree ensemble: obstacle = mask labels 1 (vineyard), 2 (trees) and 4 (structure); every class
+    weighs the same."""
     from sklearn.ensemble import HistGradientBoostingClassifier
 
     r = dict(RECIPE, **(recipe or {}))
-    y = np.isin(labels, (1, 2)).astype(int)
+    from .evaluate import OBSTACLE_LABELS
+
+    y = np.isin(labels, OBSTACLE_LABELS).astype(int)
     w = np.zeros(len(labels))
     for c in np.unique(labels):
         k = labels == c

@@ -52,7 +52,7 @@ def _max_pixels() -> int:
 
 #: largest raster accepted (pixels); 400 MP is a 20000 x 20000 orthophoto
 MAX_PIXELS = _max_pixels()
-MASK_LABELS = (0, 1, 2, 3, 255)
+MASK_LABELS = (0, 1, 2, 3, 4, 255)
 _TIFF = {".tif", ".tiff", ".gtiff"}
 
 
@@ -610,12 +610,12 @@ def mosaic_vrt(paths: list[Path]) -> str:
 
 
 def read_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> np.ndarray:
-    """Read an 8-bit label mask (0 other, 1 vineyard, 2 trees, 3 road, 255 void).
+    """Read an 8-bit label mask (0 other, 1 vineyard, 2 trees, 3 road, 4 structure, 255 void).
 
     Raises
     ------
     MaskError
-        Wrong size for its tile or labels outside {0, 1, 2, 3, 255}.
+        Wrong size for its tile or labels outside {0, 1, 2, 3, 4, 255}.
     """
     from PIL import Image, UnidentifiedImageError
 
@@ -642,7 +642,7 @@ def read_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> 
                         f"{shape[1]}x{shape[0]} px")
     bad = np.setdiff1d(np.unique(arr), MASK_LABELS)
     if bad.size:
-        raise MaskError(f"{path}: mask holds labels {bad.tolist()[:5]} outside {{0, 1, 2, 3, 255}}")
+        raise MaskError(f"{path}: mask holds labels {bad.tolist()[:5]} outside {{0, 1, 2, 3, 4, 255}}")
     return arr
 
 
