@@ -42,15 +42,30 @@ def load_tiles(descriptor):
     return tiles, images
 
 
-def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, purity):
-    tiles, images = load_tiles(descriptor)
+def _normalised(tiles, images, names, descriptor):
+    """The tiles' bins and images normalised onto the light of the tiles ``names`` (vinemap.photometric),
+    and that reference."""
+    from vinemap.photometric import band_log_quantiles, normalise_image, reference_of
+
+    ref = reference_of([band_log_quantiles((images[n], None)) for n in names])
+    imgs = {t.name: normalise_image(images[t.name], None, ref) for t in tiles}
+    return [replace(t, bins=pixel_bins(imgs[t.name], descriptor)) for t in tiles], imgs, ref
+
+
+def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, purity, photometric=False):
+    tiles0, images0 = load_tiles(descriptor)
     per_smooth = {s: [] for s in smooths}
     folds = []
-    for i, held in enumerate(tiles):
+    for i in range(len(tiles0)):
+        tiles, images, ref = tiles0, images0, None
+        if photometric:  # the held-out tile normalised onto the training tiles' light, as a model does it
+            tiles, images, ref = _normalised(tiles0, images0, [t.name for j, t in enumerate(tiles0) if j != i],
+                                             descriptor)
+        held = tiles[i]
         t0 = time.time()
         train = [t for j, t in enumerate(tiles) if j != i]
         model, report = train_model(train, descriptor=descriptor, n_classes=n_classes, windows=windows,
-                                    stride=stride, max_per_class=max_per_class, purity=purity)
+                                    stride=stride, max_per_class=max_per_class, purity=purity, photometric=ref)
         t1 = time.time()
         dec = decision_maps(images[held.name], model, bins=held.bins)
         t2 = time.time()
@@ -79,7 +94,7 @@ def run_config(descriptor, n_classes, windows, smooths, stride, max_per_class, p
         truth = np.repeat(np.arange(n), C.sum(1))
         pred = np.concatenate([np.repeat(np.arange(n), C[i]) for i in range(n)])
         pooled = score_labels(truth.astype(np.uint8), pred.astype(np.uint8), tuple(labels))
-        out.append({"descriptor": descriptor, "classes": n_classes, "windows": list(windows), "smooth_sigma": s, "stride": stride, "max_per_class": max_per_class, "purity": purity,
+        out.append({"descriptor": descriptor, "classes": n_classes, "windows": list(windows), "smooth_sigma": s, "stride": stride, "max_per_class": max_per_class, "purity": purity, "photometric": photometric,
                     "pooled": pooled, "per_tile": dict(zip([f["held_out"] for f in folds], per_smooth[s])),
                     "folds": folds})
         print(f"{descriptor} {n_classes}cl win={windows} smooth/thr={s} stride={stride} max={max_per_class} purity={purity}: pooled acc={pooled['accuracy']:.3f} "
@@ -98,6 +113,8 @@ def main():
     ap.add_argument("--stride", type=int, default=16)
     ap.add_argument("--max-per-class", type=int, default=600)
     ap.add_argument("--purity", type=float, default=0.9)
+    ap.add_argument("--photometric", action="store_true",
+                    help="normalise every tile onto the training tiles' light, as the shipped models do")
     ap.add_argument("--out", type=Path)
     a = ap.parse_args()
     results = []
@@ -105,7 +122,7 @@ def main():
         for k in a.classes:
             for w in a.windows:
                 wins = tuple(int(x) for x in w.split(","))
-                results += run_config(d, k, wins, a.smooth, a.stride, a.max_per_class, a.purity)
+                results += run_config(d, k, wins, a.smooth, a.stride, a.max_per_class, a.purity, a.photometric)
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps(results, indent=1))

@@ -28,6 +28,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pnoa"))
 sys.path.insert(0, str(ROOT / "scripts"))
+#: the SVMs normalise every raster (vinemap.photometric)
+PHOTOMETRIC = True
+#: the fusion stage also learns from this many copies of each training tile under another light
+#: (vinemap.photometric.augment)
+FUSION_COPIES = 2
 KEYS = ("vineyard_occupied", "trees_occupied", "structure_occupied", "roads_free", "other_free", "boundary_f")
 
 
@@ -42,32 +47,63 @@ def load_tiles():
     return out
 
 
+def training_tiles(tiles, descriptor, normalise=False):
+    """(TrainingTiles, photometric reference or None): with ``normalise`` each tile normalised onto the
+    tiles' mean light (:mod:`vinemap.photometric`), as the model trained on them then normalises every raster."""
+    from vinemap.descriptors import pixel_bins
+    from vinemap.photometric import band_log_quantiles, normalise_image, reference_of
+    from vinemap.training import TrainingTile
+
+    ref = reference_of([band_log_quantiles(t) for _, t, _ in tiles]) if normalise else None
+    out = []
+    for n, t, m in tiles:
+        m = m.copy()
+        m[~t.valid] = 255
+        out.append(TrainingTile(n, pixel_bins(normalise_image(t.image, t.valid, ref), descriptor), m))
+    return out, ref
+
+
 def svm(cache: Path, tiles, exclude: tuple[str, ...], n_classes: int = 4):
     """The shipped SVM recipe trained on the tiles not in ``exclude`` (kept in ``cache``)."""
     from train_default_models import RECIPE
 
-    from vinemap.descriptors import pixel_bins
     from vinemap.io.model import load_model, save_model
-    from vinemap.training import TrainingTile, train_model
+    from vinemap.training import train_model
 
     path = cache / f"svm{n_classes}-without-{'+'.join(sorted(exclude))}.npz"
     if path.exists():
         return load_model(path)
-    train = [TrainingTile(n, pixel_bins(t.image, RECIPE["descriptor"]), m) for n, t, m in tiles if n not in exclude]
-    model, _ = train_model(train, n_classes=n_classes, gsd=0.25, **RECIPE)
+    train, ref = training_tiles([(n, t, m) for n, t, m in tiles if n not in exclude], RECIPE["descriptor"], PHOTOMETRIC)
+    model, _ = train_model(train, n_classes=n_classes, gsd=0.25, photometric=ref, **RECIPE)
     save_model(model, path, overwrite=True)
     print(f"  trained {path.name}", flush=True)
     return model
 
 
+def fusion_samples_augmented(tile, mask, model, seed, copies=None):
+    """:func:`fusion_samples` of the tile and of ``copies`` (default :data:`FUSION_COPIES`) copies of it
+    under another light, stacked."""
+    from dataclasses import replace
+
+    from vinemap.photometric import augment
+
+    rng = np.random.default_rng(1000 + seed)
+    parts = [fusion_samples(tile, mask, model, seed)]
+    for k in range(FUSION_COPIES if copies is None else copies):
+        parts.append(fusion_samples(replace(tile, image=augment(tile.image, rng)), mask, model, 100 + 10 * seed + k))
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
 def fusion_samples(tile, mask, model, seed):
     from dataclasses import replace
 
+    from vinemap.photometric import normalise_image
     from vinemap.segment import segment_image
     from vinemap.traversability import RECIPE, training_samples
 
-    seg = segment_image(tile.image, replace(model, smooth_sigma=0.0), valid=tile.valid)
-    return training_samples(tile.image, mask, seg.vineyard, cell=RECIPE["cell"], per_class=RECIPE["per_class"],
+    image = normalise_image(tile.image, tile.valid, model.photometric)  # as build_map reads the tile
+    seg = segment_image(image, replace(model, smooth_sigma=0.0), valid=tile.valid)
+    return training_samples(image, mask, seg.vineyard, cell=RECIPE["cell"], per_class=RECIPE["per_class"],
                             rng=np.random.default_rng(seed))
 
 
@@ -96,33 +132,120 @@ def error_picture(image, mask, grid, path, width=1600):
     cv2.imwrite(str(path), small[:, :, ::-1])
 
 
-def fold_models(cache: Path, tiles, held: str):
+def _without(*names) -> tuple[str, ...]:
+    return tuple(sorted(n for n in names if n is not None))
+
+
+def fold_samples(cache: Path, tiles, held: str | None) -> dict:
+    """Fusion training samples of every tile but ``held`` (and of its copies under another light):
+    NAME -> (X, labels), each tile's features from an SVM that saw neither that tile nor ``held`` (SVMs
+    trained when missing)."""
+    out = {}
+    for j, (n, t, m) in enumerate(tiles):
+        if n != held:
+            out[n] = fusion_samples_augmented(t, m, svm(cache, tiles, _without(held, n), n_classes=2), j)
+    return out
+
+
+def fold_models(cache: Path, tiles, held: str, recipe: dict | None = None, samples: dict | None = None):
     """The default recipe without tile ``held``: (2-class SVM, fusion stage), SVMs trained when missing.
 
-    The fusion stage is fitted every time (it is cheap) on the other tiles' features, each from an
-    SVM that saw neither that tile nor ``held``; it is also saved as ``fusion-without-HELD.npz``.
+    The fusion stage is fitted every time (it is cheap) on the other tiles' samples
+    (:func:`fold_samples`) with the fusion ``recipe`` (default: the shipped one); it is also saved as
+    ``fusion-without-HELD.npz``.
     """
     from vinemap.traversability import fit_fusion, save_traversability, svm_fingerprint
 
     model = svm(cache, tiles, (held,), n_classes=2)
-    Xs, ys = [], []
-    for j, (n, t, m) in enumerate(tiles):
-        if n == held:
-            continue
-        inner = svm(cache, tiles, tuple(sorted((held, n))), n_classes=2)
-        X, y = fusion_samples(t, m, inner, seed=j)
-        Xs.append(X)
-        ys.append(y)
-    fus = fit_fusion(np.concatenate(Xs), np.concatenate(ys), svm_sha256=svm_fingerprint(model))
+    samples = fold_samples(cache, tiles, held) if samples is None else samples
+    Xs, ys = zip(*samples.values())
+    fus = fit_fusion(np.concatenate(Xs), np.concatenate(ys), recipe=recipe, svm_sha256=svm_fingerprint(model))
     save_traversability(fus, cache / f"fusion-without-{held}.npz", overwrite=True)
     return model, fus
+
+
+#: what the nested evaluation chooses for each held-out tile, on the other three tiles only: the
+#: obstacle threshold, the bright-ground rule's luminance and the track rule's contrast (the grid
+#: holds the shipped values)
+NESTED_GRID = {"threshold": (0.35, 0.40, 0.45, 0.50, 0.55), "ground_luminance": (0.35, 0.40, 0.45),
+               "track_contrast": (0.03, 0.04, 0.05)}
+
+
+def _setting_recipe(lum: float, contrast: float, threshold: float) -> dict:
+    from vinemap.traversability import GroundRule
+    from vinemap.tracks import TrackRule
+
+    return {"threshold": threshold, "ground": GroundRule(luminance=lum).to_dict(),
+            "tracks": {**TrackRule().__dict__, "contrast": contrast}}
+
+
+def grid_map(tile, model, fus, pobs=None):
+    """``vinemap build``'s default map of a tile in memory from its obstacle probability (as build_map)."""
+    from dataclasses import replace
+
+    from vinemap.occupancy import FREE, OCCUPIED, UNKNOWN, remove_specks
+    from vinemap.segment import segment_image
+    from vinemap.traversability import obstacle_probability
+
+    if pobs is None:
+        from vinemap.photometric import normalised_source
+
+        tile = normalised_source(tile, model)
+        seg = segment_image(tile.image, replace(model, smooth_sigma=0.0), valid=tile.valid)
+        pobs = obstacle_probability(tile.image, seg.vineyard, fus, resolution=0.25, valid=tile.valid)
+    grid = np.where(pobs >= np.float32(fus.threshold), OCCUPIED, FREE).astype(np.int8)
+    grid[~tile.valid | np.isnan(pobs)] = UNKNOWN
+    return remove_specks(grid, 16), pobs  # the default --min-area 1 m² at 0.25 m/px
+
+
+def nested_choice(cache: Path, tiles, held: str, samples: dict, tolerance: float = 2.0):
+    """The setting of :data:`NESTED_GRID` that the tiles other than ``held`` choose: for each of them (the
+    inner held-out tile) the fusion stage is fitted on the other two's samples and the inner tile's map
+    scored; the setting with the best mean of the pooled measures (:data:`KEYS`, structures where labelled)
+    wins.  ``held`` takes no part (None: every tile is an inner tile in turn, as for the shipped stage).  Returns (recipe, table of every setting's pooled inner scores)."""
+    from dataclasses import replace
+
+    from vinemap.evaluate import score_map
+    from vinemap.segment import segment_image
+    from vinemap.tracks import TrackRule
+    from vinemap.traversability import GroundRule, fit_fusion, obstacle_probability
+
+    inner_names = [n for n, _, _ in tiles if n != held]
+    scores: dict[tuple, list] = {}
+    for inner in inner_names:
+        _, tile, mask = next(x for x in tiles if x[0] == inner)
+        model = svm(cache, tiles, _without(held, inner), n_classes=2)
+        from vinemap.photometric import normalised_source
+
+        tile = normalised_source(tile, model)  # as build_map reads it
+        seg = segment_image(tile.image, replace(model, smooth_sigma=0.0), valid=tile.valid)
+        Xs, ys = zip(*(samples[n] for n in inner_names if n != inner))
+        X, y = np.concatenate(Xs), np.concatenate(ys)
+        base = fit_fusion(X, y)  # the ensemble; the settings below change only the rules and the threshold
+        for lum in NESTED_GRID["ground_luminance"]:
+            for con in NESTED_GRID["track_contrast"]:
+                r = _setting_recipe(lum, con, 0.5)
+                fus = replace(base, ground=GroundRule.from_dict(r["ground"]), tracks=TrackRule.from_dict(r["tracks"]))
+                pobs = obstacle_probability(tile.image, seg.vineyard, fus, resolution=0.25, valid=tile.valid)
+                for thr in NESTED_GRID["threshold"]:
+                    grid, _ = grid_map(tile, model, replace(fus, threshold=thr), pobs)
+                    scores.setdefault((lum, con, thr), []).append(
+                        score_map(grid, mask, resolution=0.25, tolerance_m=tolerance))
+    table = []
+    for (lum, con, thr), sc in scores.items():
+        pool = pooled(sc)
+        vals = [pool[k] for k in KEYS if pool[k] is not None]
+        table.append({"ground_luminance": lum, "track_contrast": con, "threshold": thr, "pooled": pool,
+                      "mean": float(np.mean(vals))})
+    best = max(table, key=lambda r: r["mean"])
+    return _setting_recipe(best["ground_luminance"], best["track_contrast"], best["threshold"]), table
 
 
 def pooled(scores: list[dict]) -> dict:
     out = {}
     for k in KEYS[:5]:
         c = k.split("_")[0]
-        den = sum(s["cells"][c] for s in scores)
+        den = sum(s["cells"][c] for s in scores if s[k] is not None)
         out[k] = sum(s[k] * s["cells"][c] for s in scores if s[k] is not None) / den if den else None
     # boundary: pooled edge-pixel counts
     tp_p = sum(s["boundary_precision"] * s["predicted_edge_px"] for s in scores)
@@ -144,46 +267,59 @@ def main() -> int:
     ap.add_argument("--no-baselines", action="store_true",
                     help="score only the default map (not --vineyard-only and the 4-class SVM)")
     ap.add_argument("--pictures", type=Path, default=None,
-                    help="write NAME_map.png per held-out tile: orthophoto | labels | map errors")
+                    help="write NAME_map.png per held-out tile: orthophoto | labels | map errors (nested)")
+    ap.add_argument("--no-nested", action="store_true",
+                    help="score only the shipped settings (chosen on all four tiles: optimistic), not the nested "
+                         "choice (which takes about 20 minutes)")
     a = ap.parse_args()
     a.cache.mkdir(parents=True, exist_ok=True)
     tiles = load_tiles()
     names = [n for n, _, _ in tiles]
-    results = {"default": []} if a.no_baselines else {"default": [], "vineyard-2class": [], "svm-4class": []}
+    from vinemap.traversability import load_traversability
+
+    shipped = load_traversability().info.get("recipe")  # the settings the shipped stage was fitted with
+    kinds = ([] if a.no_nested else ["nested"]) + ["shipped-settings"] + (
+        [] if a.no_baselines else ["vineyard-2class", "svm-4class"])
+    results = {k: [] for k in kinds}
     per_tile = []
     for i, (held, tile, mask) in enumerate(tiles):
-        model, fus = fold_models(a.cache, tiles, held)
+        samples = fold_samples(a.cache, tiles, held)
         row = {"tile": held}
-        built = build_map(tile, model, MapOptions(), traversability=fus)
-        row["default"] = score_map(built.grid, mask, resolution=0.25, tolerance_m=a.tolerance)
-        if a.pictures:
-            a.pictures.mkdir(parents=True, exist_ok=True)
-            error_picture(tile.image, mask, built.grid, a.pictures / f"{held}_map.png")
-        if a.no_baselines:
-            for k in results:
-                results[k].append(row[k])
-            per_tile.append(row)
-            print(f"{held}: default " + " ".join("-" if row["default"][q] is None else f"{row['default'][q]:.3f}"
-                                                 for q in KEYS), flush=True)
-            continue
-        row["vineyard-2class"] = score_map(build_map(tile, model, MapOptions()).grid, mask, resolution=0.25,
-                                           tolerance_m=a.tolerance)
-        four = svm(a.cache, tiles, (held,), n_classes=4)
-        row["svm-4class"] = score_map(build_map(tile, four, MapOptions(min_confidence=0.0)).grid, mask,
-                                      resolution=0.25, tolerance_m=a.tolerance)
+        if not a.no_nested:
+            recipe, table = nested_choice(a.cache, tiles, held, samples, a.tolerance)
+            row["chosen"] = {"threshold": recipe["threshold"], "ground_luminance": recipe["ground"]["luminance"],
+                             "track_contrast": recipe["tracks"]["contrast"]}
+            row["inner_table"] = table
+            model, fus = fold_models(a.cache, tiles, held, recipe, samples)
+            built = build_map(tile, model, MapOptions(), traversability=fus)
+            row["nested"] = score_map(built.grid, mask, resolution=0.25, tolerance_m=a.tolerance)
+            if a.pictures:
+                a.pictures.mkdir(parents=True, exist_ok=True)
+                error_picture(tile.image, mask, built.grid, a.pictures / f"{held}_map.png")
+        model, fixed = fold_models(a.cache, tiles, held, shipped, samples)
+        row["shipped-settings"] = score_map(build_map(tile, model, MapOptions(), traversability=fixed).grid, mask,
+                                            resolution=0.25, tolerance_m=a.tolerance)
+        if not a.no_baselines:
+            row["vineyard-2class"] = score_map(build_map(tile, model, MapOptions()).grid, mask, resolution=0.25,
+                                               tolerance_m=a.tolerance)
+            four = svm(a.cache, tiles, (held,), n_classes=4)
+            row["svm-4class"] = score_map(build_map(tile, four, MapOptions(min_confidence=0.0)).grid, mask,
+                                          resolution=0.25, tolerance_m=a.tolerance)
         for k in results:
             results[k].append(row[k])
         per_tile.append(row)
-        print(f"{held}: " + "  ".join(f"{k} " + " ".join("-" if row[k][q] is None else f"{row[k][q]:.3f}"
-                                                        for q in KEYS) for k in results), flush=True)
+        print(f"{held}: chosen {row.get('chosen', '-')}", flush=True)
+        for k in kinds:
+            print(f"  {k:<16}" + " ".join("  -  " if row[k][q] is None else f"{row[k][q]:.3f}" for q in KEYS),
+                  flush=True)
     pool = {k: pooled(v) for k, v in results.items()}
     print("pooled (columns: " + ", ".join(KEYS) + ")")
     for k, v in pool.items():
         print(f"  {k:<16}" + " ".join(f"{v[q]:.3f}" for q in KEYS))
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps({"tiles": names, "tolerance_m": a.tolerance, "per_tile": per_tile,
-                                      "pooled": pool}, indent=1) + "\n")
+        a.json.write_text(json.dumps({"tiles": names, "tolerance_m": a.tolerance, "nested_grid": NESTED_GRID,
+                                      "per_tile": per_tile, "pooled": pool}, indent=1) + "\n")
     return 0
 
 

@@ -37,23 +37,28 @@ RECIPE = {
 
 
 def train_fusion(cache: Path) -> None:
+    """The shipped traversability stage: the threshold and rule settings chosen on all four tiles by
+    ``map_eval.nested_choice`` (each tile in turn scored with a stage fitted on the other three), then the
+    stage fitted on the four tiles' samples (and their copies under another light)."""
     import numpy as np
 
-    from map_eval import fusion_samples, load_tiles, svm
+    from map_eval import FUSION_COPIES, fold_samples, load_tiles, nested_choice
     from vinemap.io.model import default_model_path, load_model
     from vinemap.traversability import fit_fusion, save_traversability, svm_fingerprint, default_traversability_path
 
     tiles = load_tiles()
-    Xs, ys = [], []
-    for j, (n, t, m) in enumerate(tiles):
-        X, y = fusion_samples(t, m, svm(cache, tiles, (n,), n_classes=2), seed=j)
-        Xs.append(X)
-        ys.append(y)
+    samples = fold_samples(cache, tiles, None)
+    recipe, table = nested_choice(cache, tiles, None, samples)
+    Xs, ys = zip(*samples.values())
     shipped = load_model(default_model_path(2))
-    fus = fit_fusion(np.concatenate(Xs), np.concatenate(ys), svm_sha256=svm_fingerprint(shipped),
-                     info={"training": {"tiles": [n for n, _, _ in tiles], "features_from": "leave-one-tile-out SVMs"}})
+    fus = fit_fusion(np.concatenate(Xs), np.concatenate(ys), recipe=recipe, svm_sha256=svm_fingerprint(shipped),
+                     info={"training": {"tiles": [n for n, _, _ in tiles], "features_from": "leave-one-tile-out SVMs",
+                                        "copies_under_another_light": FUSION_COPIES},
+                           "chosen": {"threshold": recipe["threshold"], "ground_luminance": recipe["ground"]["luminance"],
+                                      "track_contrast": recipe["tracks"]["contrast"]}})
     path = save_traversability(fus, default_traversability_path(), overwrite=True)
-    print(f"{path}: {len(fus.ensemble.roots)} trees, {fus.ensemble.feature.size} nodes")
+    print(f"{path}: {len(fus.ensemble.roots)} trees, {fus.ensemble.feature.size} nodes; chosen "
+          f"{fus.info['chosen']}")
 
 
 def main() -> int:
@@ -67,24 +72,17 @@ def main() -> int:
         a.cache.mkdir(parents=True, exist_ok=True)
         train_fusion(a.cache)
         return 0
-    from vinemap.descriptors import pixel_bins
-    from vinemap.io.image import read_mask, read_tile
+    from map_eval import PHOTOMETRIC, load_tiles, training_tiles
     from vinemap.io.model import default_model_path, save_model
-    from vinemap.training import TrainingTile, train_model
+    from vinemap.training import train_model
 
-    pairs = sorted((DATA / "train").glob("*_mask.png"))
-    if not pairs:
+    if not sorted((DATA / "train").glob("*_mask.png")):
         print(f"no training tiles in {DATA / 'train'} (set VINEMAP_DATA)", file=sys.stderr)
         return 1
-    tiles = []
-    for mpath in pairs:
-        name = mpath.name[: -len("_mask.png")]
-        tile = read_tile(mpath.with_name(f"{name}.png"))
-        mask = read_mask(mpath, tile.image.shape[:2])
-        tiles.append(TrainingTile(name, pixel_bins(tile.image, RECIPE["descriptor"]), mask))
+    tiles, ref = training_tiles(load_tiles(), RECIPE["descriptor"], normalise=PHOTOMETRIC)
     (ROOT / "results").mkdir(exist_ok=True)
     for n_classes in (2, 4):
-        model, report = train_model(tiles, n_classes=n_classes, gsd=0.25, **RECIPE)
+        model, report = train_model(tiles, n_classes=n_classes, gsd=0.25, photometric=ref, **RECIPE)
         path = save_model(model, default_model_path(n_classes), overwrite=True)
         (ROOT / "results" / f"blocks-{n_classes}class.json").write_text(json.dumps(
             {"model": path.name, "recipe": {**RECIPE, "windows": list(RECIPE["windows"])},

@@ -61,9 +61,13 @@ def test_cloud_optimized_geotiffs_read_back(gis_map):
             assert data.max() <= 100
     with rasterio.open(files["obstacles_tif"]) as ds:
         pobs = ds.read(1)
-    # the default map is occupied where the obstacle probability reaches the stage's 0.6 (percent, rounded)
+    # the default map is occupied where the obstacle probability reaches the stage's threshold (percent, rounded;
+    # specks and holes under --min-area are the exceptions)
+    from vinemap.traversability import load_traversability
+
+    t = round(100 * load_traversability().threshold)
     occupied = m.grid == 100
-    assert (pobs[occupied] >= 59).mean() > 0.99 and (pobs[m.grid == 0] <= 61).mean() > 0.99
+    assert (pobs[occupied] >= t - 1).mean() > 0.99 and (pobs[m.grid == 0] <= t + 1).mean() > 0.99
 
 
 def test_parcels_are_the_class_maps_vineyard_regions(gis_map):
@@ -94,7 +98,7 @@ def test_parcels_are_the_class_maps_vineyard_regions(gis_map):
     for f in feats:
         one = rasterize([(f["geometry"], 1)], out_shape=classes.shape, transform=Affine(*t[:6]),
                         dtype=np.uint8).astype(bool)
-        assert f["properties"]["area_m2"] == pytest.approx(one.sum() * 0.0625)
+        assert f["properties"]["area_m2"] == pytest.approx(one.sum() * 0.0625, abs=0.0051)  # written to 0.01 m²
         assert f["properties"]["mean_probability"] == pytest.approx(prob[one].mean() / 100, abs=1e-3)
 
 

@@ -82,7 +82,8 @@ def test_mosaic_gives_the_cells_of_one_raster(sheets, tmp_path, how):
 
 def test_mosaic_gaps_are_unknown(sheets, tmp_path):
     """Three of the four sheets: the missing quarter is no-data, so unknown in the map; far from it (beyond the
-    descriptor window and the smoothing) the cells are those of the whole tile's map."""
+    descriptor window and the smoothing) the cells are those of the whole tile's map, but for what the
+    photometric gain changes: it is measured on the raster given (here three sheets, there four)."""
     d, _ = sheets
     parts = [p for p in sorted((d / "parts").iterdir()) if p.stem != "se"]
     r = CliRunner().invoke(main, ["build", *map(str, parts), "-o", str(tmp_path), "--vineyard-only"])
@@ -92,8 +93,8 @@ def test_mosaic_gaps_are_unknown(sheets, tmp_path):
     m, w = read_map(tmp_path / "ne_mosaic.yaml"), read_map(tmp_path / "w" / "whole.yaml")
     assert m.shape == (800, 800) and m.metadata.origin == w.metadata.origin
     assert (m.grid[380:, 430:] == -1).all()
-    np.testing.assert_array_equal(m.grid[:250], w.grid[:250])
-    np.testing.assert_array_equal(m.grid[:, :300], w.grid[:, :300])
+    assert np.mean(m.grid[:250] == w.grid[:250]) > 0.98
+    assert np.mean(m.grid[:, :300] == w.grid[:, :300]) > 0.98
 
 
 @pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")  # affine's, inside rasterio's warp

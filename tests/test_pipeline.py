@@ -34,8 +34,10 @@ def test_streamed_geotiff_equals_in_memory(geotiff):
         real = src.read_window
         src.read_window = lambda *w: (calls.append(w), real(*w))[1]
         streamed = build_map(src, model, MapOptions(), block_size=512)
-    # 2 x 2 blocks of 512 px, each read with its 128 px halo (clipped at the edges), never the whole raster
-    assert calls == [(0, 640, 0, 640), (0, 640, 384, 740), (384, 800, 0, 640), (384, 800, 384, 740)]
+    # first the photometric percentiles (vinemap.photometric: this small raster is sampled whole, 512 rows at
+    # a time), then 2 x 2 blocks of 512 px, each read with its 128 px halo (clipped at the edges)
+    assert calls == [(0, 512, 0, 740), (512, 800, 0, 740),
+                     (0, 640, 0, 640), (0, 640, 384, 740), (384, 800, 0, 640), (384, 800, 384, 740)]
     # the SVM's running sums restart at window starts (probabilities in the halo move by ~1e-7): a cell
     # within a hair of a threshold may differ, nothing else
     assert (streamed.grid != in_memory.grid).mean() < 1e-4

@@ -124,8 +124,12 @@ def test_rules_round_trip_and_older_files_have_none(tmp_path):
 
 def test_the_shipped_stage_has_the_three_rules():
     m = load_traversability()
-    assert m.orchard == OrchardRule() and m.tracks == TrackRule() and m.ground == GroundRule()
-    assert m.threshold == 0.45
+    # the settings map_eval.nested_choice picked on the four tiles (recorded in the stage's info)
+    chosen = m.info["chosen"]
+    assert m.orchard == OrchardRule()
+    assert m.tracks == TrackRule(contrast=chosen["track_contrast"])
+    assert m.ground == GroundRule(luminance=chosen["ground_luminance"])
+    assert m.threshold == chosen["threshold"] and 0.3 <= m.threshold <= 0.6
 
 
 def test_the_rules_shape_the_obstacle_probability():

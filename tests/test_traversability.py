@@ -244,7 +244,9 @@ def test_evaluate_json_has_the_map_scores():
 @pytest.mark.slow
 @pytest.mark.realdata
 def test_default_map_on_the_real_tiles_held_out(pnoa_dir, loto_cache, tmp_path):
-    """The README's map table, default rows: the whole recipe retrained without each tile, then scored.
+    """The README's map table, the shipped settings' row: the whole recipe retrained without each tile (the
+    threshold and rule settings the shipped stage was fitted with), then scored (``map_eval.py --no-nested``;
+    the nested choice takes about 20 minutes and is the README's headline).
 
     The floors sit a little under the figures the README reports (the recipe is deterministic, so
     the run reproduces them on one machine); they catch a map that gets worse.
@@ -256,16 +258,17 @@ def test_default_map_on_the_real_tiles_held_out(pnoa_dir, loto_cache, tmp_path):
 
     out = tmp_path / "map.json"
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "map_eval.py"), "--cache", str(loto_cache),
-                        "--no-baselines", "--json", str(out)], capture_output=True, text=True,
+                        "--no-baselines", "--no-nested", "--json", str(out)], capture_output=True, text=True,
                        env={**__import__("os").environ, "VINEMAP_DATA": str(pnoa_dir)})
     assert r.returncode == 0, r.stderr[-2000:]
-    pooled = json.loads(out.read_text())["pooled"]["default"]
-    # the issue's targets (the README reports 0.914, 0.869, 0.914, 0.953, 0.672)
+    pooled = json.loads(out.read_text())["pooled"]["shipped-settings"]
+    # the issue's targets (the README reports 0.933, 0.875, 0.926, 0.939, 0.655)
     assert pooled["vineyard_occupied"] >= 0.90
     assert pooled["trees_occupied"] >= 0.85  # 0.61 without the orchard rule
     assert pooled["roads_free"] >= 0.90  # 0.82 without the track and ground rules
     assert pooled["other_free"] >= 0.90
     assert pooled["boundary_f"] >= 0.65  # 0.55 without the rules
+    assert pooled["structure_occupied"] >= 0.10  # 0.145: far under the issue's 0.90 (see the README)
 
 
 def _resave(src, dst, edit_meta=None, edit_arrays=None):
@@ -375,7 +378,8 @@ def test_rows_on_a_resampled_tile_use_the_models_own_vineyard(tmp_path, monkeypa
 def test_vineyard_thresholds_with_the_default_map_warn(tmp_path):
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--occupied-thresh", "0.8"])
     assert r.exit_code == 0, r.output
-    assert "the default traversability map uses its stage's threshold (0.45)" in r.output
+    t = load_traversability().threshold
+    assert f"the default traversability map uses its stage's threshold ({t:g})" in r.output
 
 
 def test_overwrite_with_another_kind_of_map_removes_its_pictures(tmp_path):

@@ -405,7 +405,8 @@ _FROM_YAML = Path("@the-map-yaml-s-row-file")
                    "names, or this file), entry to exit.")
 @click.option("--min-passable", type=float, default=0.9, show_default=True,
               callback=finite_float("--min-passable", min_value=0, max_value=1),
-              help="With --rows: smallest share of passable corridors.")
+              help="With --rows: smallest share of passable corridors, and of corridors entered (both ends "
+                   "reachable from the largest free area).")
 @click.option("--corridor-factor", type=float, default=1.15, show_default=True,
               callback=finite_float("--corridor-factor", min_value=1),
               help="With --rows: a corridor is passable when A* joins its ends with a path at most this "
@@ -431,7 +432,9 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
     components both must find none.  The same --seed gives the same report.
     With --rows, A* also plans along every corridor of the row file, from
     its entry to its exit, on the map inflated by --robot-radius; at least
-    --min-passable of them must be passable.  Exit status 0 when every
+    --min-passable of them must be passable, and as many entered: both
+    ends in the largest free area, so the robot can drive into the
+    corridor from the rest of the map.  Exit status 0 when every
     requirement holds, 1 (with a one-line reason after the report) when one
     fails, 2 for bad usage.
 
@@ -515,16 +518,25 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
         results = corridor_check(occ.grid, corridors, resolution=meta.resolution, origin=meta.origin,
                                  robot_radius=robot_radius, length_factor=corridor_factor, unknown=unknown)
         n_ok = sum(r["passable"] for r in results)
+        n_in = sum(r["entered"] for r in results)
         share = n_ok / len(results) if results else 0.0
-        say(f"corridors ({rows_path}): {n_ok}/{len(results)} passable ({share:.1%}) for a "
-            f"{robot_radius:g} m robot, path <= {corridor_factor:g} x mid-line")
+        share_in = n_in / len(results) if results else 0.0
+        say(f"corridors ({rows_path}): {n_ok}/{len(results)} passable ({share:.1%}), {n_in}/{len(results)} "
+            f"entered ({share_in:.1%}: both ends in the largest free area) for a {robot_radius:g} m robot, "
+            f"path <= {corridor_factor:g} x mid-line")
         for r in [r for r in results if not r["passable"]][:10]:
             say(f"  parcel {r['parcel']} corridor {r['index']} ({r['length_m']:.1f} m): {r['reason']}")
+        for r in [r for r in results if r["passable"] and not r["entered"]][:10]:
+            say(f"  parcel {r['parcel']} corridor {r['index']} ({r['length_m']:.1f} m): passable, but "
+                f"{r['entry_reason']}")
         if not results:
             failures.append(f"{rows_path} holds no corridors")
         elif share < min_passable:
             failures.append(f"{n_ok}/{len(results)} corridors passable ({share:.1%}), under --min-passable "
                             f"{min_passable:.0%}")
+        elif share_in < min_passable:
+            failures.append(f"{n_in}/{len(results)} corridors entered ({share_in:.1%}: both ends reachable from "
+                            f"the largest free area), under --min-passable {min_passable:.0%}")
     say("result: " + ("OK" if not failures else f"FAILED ({len(failures)} problem(s))"))
     if as_json:
         import json
@@ -542,7 +554,8 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
                        "length_m": p.length_m, "time_s": p.time_s, "ok": p.ok} for p in report.pairs],
             "waypoints": stop_report,
             "corridors": None if results is None else {
-                "passable": sum(r["passable"] for r in results), "count": len(results), "results": results},
+                "passable": sum(r["passable"] for r in results), "entered": sum(r["entered"] for r in results),
+                "count": len(results), "results": results},
         }
         click.echo(json.dumps(doc, indent=1, allow_nan=False))
     if failures:

@@ -162,6 +162,9 @@ def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per
     Masks: 8-bit PNG, 0 other, 1 vineyard, 2 trees, 3 road, 4 structure
     (trained as other: the SVM has no structure class), 255 void (ignored).
     C and gamma are chosen by leave-one-tile-out cross-validation when not given.
+    Every tile is first normalised onto the training tiles' mean light (per
+    band, a gain that takes its 90th percentile onto theirs); the model keeps
+    that reference and normalises every raster it segments the same way.
 
     \b
     $ vinemap train a.png:a_mask.png b.png:b_mask.png c.png:c_mask.png -o model.npz
@@ -174,14 +177,23 @@ def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per
     if output.exists() and not overwrite:
         raise UsageError(f"{output}: output exists; pass --overwrite to replace it")
     check_writable_dir(output.parent, create=False)
-    tiles, gsds = [], set()
+    from .photometric import band_log_quantiles, normalise_image, reference_of
+
+    read, gsds = [], set()
     for tpath, mpath in parsed:
         tile = read_tile(tpath)
         mask = read_mask(mpath, tile.image.shape[:2])
         mask = mask.copy()
         mask[~tile.valid] = 255
-        tiles.append(TrainingTile(_tile_name(tpath), pixel_bins(tile.image, descriptor), mask))
+        read.append((tpath, tile, mask))
         gsds.add(round(tile.gsd, 6) if tile.gsd else None)
+    quantiles = [band_log_quantiles(t) for _, t, _ in read]
+    if any(q is None for q in quantiles):
+        raise UsageError(f"{read[quantiles.index(None)][0]}: no valid pixels to train on")
+    ref = reference_of(quantiles)  # the model normalises every raster onto the training tiles' light
+    tiles = [TrainingTile(_tile_name(p), pixel_bins(normalise_image(t.image, t.valid, ref), descriptor), m)
+             for p, t, m in read]
+    del read
     gsds.discard(None)
     if len(gsds) > 1:
         raise UsageError(f"training tiles have different resolutions {sorted(gsds)} m/px; resample them first")
@@ -193,7 +205,7 @@ def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per
     try:
         model, report = train_model(tiles, descriptor=descriptor, n_classes=int(n_classes), windows=wins, gsd=gsd,
                                     stride=stride, purity=purity, max_per_class=max_per_class, C=C, gamma=gamma,
-                                    smooth_sigma=smooth, seed=seed)
+                                    smooth_sigma=smooth, seed=seed, photometric=ref)
     except ValueError as exc:  # no blocks of a class, a single class, ...
         raise UsageError(f"cannot train: {exc}") from None
     save_model(model, output, overwrite=overwrite)
@@ -246,7 +258,9 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
     if not t.valid.any():
         raise VinemapError(f"{tile}: no valid pixels (all no-data or fully transparent)")
     with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
-        seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)
+        from .photometric import normalised_source
+
+        seg = segment_tile(normalised_source(t, model), model, gsd=resolution, n_jobs=jobs, progress=progress)
         _log_segmented(tile, t, model)
         pngs = encode_pngs(segmentation_pictures(t, seg), n_jobs=jobs)
     files = [(targets[k], v) for k, v in pngs.items()]
@@ -312,7 +326,9 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 
         rows_doc = read_rows_truth(rows_truth)
     with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
-        seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)
+        from .photometric import normalised_source
+
+        seg = segment_tile(normalised_source(t, model), model, gsd=resolution, n_jobs=jobs, progress=progress)
         _log_segmented(tile, t, model)
     result = score_labels(truth, seg.labels, seg.classes)
     if result["pixels"] == 0:
@@ -328,7 +344,8 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
         with _use_jobs(jobs):
             built = build_map(t, model, MapOptions(resolution=resolution), gsd=resolution, n_jobs=jobs,
                               rows=RowOptions(), traversability=fusion)
-        result["rows"] = score_rows(built.rows, rows_doc, resolution=built.metadata.resolution, mask=truth)
+        result["rows"] = score_rows(built.rows, rows_doc, resolution=built.metadata.resolution, mask=truth,
+                                    grid=built.grid)  # the map build --rows writes
     if as_json:
         click.echo(json.dumps(result, indent=1))
         return
@@ -367,7 +384,8 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
                    f"{deg(r['median_azimuth_error_deg'])} deg, median spacing error "
                    f"{deg(None if r['median_spacing_error'] is None else 100 * r['median_spacing_error'])} %")
         click.echo(f"rows: row hit {pct('row_hit')} ({r['row_points']} points), corridor free {pct('corridor_free')}, "
-                   f"corridor passable {pct('corridor_passable')} ({r['corridors']} corridors), parcels over "
+                   f"corridor passable {pct('corridor_passable')}, entered {pct('corridor_entered')} "
+                   f"({r['corridors']} corridors), parcels over "
                    f"1000 m2 with a measured pattern {pct('pattern_area_share')} of their area")
 
 

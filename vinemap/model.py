@@ -100,6 +100,10 @@ class SegmentationModel:
         0 disables it.
     info : dict
         JSON-able provenance: hyperparameters, training data, versions.
+    photometric : (1, 3) tuple of float or None
+        Reference 90th percentile of ``log v`` per band
+        (:mod:`vinemap.photometric`): every raster is normalised onto them
+        before it is segmented.  None: rasters are read as they are.
     """
 
     descriptor: str
@@ -109,6 +113,7 @@ class SegmentationModel:
     svm: SVMArrays
     smooth_sigma: float = 0.0
     info: dict = field(default_factory=dict)
+    photometric: tuple | None = None
 
     def __post_init__(self):
         d = get_descriptor(self.descriptor)
@@ -135,6 +140,11 @@ class SegmentationModel:
             raise ValueError(f"gamma == {self.svm.gamma}, must be > 0")
         if not (np.isfinite(self.smooth_sigma) and 0 <= self.smooth_sigma <= 64):
             raise ValueError(f"smooth_sigma == {self.smooth_sigma}, must be in 0..64 px")
+        if self.photometric is not None:
+            from .photometric import check_reference
+
+            ref = check_reference(self.photometric)
+            object.__setattr__(self, "photometric", tuple(tuple(float(v) for v in row) for row in ref))
 
     @property
     def n_bins(self) -> int:

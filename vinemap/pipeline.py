@@ -299,6 +299,9 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
             raise VinemapError("the traversability stage was trained on another SVM model: use it with the "
                                "model it names, or build a vineyard-only map (--vineyard-only)")
     resample = _resamples(own_gsd, model)
+    from .photometric import normalised_source
+
+    source = normalised_source(source, model)  # every stage below reads the normalised raster
     if rows is None and not resample:
         from .blocks import BLOCK_SIZE
 

@@ -1076,14 +1076,23 @@ def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float
     optional ``parcel``/``index``.  A corridor is passable when grid A* on
     the map inflated by ``robot_radius`` goes from its first point to its
     last with a path at most ``length_factor`` times the mid-line's length.
+    A corridor is entered when both its ends lie in the largest connected
+    free area of the inflated map (8-connected, as A* moves): a robot
+    driving on the map's main free space can get into it from either end.
     Returns one dict per corridor: parcel, index, length_m, passable,
-    path_m and, when not passable, the reason.
+    entered, path_m and, when not passable, the reason (``entry_reason``
+    when not entered).
     """
+    import cv2
+
     from .plan import free_space, xy_to_cell
 
     res = float(resolution)
     free = free_space(grid, robot_radius=robot_radius, resolution=res, unknown=unknown)
     H, W = free.shape
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(free.astype(np.uint8), connectivity=8,
+                                                               ltype=cv2.CV_32S)
+    main = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) if n_lab > 1 else -1
     out = []
     for c in corridors:
         xy = np.asarray(c["xy"], float)
@@ -1091,6 +1100,13 @@ def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float
         rr, cc = xy_to_cell(xy[[0, -1], 0], xy[[0, -1], 1], resolution=res, origin=origin, shape=free.shape)
         entry = {"parcel": c.get("parcel"), "index": c.get("index"), "length_m": round(length_m, 2)}
         inside = [(0 <= r < H and 0 <= q < W) for r, q in zip(rr, cc)]
+        ends_main = [bool(ok and labels[r, q] == main) for ok, r, q in zip(inside, rr, cc)]
+        entry["entered"] = all(ends_main)
+        if not entry["entered"]:
+            entry["entry_reason"] = ("an end lies outside the map" if not all(inside) else
+                                     "neither end is" if not any(ends_main) else "one end is")
+            if all(inside):
+                entry["entry_reason"] += " reachable from the map's largest free area"
         if not all(inside):
             entry.update(passable=False, path_m=None, reason="an end lies outside the map")
         elif not free[rr[0], cc[0]] or not free[rr[1], cc[1]]:
@@ -1185,7 +1201,7 @@ def _truth_direction(rows: list[np.ndarray]) -> tuple[float, np.ndarray]:
 
 def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radius: float = 0.3,
                length_factor: float = 1.15, hit_radius: float = 0.5, mask: np.ndarray | None = None,
-               min_parcel_area: float = 1000.0) -> dict:
+               min_parcel_area: float = 1000.0, grid: np.ndarray | None = None) -> dict:
     """Score a row-level map against hand-drawn row centrelines.
 
     Per labelled parcel (the detected block under the labelled rows, else under
@@ -1198,23 +1214,33 @@ def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radiu
       labelled rows whose cell is free;
     - ``corridor_passable``: share of those corridors where grid A* with
       ``robot_radius`` (unknown blocked) goes from one end of the mid-line to
-      the other with a path at most ``length_factor`` times its length.
+      the other with a path at most ``length_factor`` times its length;
+    - ``corridor_entered``: share of those corridors whose two ends both lie
+      in the largest connected free area of the inflated map (a robot on the
+      map's main free space can drive into them from either end).
 
-    With the label ``mask`` (1 = vineyard), ``pattern_area_share`` is the
+    ``grid`` is the map planned on (default the row stage's own grid,
+    ``result.grid``; ``vinemap build --rows`` writes the row grid inside the
+    row parcels and the default map elsewhere).  With the label ``mask`` (1 = vineyard), ``pattern_area_share`` is the
     share of labelled vineyard parcels of at least ``min_parcel_area`` m²
     that lies in a block with a measured pattern (rows or grid).
     """
     from .plan import free_space
 
     res = float(resolution)
-    grid = result.grid
+    grid = result.grid if grid is None else np.asarray(grid)
+    if grid.shape != result.grid.shape:
+        raise ValueError(f"grid has shape {grid.shape}, the row result {result.grid.shape}")
     H, W = grid.shape
     step = 0.25 / res
     occupied = grid > 0
     parcels_out = []
     hit_n = hit_k = free_n = free_k = 0
-    corridors_n = corridors_ok = 0
+    corridors_n = corridors_ok = corridors_in = 0
     inflated = free_space(grid, robot_radius=robot_radius, resolution=res, unknown="obstacle")
+    n_lab, comp, stats, _ = cv2.connectedComponentsWithStats(inflated.astype(np.uint8), connectivity=8,
+                                                             ltype=cv2.CV_32S)
+    main = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) if n_lab > 1 else -1
     rad = hit_radius / res
     offs = [(dr, dc) for dr in range(-int(rad) - 1, int(rad) + 2) for dc in range(-int(rad) - 1, int(rad) + 2)]
     for p in truth["parcels"]:
@@ -1272,7 +1298,7 @@ def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radiu
             hit_n += pn
             hit_k += ph
         # corridors between adjacent labelled rows
-        cf_n = cf_k = cp_n = cp_k = 0
+        cf_n = cf_k = cp_n = cp_k = ce_k = 0
         for a, b in zip(rows[:-1], rows[1:]):
             mid = _midline(a, b, step)
             if len(mid) < 2:
@@ -1286,13 +1312,16 @@ def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radiu
             ok = bool(inflated[s] and inflated[g]) and passable(inflated, s, g, length, length_factor)[0]
             cp_n += 1
             cp_k += ok
+            ce_k += bool(comp[s] == main and comp[g] == main)
         if cf_n:
             entry["corridor_free"] = round(cf_k / cf_n, 4)
             entry["corridor_passable"] = f"{cp_k}/{cp_n}"
+            entry["corridor_entered"] = f"{ce_k}/{cp_n}"
         free_n += cf_n
         free_k += cf_k
         corridors_n += cp_n
         corridors_ok += cp_k
+        corridors_in += ce_k
         parcels_out.append(entry)
     labelled = [e for e in parcels_out if e["pattern"] != "unclear" and "azimuth_deg" in e]
     az = [e.get("azimuth_error_deg") for e in labelled]
@@ -1312,9 +1341,10 @@ def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radiu
         "corridor_free": free_k / free_n if free_n else None,
         "corridor_points": free_n,
         "corridor_passable": corridors_ok / corridors_n if corridors_n else None,
+        "corridor_entered": corridors_in / corridors_n if corridors_n else None,
         "corridors": corridors_n,
         "counts": {"row_hit": [hit_k, hit_n], "corridor_free": [free_k, free_n],
-                   "corridor_passable": [corridors_ok, corridors_n]},
+                   "corridor_passable": [corridors_ok, corridors_n], "corridor_entered": [corridors_in, corridors_n]},
     }
     if mask is not None:
         n, lab, stats, _ = cv2.connectedComponentsWithStats((np.asarray(mask) == 1).astype(np.uint8), connectivity=8)

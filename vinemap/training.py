@@ -181,8 +181,12 @@ def train_model(tiles: list[TrainingTile], *, descriptor: str = "by-colour", n_c
                 windows: tuple[int, ...] = (48,), gsd: float = 0.25, stride: int = 16, purity: float = 0.75,
                 max_per_class: int | None = 600, C: float | None = None, gamma: float | None = None,
                 smooth_sigma: float = 0.0, test_size: float = 0.15, seed: int = 0,
-                tile_names: list[str] | None = None) -> tuple[SegmentationModel, dict]:
+                tile_names: list[str] | None = None, photometric=None) -> tuple[SegmentationModel, dict]:
     """Sample blocks, choose C/gamma by leave-one-tile-out, fit, and report.
+
+    ``photometric`` (the reference percentile, :func:`vinemap.photometric.reference_of`) is stored in the
+    model: the tiles' descriptors must then have been computed on images normalised onto it
+    (:func:`vinemap.photometric.normalise_image`), as every raster is when the model segments it.
 
     Returns
     -------
@@ -239,5 +243,5 @@ def train_model(tiles: list[TrainingTile], *, descriptor: str = "by-colour", n_c
         "report": report,
     }
     model = SegmentationModel(descriptor, tuple(int(w) for w in windows), classes, float(gsd), clf.to_arrays(),
-                              float(smooth_sigma), info)
+                              float(smooth_sigma), info, photometric)
     return model, report

@@ -20,9 +20,11 @@ between two vineyards sits in windows that are mostly vineyard) and the
   image over 8.5 m;
 
 with a gradient-boosted tree ensemble trained on the labelled tiles
-(``scripts/train_default_models.py``: obstacle = vineyard or trees, free =
-road or other; every feature of a training tile comes from an SVM that never
-saw that tile).  The image cues are computed on the image averaged 2 x 2; the
+(``scripts/train_default_models.py``: obstacle = vineyard, trees or
+structures, free = road or other; every feature of a training tile comes from
+an SVM that never saw that tile, and each tile is seen under two other lights
+too, :func:`vinemap.photometric.augment`).  The stage reads the image as the
+SVM model normalises it (:mod:`vinemap.photometric`).  The image cues are computed on the image averaged 2 x 2; the
 obstacle probability is upsampled to the pixel grid, guided-filtered with the
 image's luminance as the guide (17 x 17 px windows, so its edges move onto the
 image's: boundary F at 2 m +0.03 by leave-one-tile-out).  Three geometric rules
@@ -30,7 +32,8 @@ then act on it: long straight bright strips are free (:mod:`vinemap.tracks`),
 bright ground with no vineyard evidence is free (:class:`GroundRule`: tree
 crowns are dark, so the map's tree edges follow them) and regular lattices of
 tree crowns are occupied whole (:mod:`vinemap.orchards`); the result is
-thresholded at the stage's threshold (0.45).  The
+thresholded at the stage's threshold (chosen with the rules' settings, see
+``scripts/map_eval.py``).  The
 ensemble is stored as plain arrays (feature, threshold, children, leaf
 values) and evaluated by a compiled kernel; nothing is unpickled.
 """
@@ -323,7 +326,8 @@ class GroundRule:
     """Bright ground with no vineyard evidence is free (tree crowns are dark: the map's tree edges follow them).
 
     A pixel is set free where its luminance (0-1, Gaussian-smoothed over ``smooth_m``) exceeds
-    ``luminance``, the SVM's 15 m vineyard mean (feature ``p_vineyard_15m``) is below
+    ``luminance`` (the luminance of the image as the SVM model normalises it, :mod:`vinemap.photometric`:
+    relative to the raster's own bright ground, so another exposure moves it with the image), the SVM's 15 m vineyard mean (feature ``p_vineyard_15m``) is below
     ``max_vineyard`` and the share of row-periodic cells over 16.5 m (``rows_share``) is below
     ``max_rows``.  On the held-out tiles, pixels the stage called obstacles without vineyard evidence
     had luminance 0.16-0.38 (10th-90th percentile) where labelled trees and 0.38-0.72 where labelled
@@ -637,4 +641,6 @@ def svm_fingerprint(model) -> str:
         h.update(f"{a.shape}\n".encode())
         h.update(a.tobytes())
     h.update(json.dumps([float(svm.gamma), list(model.windows), list(model.classes), model.descriptor]).encode())
+    if getattr(model, "photometric", None) is not None:  # (models before it hash as they did)
+        h.update(json.dumps([list(r) for r in model.photometric]).encode())
     return h.hexdigest()

@@ -1,4 +1,4 @@
-image: sample_tile.c2894401.pgm
+image: sample_tile.cd840e03.pgm
 mode: trinary
 resolution: 0.25
 origin: [419745.5, 4623815.75, 0.0]
@@ -9,10 +9,10 @@ source_image: ../../vinemap/data/sample_tile.png
 crs: EPSG:25830
 transform: [0.25, 0.0, 419745.5, 0.0, -0.25, 4624015.75]
 files:
-  vineyard: sample_tile.c2894401_vineyard.png
-  obstacles: sample_tile.c2894401_obstacles.png
-  classes: sample_tile.c2894401_classes.png
-  overlay: sample_tile.c2894401_overlay.png
-  occupancy: sample_tile.c2894401_occupancy.png
-  rows: sample_tile.c2894401_rows.png
-  rows_geojson: sample_tile.c2894401_rows.geojson
+  vineyard: sample_tile.cd840e03_vineyard.png
+  obstacles: sample_tile.cd840e03_obstacles.png
+  classes: sample_tile.cd840e03_classes.png
+  overlay: sample_tile.cd840e03_overlay.png
+  occupancy: sample_tile.cd840e03_occupancy.png
+  rows: sample_tile.cd840e03_rows.png
+  rows_geojson: sample_tile.cd840e03_rows.geojson

@@ -402,6 +402,10 @@ def open_spec(spec):
         return GeoTiffRaster(Path(spec[1]), reproject=spec[2])
     if kind == "mosaic":
         return MosaicRaster([Path(p) for p in spec[1]], spec[2])
+    if kind == "photometric":  # vinemap.photometric.PhotometricSource.spec()
+        from ..photometric import PhotometricSource
+
+        return PhotometricSource(open_spec(spec[2]), np.frombuffer(spec[3], np.uint8).reshape(256, 3))
     raise ValueError(f"unknown raster spec {kind!r}")
 
 

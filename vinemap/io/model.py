@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import ModelError, ModelNotFoundError
 from ..errors import finite as _finite
 from ..model import CLASS_SETS, SegmentationModel, SVMArrays
+from ..photometric import QUANTILES
 from .atomic import write_files_atomically
 
 __all__ = ["save_model", "load_model", "model_bytes", "default_model_path", "FORMAT", "FORMAT_VERSION"]
@@ -106,6 +107,8 @@ def model_bytes(model: SegmentationModel) -> bytes:
         "n_features": int(svm.support_vectors.shape[1]),
         "info": model.info,
     }
+    if model.photometric is not None:
+        meta["photometric"] = [list(row) for row in model.photometric]
     meta["sha256"] = _checksum(arrays, meta)
     return npz_bytes(meta, arrays)
 
@@ -226,10 +229,16 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
     if arrays["support_vectors"].ndim != 2 or arrays["support_vectors"].shape[1] != meta["n_features"]:
         _fail(path, f"support vectors have shape {arrays['support_vectors'].shape}, expected "
                     f"(S, {meta['n_features']})")
+    photometric = meta.get("photometric")
+    if photometric is not None and not (isinstance(photometric, list) and len(photometric) == len(QUANTILES) and all(
+            isinstance(r, list) and len(r) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                       for v in r) for r in photometric)):
+        _fail(path, f"model metadata 'photometric' must be {len(QUANTILES)} list(s) of three numbers")
     svm = SVMArrays(arrays["support_vectors"], arrays["dual_coef"], arrays["intercept"], arrays["sigmoid"],
                     float(meta["gamma"]), len(meta["classes"]))
     try:
         return SegmentationModel(meta["descriptor"], tuple(int(w) for w in meta["windows"]), tuple(meta["classes"]),
-                                 float(meta["gsd"]), svm, float(meta["smooth_sigma"]), meta["info"])
+                                 float(meta["gsd"]), svm, float(meta["smooth_sigma"]), meta["info"],
+                                 None if photometric is None else tuple(tuple(r) for r in photometric))
     except ValueError as exc:
         _fail(path, f"inconsistent model: {exc}")
