@@ -86,10 +86,15 @@ def band_log_quantiles(source, *, max_samples: int = MAX_SAMPLES) -> np.ndarray 
         for r in range(0, H, STRIP_ROWS):
             im, va = read(r, min(r + STRIP_ROWS, H))
             hist += _histograms(np.ascontiguousarray(im), np.ascontiguousarray(va))
-    else:  # every s-th pixel of every s-th row
+    else:  # every s-th pixel of every s-th row, histogrammed a few hundred rows at a time
+        rows_im, rows_va = [], []
         for r in range(0, H, s):
             im, va = read(r, r + 1)
-            hist += _histograms(np.ascontiguousarray(im[:, ::s]), np.ascontiguousarray(va[:, ::s]))
+            rows_im.append(im[:, ::s])
+            rows_va.append(va[:, ::s])
+            if len(rows_im) == 256 or r + s >= H:
+                hist += _histograms(np.concatenate(rows_im), np.concatenate(rows_va))
+                rows_im, rows_va = [], []
     if hist[0].sum() == 0:
         return None
     return np.stack([_quantiles_of_histogram(hist[c]) for c in range(3)], axis=1)
