@@ -23,7 +23,6 @@ sys.path.insert(0, str(ROOT / "scripts"))
 def main() -> int:
     from train_default_models import RECIPE
 
-    from vinemap.descriptors import pixel_bins
     from vinemap.io.image import read_mask, read_tile
     from vinemap.errors import ModelError
     from vinemap.io.model import load_model, save_model
@@ -34,12 +33,14 @@ def main() -> int:
     ap.add_argument("--classes", type=int, default=2, choices=(2, 4))
     ap.add_argument("--windows", type=int, nargs="+", default=None, help="override the recipe's windows (px)")
     a = ap.parse_args()
-    tiles = []
+    from map_eval import PHOTOMETRIC, training_tiles
+
+    read = []
     for mpath in sorted((DATA / "train").glob("*_mask.png")):
         name = mpath.name[: -len("_mask.png")]
         tile = read_tile(mpath.with_name(f"{name}.png"))
-        tiles.append(TrainingTile(name, pixel_bins(tile.image, RECIPE["descriptor"]),
-                                  read_mask(mpath, tile.image.shape[:2])))
+        read.append((name, tile, read_mask(mpath, tile.image.shape[:2])))
+    tiles = [TrainingTile(n, None, m) for n, _, m in read]
     if not tiles:
         print(f"no training tiles in {DATA / 'train'} (set VINEMAP_DATA)", file=sys.stderr)
         return 1
@@ -48,13 +49,16 @@ def main() -> int:
         path = a.out / f"{held.name}.npz"
         if path.exists():
             try:
-                load_model(path)
-                print(f"{path}: exists, kept", flush=True)
-                continue
+                if (load_model(path).photometric is not None) == PHOTOMETRIC:
+                    print(f"{path}: exists, kept", flush=True)
+                    continue
+                print(f"{path}: trained by another recipe (photometric normalisation); training it again")
             except ModelError as exc:  # e.g. an older model format: train it again
                 print(f"{path}: {exc}; training it again", flush=True)
         recipe = dict(RECIPE, windows=tuple(a.windows)) if a.windows else RECIPE
-        model, _ = train_model([t for j, t in enumerate(tiles) if j != i], n_classes=a.classes, gsd=0.25, **recipe)
+        # the shipped recipe: the tiles normalised onto the training tiles' light (as map_eval.py trains)
+        train, ref = training_tiles([r for j, r in enumerate(read) if j != i], RECIPE["descriptor"], PHOTOMETRIC)
+        model, _ = train_model(train, n_classes=a.classes, gsd=0.25, photometric=ref, **recipe)
         save_model(model, path, overwrite=True)
         print(f"{path}: trained without {held.name}", flush=True)
     return 0

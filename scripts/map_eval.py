@@ -72,7 +72,9 @@ def svm(cache: Path, tiles, exclude: tuple[str, ...], n_classes: int = 4):
 
     path = cache / f"svm{n_classes}-without-{'+'.join(sorted(exclude))}.npz"
     if path.exists():
-        return load_model(path)
+        model = load_model(path)
+        if (model.photometric is not None) == PHOTOMETRIC:  # else a cache of another recipe: train anew
+            return model
     train, ref = training_tiles([(n, t, m) for n, t, m in tiles if n not in exclude], RECIPE["descriptor"], PHOTOMETRIC)
     model, _ = train_model(train, n_classes=n_classes, gsd=0.25, photometric=ref, **RECIPE)
     save_model(model, path, overwrite=True)

@@ -136,6 +136,62 @@ def test_model_file_with_a_bad_reference(tmp_path, small_model):
     _write(p, _edit_meta(_members(p), resign=True, photometric=[[50.0, 5.0, 5.0]]))
     with pytest.raises(ModelError, match="inconsistent model: photometric reference"):
         load_model(p)
+    _write(p, _edit_meta(_members(p), resign=True, photometric=[[10 ** 400, 5, 5]]))
+    with pytest.raises(ModelError, match="must be 1 list\\(s\\) of three finite numbers"):
+        load_model(p)
+    with pytest.raises(ValueError, match="must be 1 x 3"):
+        check_reference([[10 ** 400, 5, 5]])
+
+
+def test_strided_sample_and_mosaic_sheets_measure_the_same(tmp_path):
+    """A raster read in rows, and a mosaic read sheet by sheet, sample the same strided grid as the image."""
+    from vinemap.io.image import MosaicRaster, Tile
+
+    img = _image(5, (90, 130))
+    valid = np.ones(img.shape[:2], bool)
+    whole = (img, valid)
+
+    class Rows:  # a raster read in rows only
+        height, width = img.shape[:2]
+
+        def read_rows(self, r0, r1):
+            return img[r0:r1], valid[r0:r1]
+
+    for n in (50, 1000, 100_000):
+        np.testing.assert_array_equal(band_log_quantiles(Rows(), max_samples=n), band_log_quantiles(whole, max_samples=n))
+    # a 2 x 2 mosaic of PNG sheets with world files, 45 x 65 px each (odd offsets against the stride)
+    import cv2
+
+    paths = []
+    for i, (r, c) in enumerate(((0, 0), (0, 65), (45, 0), (45, 65))):
+        p = tmp_path / f"s{i}.png"
+        cv2.imwrite(str(p), np.ascontiguousarray(img[r:r + 45, c:c + 65, ::-1]))
+        p.with_suffix(".pgw").write_text(f"0.25\n0\n0\n-0.25\n{400000 + c * 0.25 + 0.125}\n{4600000 - r * 0.25 - 0.125}\n")
+        paths.append(p)
+    mosaic = MosaicRaster(paths)
+    assert (mosaic.height, mosaic.width) == img.shape[:2]
+    for n in (50, 1000, 100_000):
+        np.testing.assert_array_equal(band_log_quantiles(mosaic, max_samples=n), band_log_quantiles(whole, max_samples=n))
+    # a thin strip of data that the strided grid misses is still measured (every pixel then)
+    thin = np.zeros(img.shape[:2], bool)
+    thin[1, 3:7] = True
+    q = band_log_quantiles((img, thin), max_samples=50)
+    assert q is not None
+    np.testing.assert_allclose(q, band_log_quantiles((img[1:2, 3:7], None)))
+
+
+def test_segment_tile_reads_the_tile_as_the_model_does(tmp_path, small_model):
+    from vinemap.pipeline import segment_tile
+    from vinemap.segment import segment_image
+
+    img = np.clip(_image(6, (96, 96)).astype(int) + 40, 0, 255).astype(np.uint8)
+    tile = Tile(img, np.ones(img.shape[:2], bool), None, None, tmp_path / "t.png")
+    model = replace(small_model, photometric=((4.6, 4.6, 4.6),))
+    seg = segment_tile(tile, model, gsd=0.25)
+    ref = segment_image(normalised_source(tile, model).image, model)
+    np.testing.assert_array_equal(seg.probabilities, ref.probabilities)
+    raw = segment_tile(tile, model, gsd=0.25, normalise=False)
+    assert not np.array_equal(raw.probabilities, seg.probabilities)
 
 
 def test_augment_is_seeded_and_keeps_the_image_shape():

@@ -4,6 +4,7 @@ The pipeline, as functions (see the README for the command line)::
 
     tile = vinemap.read_tile("tile.png")                  # RGB + georeference
     model = vinemap.load_model()                           # shipped 2-class model
+    tile = vinemap.photometric.normalised_source(tile, model)   # onto the training tiles' light
     seg = vinemap.segment_image(tile.image, model)         # per-pixel probabilities
     grid = vinemap.occupancy_from_probability(seg.vineyard)
     x0, y0 = tile.transform[2], tile.transform[5] + tile.transform[4] * grid.shape[0]   # lower-left corner
@@ -44,8 +45,8 @@ _API = {
 }
 
 #: submodules reachable as attributes (``vinemap.plan.plan``), imported on first use
-_SUBMODULES = ("blocks", "classifier", "descriptors", "evaluate", "io", "model", "occupancy", "pipeline", "plan", "render",
-               "rows", "segment", "testing", "training", "traversability")
+_SUBMODULES = ("blocks", "classifier", "descriptors", "evaluate", "io", "model", "occupancy", "photometric", "pipeline",
+               "plan", "render", "rows", "segment", "testing", "training", "traversability")
 
 __all__ = sorted(_API) + ["__version__"]
 

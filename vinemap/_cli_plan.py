@@ -534,7 +534,7 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
         elif share < min_passable:
             failures.append(f"{n_ok}/{len(results)} corridors passable ({share:.1%}), under --min-passable "
                             f"{min_passable:.0%}")
-        elif share_in < min_passable:
+        if results and share_in < min_passable:
             failures.append(f"{n_in}/{len(results)} corridors entered ({share_in:.1%}: both ends reachable from "
                             f"the largest free area), under --min-passable {min_passable:.0%}")
     say("result: " + ("OK" if not failures else f"FAILED ({len(failures)} problem(s))"))

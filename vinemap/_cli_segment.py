@@ -260,7 +260,8 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
     with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
         from .photometric import normalised_source
 
-        seg = segment_tile(normalised_source(t, model), model, gsd=resolution, n_jobs=jobs, progress=progress)
+        t = normalised_source(t, model)  # as the model reads it (the pictures show it too, as build's)
+        seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress, normalise=False)
         _log_segmented(tile, t, model)
         pngs = encode_pngs(segmentation_pictures(t, seg), n_jobs=jobs)
     files = [(targets[k], v) for k, v in pngs.items()]
@@ -326,9 +327,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 
         rows_doc = read_rows_truth(rows_truth)
     with _use_jobs(jobs), progress_bar(f"segmenting {tile.name}") as progress:
-        from .photometric import normalised_source
-
-        seg = segment_tile(normalised_source(t, model), model, gsd=resolution, n_jobs=jobs, progress=progress)
+        seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress)  # normalised as build does
         _log_segmented(tile, t, model)
     result = score_labels(truth, seg.labels, seg.classes)
     if result["pixels"] == 0:

@@ -63,46 +63,68 @@ def _histograms(image: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
 
 
 def band_log_quantiles(source, *, max_samples: int = MAX_SAMPLES) -> np.ndarray | None:
-    """(len(QUANTILES), 3) percentiles :data:`QUANTILES` of ``log v`` per band over a raster's valid pixels (None: none valid).
+    """(len(QUANTILES), 3) percentiles :data:`QUANTILES` of ``log v`` per band over a raster's valid pixels
+    (None: none valid).
 
-    ``source`` is a :class:`~vinemap.io.image.Tile`, a raster with ``read_rows`` or an ``(image, valid)``
-    pair.  A strided grid of at most about ``max_samples`` pixels is read, whole rows at a time.
+    ``source`` is a :class:`~vinemap.io.image.Tile`, a raster with ``read_rows``, a
+    :class:`~vinemap.io.image.MosaicRaster` (read sheet by sheet, so each sheet is decoded once) or an
+    ``(image, valid)`` pair.  Every ``s``-th pixel of every ``s``-th row is counted, ``s`` the smallest
+    step that keeps the sample within about ``max_samples`` pixels; where that grid meets no valid pixel
+    (a thin strip of data), every pixel is.
     """
     if isinstance(source, tuple):
         image, valid = source
         H, W = image.shape[:2]
-        read = None
     else:
         H, W = source.height, source.width
         image = getattr(source, "image", None)
         valid = getattr(source, "valid", None)
-        read = None if image is not None else source.read_rows
     s = max(1, math.ceil(math.sqrt(H * W / max_samples)))
     hist = np.zeros((3, 256), np.int64)
-    if read is None:
+    if image is not None:
         hist += _histograms(np.ascontiguousarray(image[::s, ::s]), None if valid is None
                             else np.ascontiguousarray(valid[::s, ::s]))
-    elif s == 1:  # a raster within the sample: every pixel, in strips of rows
-        for r in range(0, H, STRIP_ROWS):
-            im, va = read(r, min(r + STRIP_ROWS, H))
-            hist += _histograms(np.ascontiguousarray(im), np.ascontiguousarray(va))
-    else:  # every s-th pixel of every s-th row, histogrammed a few hundred rows at a time
-        rows_im, rows_va = [], []
-        for r in range(0, H, s):
-            im, va = read(r, r + 1)
-            rows_im.append(im[:, ::s])
-            rows_va.append(va[:, ::s])
-            if len(rows_im) == 256 or r + s >= H:
-                hist += _histograms(np.concatenate(rows_im), np.concatenate(rows_va))
-                rows_im, rows_va = [], []
+    elif hasattr(source, "offsets") and hasattr(source, "tiles"):  # a mosaic: sheet by sheet
+        for i, ((_, w, h, *_), (col, row)) in enumerate(zip(source.tiles, source.offsets)):
+            sheet = source._reader(i)
+            r0, c0 = (-row) % s, (-col) % s  # the sheet's first rows and columns on the global grid
+            hist += _strided(sheet.read_window, h, w, s, r0, c0)
+    else:
+        hist += _strided(lambda a, b, c, d: source.read_rows(a, b), H, W, s, 0, 0)
     if hist[0].sum() == 0:
+        if s > 1:
+            return band_log_quantiles(source, max_samples=H * W)
         return None
     return np.stack([_quantiles_of_histogram(hist[c]) for c in range(3)], axis=1)
 
 
+def _strided(read, H: int, W: int, s: int, r0: int, c0: int) -> np.ndarray:
+    """Histograms of rows ``r0, r0 + s, ...`` and columns ``c0, c0 + s, ...`` of an H x W raster, read in
+    windows of :data:`STRIP_ROWS` rows (every row of them when ``s`` is 1, else one row at a time)."""
+    hist = np.zeros((3, 256), np.int64)
+    if s == 1:
+        for a in range(0, H, STRIP_ROWS):
+            im, va = read(a, min(a + STRIP_ROWS, H), 0, W)
+            hist += _histograms(np.ascontiguousarray(im[:, c0::s]), np.ascontiguousarray(va[:, c0::s]))
+        return hist
+    rows_im, rows_va = [], []
+    rows = range(r0, H, s)
+    for k, r in enumerate(rows):
+        im, va = read(r, r + 1, 0, W)
+        rows_im.append(im[:, c0::s])
+        rows_va.append(va[:, c0::s])
+        if len(rows_im) == 256 or k == len(rows) - 1:
+            hist += _histograms(np.concatenate(rows_im), np.concatenate(rows_va))
+            rows_im, rows_va = [], []
+    return hist
+
+
 def check_reference(ref) -> np.ndarray:
     """The model's reference percentiles as a (len(QUANTILES), 3) float64 array; ValueError if not valid."""
-    a = np.asarray(ref, dtype=np.float64)
+    try:
+        a = np.asarray(ref, dtype=np.float64)
+    except (OverflowError, TypeError, ValueError):
+        a = np.full((0,), np.nan)
     if a.shape != (len(QUANTILES), 3) or not np.all(np.isfinite(a)) or np.any(a < math.log(0.5)) \
             or np.any(a > math.log(256)):
         raise ValueError(f"photometric reference {np.asarray(ref).tolist()!r} must be {len(QUANTILES)} x 3 log "
@@ -197,7 +219,7 @@ def augment(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """A copy of an RGB tile under a random change of light, for training the fusion stage (not the changes
     ``scripts/shift_eval.py`` scores with, but of their kinds): exposure x 0.8-1.2, a tone curve
     ``v^g`` with g in 0.75-1.33, per-band gains 0.92-1.08, a Gaussian blur of 0.4-1.0 px on one copy in
-    three, and JPEG at quality 50-90 on every other copy."""
+    three (drawn at random), and JPEG at quality 50-90 with probability 1/2."""
     x = np.asarray(image, np.float64) / 255
     s = rng.uniform(0.8, 1.2)
     g = math.exp(rng.uniform(math.log(0.75), math.log(1.33)))

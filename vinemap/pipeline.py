@@ -33,14 +33,22 @@ def _resize(a: np.ndarray, shape: tuple[int, int], interpolation) -> np.ndarray:
 
 
 def segment_tile(tile: Tile, model: SegmentationModel, *, gsd: float | None = None, n_jobs: int | None = None,
-                 progress=None, extra=None):
+                 progress=None, extra=None, normalise: bool = True):
     """Segment a tile, resampling it to the model's GSD when its own is known and differs.
+
+    With ``normalise`` (the default) the tile is first normalised as the model
+    reads rasters (:func:`vinemap.photometric.normalised_source`); pass False
+    for a tile that already is.
 
     ``gsd`` (m/px) overrides the tile's georeference.  Probabilities are
     returned at the tile's own size.  With ``extra``, a function
     ``extra(image, valid, segmentation) -> (h, w) float32`` called at the
     model's GSD, returns ``(segmentation, extra map at the tile's size)``.
     """
+    if normalise:
+        from .photometric import normalised_source
+
+        tile = normalised_source(tile, model)
     gsd = gsd if gsd is not None else tile.gsd
     image, valid = tile.image, tile.valid
     H, W = image.shape[:2]
@@ -440,14 +448,14 @@ def _build_whole(source, model, traversability, opts, f, own_gsd, resample, rows
         tile = source if isinstance(source, Tile) else Tile(*source.read_rows(0, H), source.transform,
                                                              source.crs, source.path)
         if traversability is None:
-            seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs, progress=progress)
+            seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs, progress=progress, normalise=False)
         else:  # the stage reads the unsmoothed probabilities (at the model's GSD); the row stage, the model's
             seg, pobs_full = segment_tile(
                 tile, replace(model, smooth_sigma=0.0), gsd=own_gsd, n_jobs=n_jobs, progress=progress,
                 extra=lambda im, va, sg: obstacle_probability(im, sg.vineyard, traversability,
-                                                              resolution=model.gsd, valid=va))
+                                                              resolution=model.gsd, valid=va), normalise=False)
             if rows is not None:
-                seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs)
+                seg = segment_tile(tile, model, gsd=own_gsd, n_jobs=n_jobs, normalise=False)
         strips = [StripResult((0, H), tile.image, seg.valid, seg.probabilities)]
     else:
         _check_window(source, (H, W), model)

@@ -438,6 +438,10 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
                   strip_rows: int = 2048, origin: tuple[int, int] = (0, 0)) -> Segmentation:
     """Dense segmentation of an RGB tile in memory (strip by strip, see :func:`segment_strips`).
 
+    ``image`` is read as given: for a model with a photometric reference, pass the image as the model
+    reads rasters (:func:`vinemap.photometric.normalised_source`, as ``vinemap build`` and
+    :func:`vinemap.pipeline.segment_tile` do).
+
     Parameters
     ----------
     image : (M, N, 3) uint8 array

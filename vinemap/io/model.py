@@ -232,8 +232,8 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
     photometric = meta.get("photometric")
     if photometric is not None and not (isinstance(photometric, list) and len(photometric) == len(QUANTILES) and all(
             isinstance(r, list) and len(r) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                       for v in r) for r in photometric)):
-        _fail(path, f"model metadata 'photometric' must be {len(QUANTILES)} list(s) of three numbers")
+                                                       and _finite(v) for v in r) for r in photometric)):
+        _fail(path, f"model metadata 'photometric' must be {len(QUANTILES)} list(s) of three finite numbers")
     svm = SVMArrays(arrays["support_vectors"], arrays["dual_coef"], arrays["intercept"], arrays["sigmoid"],
                     float(meta["gamma"]), len(meta["classes"]))
     try:
