@@ -38,3 +38,12 @@ def test_api_reference_is_up_to_date():
     finally:
         sys.path.pop(0)
     assert (ROOT / "docs" / "api.md").read_text() == render(), "run python scripts/make_api_docs.py"
+
+
+def test_the_command_line_loads_without_the_compiled_kernels():
+    """`vinemap --help` and argument errors need click and the command modules, not numba, OMPL or dask
+    (issue 24: start-up)."""
+    code = ("import sys, vinemap.cli\nheavy = [m for m in ('numba', 'ompl', 'distributed', 'sklearn') "
+            "if m in sys.modules]\nassert not heavy, heavy\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

@@ -6,8 +6,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .descriptors import get_descriptor
-
 __all__ = ["SegmentationModel", "SVMArrays", "sigmoid_probabilities", "CLASS_SETS"]
 
 @dataclass(frozen=True)
@@ -116,6 +114,8 @@ class SegmentationModel:
     photometric: tuple | None = None
 
     def __post_init__(self):
+        from .descriptors import get_descriptor  # (imports the compiled kernels: not needed to load the CLI)
+
         d = get_descriptor(self.descriptor)
         if not self.windows or any(int(w) < 3 for w in self.windows):
             raise ValueError(f"windows == {self.windows}, each must be >= 3 pixels")
@@ -148,4 +148,6 @@ class SegmentationModel:
 
     @property
     def n_bins(self) -> int:
+        from .descriptors import get_descriptor
+
         return get_descriptor(self.descriptor).n_bins
