@@ -44,8 +44,8 @@ STRIP_ROWS = 512
 
 
 def _quantiles_of_histogram(hist: np.ndarray) -> np.ndarray:
-    """(len(QUANTILES),) log-intensity percentiles :data:`QUANTILES` of one band's 256-bin histogram; a level ``v`` spreads
-    evenly over ``[v - 0.5, v + 0.5]`` (so the percentiles move smoothly with the image)."""
+    """(len(QUANTILES),) log-intensity percentiles :data:`QUANTILES` of one band's 256-bin histogram; a level
+    ``v`` spreads evenly over ``[v - 0.5, v + 0.5]`` (so the percentiles move smoothly with the image)."""
     total = float(hist.sum())
     cdf = np.concatenate([[0.0], np.cumsum(hist, dtype=np.float64)]) / total
     out = []

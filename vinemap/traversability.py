@@ -24,8 +24,8 @@ with a gradient-boosted tree ensemble trained on the labelled tiles
 structures, free = road or other; every feature of a training tile comes from
 an SVM that never saw that tile, and each tile is seen under two other lights
 too, :func:`vinemap.photometric.augment`).  The stage reads the image as the
-SVM model normalises it (:mod:`vinemap.photometric`).  The image cues are computed on the image averaged 2 x 2; the
-obstacle probability is upsampled to the pixel grid, guided-filtered with the
+SVM model normalises it (:mod:`vinemap.photometric`).  The image cues are
+computed on the image averaged 2 x 2; the obstacle probability is upsampled to the pixel grid, guided-filtered with the
 image's luminance as the guide (17 x 17 px windows, so its edges move onto the
 image's: boundary F at 2 m +0.03 by leave-one-tile-out).  Three geometric rules
 then act on it: long straight bright strips are free (:mod:`vinemap.tracks`),
@@ -327,11 +327,12 @@ class GroundRule:
 
     A pixel is set free where its luminance (0-1, Gaussian-smoothed over ``smooth_m``) exceeds
     ``luminance`` (the luminance of the image as the SVM model normalises it, :mod:`vinemap.photometric`:
-    relative to the raster's own bright ground, so another exposure moves it with the image), the SVM's 15 m vineyard mean (feature ``p_vineyard_15m``) is below
-    ``max_vineyard`` and the share of row-periodic cells over 16.5 m (``rows_share``) is below
-    ``max_rows``.  On the held-out tiles, pixels the stage called obstacles without vineyard evidence
-    had luminance 0.16-0.38 (10th-90th percentile) where labelled trees and 0.38-0.72 where labelled
-    other land (scrub, bare soil between scattered crowns).
+    relative to the raster's own bright ground, so another exposure moves it with the image), the SVM's
+    15 m vineyard mean (feature ``p_vineyard_15m``) is below ``max_vineyard`` and the share of
+    row-periodic cells over 16.5 m (``rows_share``) is below ``max_rows``.  On the held-out tiles,
+    pixels the stage called obstacles without vineyard evidence had luminance 0.16-0.38 (10th-90th
+    percentile) where labelled trees and 0.38-0.72 where labelled other land (scrub, bare soil between
+    scattered crowns).
     """
 
     luminance: float = 0.40
