@@ -1,4 +1,4 @@
-image: sample_tile.85bd3a7d.pgm
+image: sample_tile.49262105.pgm
 mode: trinary
 resolution: 0.25
 origin: [419745.5, 4623815.75, 0.0]
@@ -9,8 +9,8 @@ source_image: ../vinemap/data/sample_tile.png
 crs: EPSG:25830
 transform: [0.25, 0.0, 419745.5, 0.0, -0.25, 4624015.75]
 files:
-  vineyard: sample_tile.85bd3a7d_vineyard.png
-  obstacles: sample_tile.85bd3a7d_obstacles.png
-  classes: sample_tile.85bd3a7d_classes.png
-  overlay: sample_tile.85bd3a7d_overlay.png
-  occupancy: sample_tile.85bd3a7d_occupancy.png
+  vineyard: sample_tile.49262105_vineyard.png
+  obstacles: sample_tile.49262105_obstacles.png
+  classes: sample_tile.49262105_classes.png
+  overlay: sample_tile.49262105_overlay.png
+  occupancy: sample_tile.49262105_occupancy.png

@@ -124,11 +124,16 @@ def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins, n_
     d = get_descriptor(descriptor)
     H, W = img.shape[:2]
     rng = np.random.default_rng(0)
-    k, gamma = 5, 3.0
+    k, kp, gamma = 5, 16, 3.0  # the kernel takes whole lanes of 16: padded with zero-weight vectors
     sv = rng.random((k, d.n_bins * len(wins))) / d.n_bins * 4
     dual = rng.standard_normal((n_problems, k))
-    tables = np.ascontiguousarray(sv.reshape(k, len(wins), d.n_bins).transpose(1, 2, 0), dtype=np.float32)
-    V = np.zeros((len(wins), W, k), np.float32)
+    tables = np.zeros((len(wins), d.n_bins, kp), np.float32)
+    tables[:, :, :k] = sv.reshape(k, len(wins), d.n_bins).transpose(1, 2, 0)
+    dual_p = np.zeros((n_problems, kp), np.float32)
+    dual_p[:, :k] = dual
+    offset = np.zeros(kp, np.float32)
+    offset[:k] = -gamma * (sv * sv).sum(1)
+    V = np.zeros((len(wins), W, kp), np.float32)
     for i, w in enumerate(wins):
         _dense.init_vertical(bins, tables[i], 0, w, V[i])
     sq = np.zeros((H, W))
@@ -137,8 +142,11 @@ def test_dense_kernels_equal_block_histograms(sample_image, descriptor, wins, n_
         _dense.window_sqnorms(bins, d.n_bins, 0, H, w, tmp, *_dense.sqnorm_work(W, d.n_bins, w))
         sq += tmp
     out = np.zeros((n_problems, H, W), np.float32)
-    _dense.rbf_band(bins, tables, np.array(wins, np.int64), 0, H, 2 * gamma, V, (-gamma * sq).astype(np.float32),
-                    (-gamma * (sv * sv).sum(1)).astype(np.float32), dual.astype(np.float32), out, clip)
+    base = (-gamma * sq).astype(np.float32)
+    with pytest.raises(ValueError, match="multiple of 16"):
+        _dense.rbf_band(bins, tables[:, :, :k].copy(), np.array(wins, np.int64), 0, H, 2 * gamma, V[:, :, :k].copy(),
+                        base, offset[:k].copy(), dual_p[:, :k].copy(), out, clip)
+    _dense.rbf_band(bins, tables, np.array(wins, np.int64), 0, H, 2 * gamma, V, base, offset, dual_p, out, clip)
     pts = [(0, 0), (0, W - 1), (H - 1, 0), (H - 1, W - 1), (1, 2), (H // 2, W // 2), (3, W - 2)]
     pts += [tuple(p) for p in rng.integers(0, (H, W), (10, 2))]
     for r, c in pts:
@@ -212,29 +220,29 @@ def test_window_sqnorms_checks_work_arrays():
         _dense.window_sqnorms(bins, 472, 0, 10, 5, np.empty((10, 12)), col, counts)
 
 
+def _one_exp(x, clip):
+    """The kernel's value for one pixel and one support vector of exponent ``x`` (plus 15 of weight 0)."""
+    offset = np.zeros(16, np.float32)
+    offset[0] = x
+    dual = np.zeros((1, 16), np.float32)
+    dual[0, 0] = 1.0
+    out = np.zeros((1, 1, 1), np.float32)
+    _dense.rbf_band(np.zeros((1, 1, 1), np.int16), np.zeros((1, 1, 16), np.float32), np.array([3], np.int64), 0, 1,
+                    0.0, np.zeros((1, 1, 16), np.float32), np.zeros((1, 1), np.float32), offset, dual, out, clip)
+    return out[0, 0, 0]
+
+
 @pytest.mark.parametrize("clip", [True, False])
 @pytest.mark.parametrize("x", [0.0, -1e-6, -0.3, -1.0, -7.7, -40.0, -86.0])
 def test_kernel_exp_accuracy(x, clip):
     """The float32 exp inside the kernel: relative error ~1e-7 over the useful range."""
-    H = W = 1
-    bins = np.zeros((1, H, W), np.int16)
-    tables = np.zeros((1, 1, 1), np.float32)
-    V = np.zeros((1, W, 1), np.float32)
-    out = np.zeros((1, H, W), np.float32)
-    _dense.rbf_band(bins, tables, np.array([3], np.int64), 0, H, 0.0, V, np.zeros((H, W), np.float32),
-                    np.array([x], np.float32), np.ones((1, 1), np.float32), out, clip)
-    assert out[0, 0, 0] == pytest.approx(np.exp(np.float64(np.float32(x))), rel=3e-7)
+    assert _one_exp(x, clip) == pytest.approx(np.exp(np.float64(np.float32(x))), rel=3e-7)
 
 
 @pytest.mark.parametrize("x, expect", [(5.0, 1.0), (-200.0, np.exp(np.float32(-87.0)))])
 def test_kernel_exp_clipped(x, expect):
     """With ``clip``, an exponent above 0 counts as 0 and one below -87 as -87."""
-    bins = np.zeros((1, 1, 1), np.int16)
-    out = np.zeros((1, 1, 1), np.float32)
-    _dense.rbf_band(bins, np.zeros((1, 1, 1), np.float32), np.array([3], np.int64), 0, 1, 0.0,
-                    np.zeros((1, 1, 1), np.float32), np.zeros((1, 1), np.float32), np.array([x], np.float32),
-                    np.ones((1, 1), np.float32), out, True)
-    assert out[0, 0, 0] == pytest.approx(expect, rel=3e-7)
+    assert _one_exp(x, True) == pytest.approx(expect, rel=3e-7)
 
 
 @pytest.mark.parametrize("cut", [(0, 37), (37, 101), (101, 160), (13, 150)])

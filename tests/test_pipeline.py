@@ -50,7 +50,9 @@ def test_streamed_geotiff_equals_in_memory(geotiff):
 
 
 def test_blocks_give_the_whole_rasters_default_map(geotiff):
-    """The default map built in 2 x 2 blocks is the map of the raster processed whole, byte for byte."""
+    """The default map built in 2 x 2 blocks is the map of the raster processed whole: the same grid and
+    pictures, except (vinemap.blocks says why) the fused obstacle heatmap, where a few pixels on a rounding
+    edge move by one of 1024 levels (6 of 592,000 on this raster)."""
     from vinemap.traversability import load_traversability
 
     path, _ = geotiff
@@ -61,7 +63,11 @@ def test_blocks_give_the_whole_rasters_default_map(geotiff):
     assert np.array_equal(blocks.grid, whole.grid)
     assert 0.05 < np.mean(whole.grid == 100) < 0.95
     for k in whole.pictures:
-        assert np.array_equal(blocks.pictures[k], whole.pictures[k]), k
+        if k == "obstacles":
+            diff = np.abs(blocks.pictures[k].astype(int) - whole.pictures[k]).max(-1)
+            assert diff.max() <= 1 and (diff > 0).mean() < 1e-4
+        else:
+            assert np.array_equal(blocks.pictures[k], whole.pictures[k]), k
 
 
 def test_large_rasters_get_subsampled_pictures(geotiff, monkeypatch):

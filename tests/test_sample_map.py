@@ -1,5 +1,9 @@
 """The committed sample map (maps/) and real GeoTIFF georeferencing."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import yaml
@@ -104,6 +108,41 @@ def test_row_map_rebuild_gives_the_same_bytes(tmp_path):
     assert r.exit_code == 0, r.output
     same_files(tmp_path / "sample_tile.yaml", MAPS / "rows" / "sample_tile.yaml",
                ["image", "rows_geojson", "rows", "occupancy"])
+
+
+def _another_cpu() -> dict[str, str]:
+    """Environment that makes this machine compute as a CPU without AVX, AVX2 or FMA would.
+
+    numba compiles for the generic x86-64 target (SSE2: 4 float lanes, no FMA), numpy and OpenCV take
+    their baseline (SSE) code paths and OpenBLAS its oldest kernels, where the machine's own run uses
+    8-lane AVX2 and FMA: every vector width and fused-multiply-add choice that differs between x86-64
+    CPUs differs here too.
+    """
+    from numpy._core._multiarray_umath import __cpu_dispatch__
+
+    simd = [f for f in ("AVX", "F16C", "FMA3", "AVX2", "X86_V3", "AVX512F", "AVX512CD", "AVX512_SKX",
+                        "X86_V4") if f in __cpu_dispatch__]
+    return {"NUMBA_CPU_NAME": "generic", "NPY_DISABLE_CPU_FEATURES": " ".join(simd),
+            "OPENCV_CPU_DISABLE": "AVX,FP16,FMA3,AVX2,AVX512_SKX", "OPENBLAS_CORETYPE": "Prescott"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rows", [False, True], ids=["default", "rows"])
+def test_another_cpu_gives_the_same_bytes(tmp_path, rows):
+    """maps/ is what any x86-64 CPU builds: the same generation tag and bytes with another vector width and
+    no FMA (the SVM kernel's sums, its exp, the sigmoid and the smoothing are written to round the same
+    everywhere).  Before, the generic target changed 5,919 pixels of the vineyard picture and 2 cells of
+    the row map."""
+    env = dict(os.environ, **_another_cpu(), NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "vinemap", "-q", "build", str(SAMPLE), "-o", str(out)] + (["--rows"] if rows else [])
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    if rows:
+        same_files(out / "sample_tile.yaml", MAPS / "rows" / "sample_tile.yaml",
+                   ["image", "rows_geojson", "rows", "occupancy", "vineyard", "obstacles", "classes", "overlay"])
+    else:
+        same_files(out / "sample_tile.yaml", MAPS / "sample_tile.yaml", KINDS)
 
 
 def test_ros_examples_match_the_files_vinemap_writes():

@@ -182,3 +182,64 @@ def test_exponent_clipping_only_where_needed(sample_image, small_model, gamma, i
     fast = decision_maps(crop, model, n_jobs=1)
     assert set(flags) == {clipped}
     np.testing.assert_allclose(fast, decision_maps_reference(crop, model), atol=5e-5)
+
+
+def test_logistic_is_platts_sigmoid():
+    """The kernel's sigmoid equals 1 / (1 + exp(a f + b)) in float64 to float32 precision, saturating cleanly."""
+    from vinemap import _dense
+
+    d = np.array([[-1e30, -200.0, -3.5, -0.25, 0.0, 0.5, 7.0, 300.0, 1e30]], np.float32)
+    out = np.empty_like(d)
+    _dense.logistic(d, -1.7, 0.2, out)
+    with np.errstate(over="ignore"):
+        ref = 1.0 / (1.0 + np.exp(np.clip(-1.7 * d.astype(np.float64) + 0.2, -700, 700)))
+    assert np.abs(out - ref).max() <= 2e-7
+    assert 0 <= out[0, 0] < 1e-37 and out[0, -1] == 1.0 and np.all(np.diff(out[0]) >= 0)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (3, 7), (70, 40), (300, 257)])
+def test_gaussian_blur_matches_opencv(shape):
+    """The portable blur is OpenCV's float GaussianBlur with BORDER_REFLECT (same kernel size), to rounding,
+    also where the kernel is wider than the image (reflected again and again)."""
+    import cv2
+
+    from vinemap import _dense
+
+    rng = np.random.default_rng(1)
+    for sigma in (0.8, 3.0, 16.0):
+        a = rng.normal(size=shape).astype(np.float32)
+        out = np.empty_like(a)
+        _dense.gaussian_blur(a, _dense.gaussian_weights(sigma), out)
+        ref = cv2.GaussianBlur(a, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+        assert np.abs(out - ref).max() <= 1e-6, (shape, sigma)
+    w = _dense.gaussian_weights(16.0)
+    assert len(w) == 65 and abs(w[0] + 2 * w[1:].sum() - 1) < 1e-6
+
+
+def test_tree_sum_order_is_fixed():
+    """The kernels' sums fold in one documented order (not the CPU's vector width): for values whose sum depends
+    on the order, the kernel's equals that order computed in Python with float32 rounding at every step."""
+    from numba import njit
+
+    from vinemap import _dense
+
+    rng = np.random.default_rng(2)
+    t = (rng.normal(size=160) * 10.0 ** rng.integers(-6, 6, 160)).astype(np.float32)
+
+    def python_order(v):
+        v = [np.float32(x) for x in v]
+        m = len(v)
+        while m > 16:
+            h = ((m // 16 + 1) // 2) * 16
+            for i in range(m - h):
+                v[i] = np.float32(v[i] + v[h + i])
+            m = h
+        p = [np.float32(v[2 * i] + v[2 * i + 1]) for i in range(8)]
+        q = [np.float32(p[2 * i] + p[2 * i + 1]) for i in range(4)]
+        s = [np.float32(q[0] + q[1]), np.float32(q[2] + q[3])]
+        return np.float32(s[0] + s[1])
+
+    got = njit(lambda x: _dense._tree_sum(x))(t.copy())
+    assert got == python_order(t)
+    # the order matters for these values
+    assert len({python_order(t), np.float32(np.cumsum(t)[-1]), np.sum(t)}) > 1

@@ -41,6 +41,16 @@ _LN2_HI = np.float32(0.693359375)
 _LN2_LO = np.float32(-2.12194440e-4)
 EXP_MIN = -87.0  # smallest exponent _exp_f32 takes: 2**n stays a normal float32
 
+#: fastmath flags that leave every rounding as IEEE 754 prescribes, on any CPU: no 'contract' (a
+#: multiply and an add fused into one FMA on CPUs that have it, not on others), no 'reassoc' (sums
+#: regrouped to the CPU's vector width: 4, 8 or 16 lanes), no 'arcp' / 'afn' (approximate division
+#: and functions).  What remains only assumes finite values and ignores the sign of zero.
+_SAME_BYTES = {"nnan", "ninf", "nsz"}
+
+#: lanes of the kernels' sums: each lane adds every 16th term in order, and the lanes are added in a
+#: fixed tree (:func:`_tree_sum`), so a sum is the same whatever vector width the CPU has
+LANES = 16
+
 
 @intrinsic
 def _bits_to_f32(typingctx, x):
@@ -59,21 +69,46 @@ def _bits_to_f32(typingctx, x):
     return sig, codegen
 
 
-@njit(inline="always", fastmath=True)
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a * b + c`` in float32 with one rounding (IEEE 754 fusedMultiplyAdd, LLVM's ``llvm.fma``).
+
+    Exact by definition, so the same on every CPU: one instruction where the
+    CPU has FMA (every x86-64 since 2013), a correctly rounded library call
+    on the others.  The kernels write every fused multiply-add they want as
+    this call, because :data:`_SAME_BYTES` forbids the compiler to fuse.
+    """
+    if not all(isinstance(t, types.Float) for t in (a, b, c)):
+        return None
+    sig = types.float32(types.float32, types.float32, types.float32)
+
+    def codegen(context, builder, signature, args):
+        args = [context.cast(builder, v, t, types.float32) for v, t in zip(args, signature.args)]
+        fn = builder.module.declare_intrinsic("llvm.fma", [ir.FloatType()] * 3)
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@njit(inline="always", fastmath=_SAME_BYTES)
 def _exp_f32(t):
     """``exp(t)`` in float32 for ``EXP_MIN <= t <= 88``, relative error about 1e-7.
 
     Range reduction ``t = n ln2 + q``, ``|q| <= ln2 / 2`` (Cody-Waite: ``ln2``
     in two parts), a degree-6 Taylor polynomial in ``q`` and ``2**n`` built
-    from its IEEE bits: only multiplies, adds and bit operations, so loops
-    over it vectorise.  Outside that range the result is meaningless (2**n
-    wraps to 0, inf or NaN bits): callers clip ``t`` or guarantee the range.
+    from its IEEE bits: only fused multiply-adds (:func:`_fma`), multiplies
+    and bit operations, so loops over it vectorise and give the same bits on
+    any CPU.  Outside that range the result is meaningless (2**n wraps to 0,
+    inf or NaN bits): callers clip ``t`` or guarantee the range.
     """
-    n = np.floor(t * _LOG2E + np.float32(0.5))
-    q = t - n * _LN2_HI - n * _LN2_LO
-    p = np.float32(1.0) + q * (np.float32(1.0) + q * (np.float32(0.5) + q * (
-        np.float32(1.0 / 6.0) + q * (np.float32(1.0 / 24.0) + q * (
-            np.float32(1.0 / 120.0) + q * np.float32(1.0 / 720.0))))))
+    n = np.floor(_fma(t, _LOG2E, np.float32(0.5)))
+    q = _fma(-n, _LN2_LO, _fma(-n, _LN2_HI, t))
+    p = _fma(q, np.float32(1.0 / 720.0), np.float32(1.0 / 120.0))
+    p = _fma(q, p, np.float32(1.0 / 24.0))
+    p = _fma(q, p, np.float32(1.0 / 6.0))
+    p = _fma(q, p, np.float32(0.5))
+    p = _fma(q, p, np.float32(1.0))
+    p = _fma(q, p, np.float32(1.0))
     return p * _bits_to_f32((np.int32(n) + np.int32(127)) << np.int32(23))
 
 
@@ -86,7 +121,26 @@ def _window_scale(H, W, r, x, win, scale):
     return np.float32(scale / (nr * nc))
 
 
-@njit(nogil=True, cache=True, fastmath=True)
+@njit(inline="always", fastmath=_SAME_BYTES)
+def _tree_sum(t):
+    """The sum of ``t`` (length a multiple of :data:`LANES`) in one fixed order; ``t`` is overwritten.
+
+    The upper part is folded onto the lower (``t[i] += t[h + i]``, ``h`` a
+    multiple of 16 at least half the length) until 16 values remain, which are
+    added in a pairwise tree.  Every fold is an elementwise loop, so it
+    vectorises at any width and gives the same bits on any CPU.
+    """
+    m = t.shape[0]
+    while m > LANES:
+        h = ((m // LANES + 1) // 2) * LANES
+        for i in range(m - h):
+            t[i] += t[h + i]
+        m = h
+    return (((t[0] + t[1]) + (t[2] + t[3])) + ((t[4] + t[5]) + (t[6] + t[7]))) + \
+        (((t[8] + t[9]) + (t[10] + t[11])) + ((t[12] + t[13]) + (t[14] + t[15])))
+
+
+@njit(nogil=True, cache=True, fastmath=_SAME_BYTES)
 def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip):
     """Add ``sum_j dual[b, j] * exp(-gamma ||h - s_j||^2)`` to ``out[b, r - r0, x]``.
 
@@ -102,8 +156,11 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip
     * ``exp`` is :func:`_exp_f32`.  With ``clip`` the exponent is first
       clipped to ``[EXP_MIN, 0]`` (a squared distance is >= 0); without, the
       caller guarantees ``gamma ||h - s_j||^2 < -EXP_MIN`` and the loop is
-      shorter.  With one window (all shipped models) the exponent, ``exp`` and
-      the weighted sum are one loop over the support vectors.
+      shorter;
+    * the weighted sums over ``j`` are :func:`_tree_sum`: folded in a fixed
+      order, and no operation is fused or regrouped (:data:`_SAME_BYTES`),
+      so the result is the same to the bit on any x86-64 CPU, whatever its
+      vector width or whether it has FMA.  ``k`` must be a multiple of 16.
 
     ``V`` must hold the vertical window sums of row ``r0`` (:func:`init_vertical`
     for each window) and holds those of row ``r1`` on return.
@@ -116,6 +173,9 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip
     hi_clip = np.float32(0.0)
     run = np.empty((n_win, k), np.float32)
     z = np.empty(k, np.float32)
+    t = np.empty(k, np.float32)
+    if k % LANES:
+        raise ValueError("rbf_band: the support vectors must be padded to a multiple of 16")
     for r in range(r0, r1):
         for w in range(n_win):
             win = wins[w]
@@ -129,43 +189,21 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip
             if n_win == 1:
                 f = _window_scale(H, W, r, x, wins[0], scale)
                 rw = run[0]
-                if B == 1:  # the shipped 2-class models: one fused loop, nothing stored
+                if B == 1:  # the shipped 2-class models: exp and weight in one loop
                     db = dual[0]
-                    acc = np.float32(0.0)
                     if clip:
                         for j in range(k):
-                            t = min(max(bv + offset[j] + f * rw[j], lo_clip), hi_clip)
-                            acc += db[j] * _exp_f32(t)
+                            t[j] = db[j] * _exp_f32(min(max(_fma(f, rw[j], bv + offset[j]), lo_clip), hi_clip))
                     else:
                         for j in range(k):
-                            acc += db[j] * _exp_f32(bv + offset[j] + f * rw[j])
-                    out[0, r - r0, x] += acc
-                    shared = False
-                elif B == 4 and not clip:  # the 4-class models: four sums in the same loop
-                    d0, d1, d2, d3 = dual[0], dual[1], dual[2], dual[3]
-                    a0 = np.float32(0.0)
-                    a1 = np.float32(0.0)
-                    a2 = np.float32(0.0)
-                    a3 = np.float32(0.0)
-                    for j in range(k):
-                        e = _exp_f32(bv + offset[j] + f * rw[j])
-                        a0 += d0[j] * e
-                        a1 += d1[j] * e
-                        a2 += d2[j] * e
-                        a3 += d3[j] * e
-                    out[0, r - r0, x] += a0
-                    out[1, r - r0, x] += a1
-                    out[2, r - r0, x] += a2
-                    out[3, r - r0, x] += a3
-                    shared = False
+                            t[j] = db[j] * _exp_f32(_fma(f, rw[j], bv + offset[j]))
+                    out[0, r - r0, x] += _tree_sum(t)
                 elif clip:
                     for j in range(k):
-                        z[j] = _exp_f32(min(max(bv + offset[j] + f * rw[j], lo_clip), hi_clip))
-                    shared = True
+                        z[j] = _exp_f32(min(max(_fma(f, rw[j], bv + offset[j]), lo_clip), hi_clip))
                 else:
                     for j in range(k):
-                        z[j] = _exp_f32(bv + offset[j] + f * rw[j])
-                    shared = True
+                        z[j] = _exp_f32(_fma(f, rw[j], bv + offset[j]))
             else:
                 for j in range(k):
                     z[j] = bv + offset[j]
@@ -173,17 +211,15 @@ def rbf_band(bins, tables, wins, r0, r1, scale, V, base, offset, dual, out, clip
                     f = _window_scale(H, W, r, x, wins[w], scale)
                     rw = run[w]
                     for j in range(k):
-                        z[j] += f * rw[j]
+                        z[j] = _fma(f, rw[j], z[j])
                 for j in range(k):
                     z[j] = _exp_f32(min(max(z[j], lo_clip), hi_clip))
-                shared = True
-            if shared:  # several binary problems share the kernel values z
+            if n_win > 1 or B > 1:  # the binary problems share the kernel values z
                 for b in range(B):
-                    acc = np.float32(0.0)
                     db = dual[b]
                     for j in range(k):
-                        acc += db[j] * z[j]
-                    out[b, r - r0, x] += acc
+                        t[j] = db[j] * z[j]
+                    out[b, r - r0, x] += _tree_sum(t)
             # slide right: add column x - lo + win, drop column x - lo
             for w in range(n_win):
                 win = wins[w]
@@ -424,3 +460,86 @@ def lbp_8_2(gray, rp, cp, lut, row0, col0, out):
                 if tex - centre >= 0:
                     pat |= 1 << i
             out[r, c] = lut[pat]
+
+
+@njit(nogil=True, cache=True, fastmath=_SAME_BYTES)
+def logistic(decision, a, b, out):
+    """``out = 1 / (1 + exp(a * decision + b))`` in float32 (Platt's sigmoid), the same bits on any CPU.
+
+    ``a * decision + b`` is one :func:`_fma`, clipped to ``[EXP_MIN, 88]``
+    (beyond, the probability is 0 or 1 to float32 precision), and ``exp`` is
+    :func:`_exp_f32`; numpy's ``tanh`` and ``exp`` take other code paths on
+    CPUs with other vector units, and differ in the last bit.
+    """
+    d = decision.ravel()
+    o = out.ravel()
+    lo = np.float32(EXP_MIN)
+    hi = np.float32(88.0)
+    a32 = np.float32(a)
+    b32 = np.float32(b)
+    one = np.float32(1.0)
+    for i in range(d.shape[0]):
+        o[i] = one / (one + _exp_f32(min(max(_fma(a32, d[i], b32), lo), hi)))
+
+
+def gaussian_weights(sigma: float) -> np.ndarray:
+    """Half of OpenCV's float32 Gaussian kernel for ``sigma``: ``w[0]`` the centre, ``w[k]`` at +-k.
+
+    The size is OpenCV's for float images, ``round(8 sigma + 1) | 1``; the
+    weights are computed in float64, normalised and rounded to float32.
+    """
+    ksize = int(np.floor(sigma * 8 + 1 + 0.5)) | 1
+    r = ksize // 2
+    x = np.arange(-r, r + 1, dtype=np.float64)
+    g = np.exp(-(x * x) / (2.0 * sigma * sigma))
+    g /= g.sum()
+    return np.ascontiguousarray(g[r:].astype(np.float32))
+
+
+@njit(inline="always")
+def _reflect(i, n):
+    """OpenCV's BORDER_REFLECT index (``fedcba|abcdefgh|hgfedcb``), any distance outside ``0..n-1``."""
+    if n == 1:
+        return 0
+    while i < 0 or i >= n:
+        i = -i - 1 if i < 0 else 2 * n - i - 1
+    return i
+
+
+@njit(nogil=True, cache=True, parallel=True, fastmath=_SAME_BYTES)
+def gaussian_blur(src, w, out):
+    """Separable Gaussian filter of a float32 image, reflecting at the edges, the same bits on any CPU.
+
+    ``w`` is the half kernel (:func:`gaussian_weights`).  Each pass forms
+    ``w[0] x_i + sum_k w[k] (x_{i-k} + x_{i+k})`` with the taps in order, by
+    :func:`_fma`, one output row (columns in parallel lanes) at a time: no sum
+    is regrouped, so the result does not depend on the vector width, unlike
+    ``cv2.GaussianBlur`` (whose AVX2 and SSE paths differ in the last bits).
+    ``out`` may be ``src``.
+    """
+    H, W = src.shape
+    r = w.shape[0] - 1
+    tmp = np.empty((H, W), np.float32)
+    for i in prange(H):  # along rows
+        row = np.empty(W + 2 * r, np.float32)
+        for x in range(W + 2 * r):
+            row[x] = src[i, _reflect(x - r, W)]
+        acc = tmp[i]
+        for x in range(W):
+            acc[x] = w[0] * row[x + r]
+        for k in range(1, r + 1):
+            wk = w[k]
+            for x in range(W):
+                acc[x] = _fma(wk, row[x + r - k] + row[x + r + k], acc[x])
+    for i in prange(H):  # along columns
+        acc = np.empty(W, np.float32)
+        c = tmp[i]
+        for x in range(W):
+            acc[x] = w[0] * c[x]
+        for k in range(1, r + 1):
+            wk = w[k]
+            up = tmp[_reflect(i - k, H)]
+            down = tmp[_reflect(i + k, H)]
+            for x in range(W):
+                acc[x] = _fma(wk, up[x] + down[x], acc[x])
+        out[i, :] = acc

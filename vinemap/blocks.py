@@ -20,8 +20,9 @@ instead of at the whole raster's 256-row unit or 512-column tile, which moves
 the SVM's probabilities in the halo by up to ~2e-4 and the fusion stage's
 features of the block's own cells by up to ~4e-6 (measured on the sample).
 On the real tiles and the sample, blocks of 512 px gave the whole raster's
-default map byte for byte; a cell whose score sits on a tree split could
-still flip.  With ``--vineyard-only``, whose 16 px smoothing reads that part
+default grid byte for byte; a cell whose score sits on a tree split could
+still flip (6 of the sample's 592,000 obstacle-heatmap pixels move by one of
+1024 levels).  With ``--vineyard-only``, whose 16 px smoothing reads that part
 of the halo, 59 pixels of one tile's heatmap moved by one or two of 1024
 levels (its grid did not change).  A raster that fits one block is processed whole.
 

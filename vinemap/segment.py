@@ -29,12 +29,11 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Iterator
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from . import _dense
 from .descriptors import LBP_HALO, block_descriptors, get_descriptor, pixel_bins
-from .model import SegmentationModel, sigmoid_probabilities
+from .model import SegmentationModel
 
 __all__ = [
     "Segmentation",
@@ -334,10 +333,33 @@ def probabilities_from_decisions(decision: np.ndarray, model: SegmentationModel)
     """(B, M, N) decisions -> (K, M, N) float32 probabilities (smoothing, sigmoid, OvR)."""
     dec = np.array(decision, np.float32)  # a copy: smoothed in place
     if model.smooth_sigma > 0:
+        w = _dense.gaussian_weights(float(model.smooth_sigma))
         for d in dec:
-            cv2.GaussianBlur(d, (0, 0), float(model.smooth_sigma), dst=d, borderType=cv2.BORDER_REFLECT)
-    prob = sigmoid_probabilities(dec, model.svm.sigmoid, len(model.classes), axis=0)
-    return np.ascontiguousarray(prob, dtype=np.float32)
+            _dense.gaussian_blur(d, w, d)
+    return _probabilities(dec, model)
+
+
+def _probabilities(dec: np.ndarray, model: SegmentationModel) -> np.ndarray:
+    """(B, M, N) float32 decisions -> (K, M, N) float32 probabilities, the same bits on any CPU.
+
+    :func:`~vinemap.model.sigmoid_probabilities` with the sigmoid of
+    :func:`vinemap._dense.logistic` (numpy's ``tanh`` differs in the last bit
+    between CPUs with other vector units).
+    """
+    dec = np.ascontiguousarray(dec, np.float32)
+    z = np.empty_like(dec)
+    for b in range(dec.shape[0]):
+        a, c = model.svm.sigmoid[b]
+        _dense.logistic(dec[b], float(a), float(c), z[b])
+    if len(model.classes) == 2:
+        return np.concatenate([np.float32(1.0) - z, z], axis=0)
+    total = z[0].copy()
+    for b in range(1, z.shape[0]):
+        total += z[b]  # in order: the same sum on any CPU
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(total > 0, z / np.where(total > 0, total, np.float32(1.0)),
+                       np.float32(1.0 / len(model.classes)))
+    return np.ascontiguousarray(out, dtype=np.float32)
 
 
 def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]], shape: tuple[int, int],
@@ -410,8 +432,7 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
         prob = probabilities_from_decisions(dec, model)[:, a - d0:b - d0]
         raw = None
         if unsmoothed:
-            raw = sigmoid_probabilities(np.asarray(dec[:, a - d0:b - d0], np.float32), model.svm.sigmoid,
-                                        len(model.classes), axis=0).astype(np.float32)
+            raw = _probabilities(dec[:, a - d0:b - d0], model)
         strip_valid = np.asarray(valid[a - i0:b - i0], bool)
         if not strip_valid.all():
             prob[:, ~strip_valid] = np.nan
