@@ -302,6 +302,57 @@ def test_block_and_cluster_options_fail_in_one_line(tmp_path, args, code, messag
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("server, message", [
+    ("silent", "something listens there but it is not a dask scheduler (no handshake within 0.5 s)"),
+    ("http", "something listens there but it is not a dask scheduler (no handshake within 0.5 s)"),
+    ("ssh", "that is an SSH server, not a dask scheduler"),
+])
+def test_scheduler_that_does_not_speak_dask_fails_at_once(tmp_path, monkeypatch, server, message):
+    """A --scheduler address where something accepts TCP but is no dask scheduler (a silent listener, an HTTP
+    server) is refused in one line within the handshake timeout; dask itself waited there for minutes."""
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    import socket
+    import threading
+    import time
+
+    from vinemap import blocks
+
+    monkeypatch.setattr(blocks, "HANDSHAKE_TIMEOUT", 0.5)
+    listener = socket.create_server(("127.0.0.1", 0))
+    held = []
+
+    def serve():
+        while True:
+            try:
+                conn, _ = listener.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if server == "ssh":  # an SSH server greets first
+                conn.sendall(b"SSH-2.0-OpenSSH_9.2\r\n")
+            if server == "http":  # answers whatever it is sent, as an HTTP server does to a bad request
+                conn.settimeout(5)
+                try:
+                    if conn.recv(1024):
+                        conn.sendall(b"HTTP/1.0 400 Bad Request\r\n\r\n")
+                except OSError:
+                    pass
+
+    threading.Thread(target=serve, daemon=True).start()
+    address = "tcp://127.0.0.1:%d" % listener.getsockname()[1]
+    try:
+        t = time.perf_counter()
+        r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path / "o"), "--scheduler", address])
+        took = time.perf_counter() - t
+    finally:
+        listener.close()
+        for c in held:
+            c.close()
+    assert r.exit_code == 1, r.output
+    assert f"--scheduler {address}: " + message in r.output and "Traceback" not in r.output
+    assert took < 30 and not (tmp_path / "o").exists()
+
+
 def test_blocks_log_the_share_done_and_the_time_left(tmp_path):
     """-v: every finished block logs how much of the raster is done and how long the rest should take."""
     import re

@@ -408,6 +408,10 @@ def _peak_rss() -> int:
     return int(r if sys.platform == "darwin" else r * 1024)
 
 
+#: seconds a tcp:// --scheduler has to send its handshake (a dask scheduler sends it at once)
+HANDSHAKE_TIMEOUT = 10.0
+
+
 def _probe(address: str) -> None:
     """Fail fast, in one line, when nothing listens at a tcp:// scheduler address (dask itself retries for
     its whole timeout)."""
@@ -424,10 +428,27 @@ def _probe(address: str) -> None:
     if not host or not port:
         raise UsageError(f"--scheduler {address}: not an address (expected tcp://HOST:PORT)")
     try:
-        socket.create_connection((host, port), timeout=10).close()
+        sock = socket.create_connection((host, port), timeout=10)
     except OSError as exc:
         raise VinemapError(f"--scheduler {address}: cannot reach the dask scheduler "
                            f"({exc.strerror or exc})") from None
+    if u.scheme != "tcp":
+        sock.close()
+        return
+    # a dask scheduler writes its handshake as soon as it accepts; a silent listener, an HTTP server or
+    # another service writes nothing (dask would then wait for it for minutes)
+    try:
+        sock.settimeout(HANDSHAKE_TIMEOUT)
+        first = sock.recv(16)
+    except OSError:
+        first = None
+    finally:
+        sock.close()
+    if not first:
+        raise VinemapError(f"--scheduler {address}: something listens there but it is not a dask scheduler "
+                           f"(no handshake within {HANDSHAKE_TIMEOUT:g} s)")
+    if first.startswith(b"SSH-"):
+        raise VinemapError(f"--scheduler {address}: that is an SSH server, not a dask scheduler")
 
 
 @contextlib.contextmanager
