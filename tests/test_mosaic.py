@@ -353,6 +353,22 @@ def test_scheduler_that_does_not_speak_dask_fails_at_once(tmp_path, monkeypatch,
     assert took < 30 and not (tmp_path / "o").exists()
 
 
+def test_workers_on_a_raster_of_one_block_build_in_this_process(tmp_path, monkeypatch):
+    """--workers on a raster that fits one block says so and builds it here: a local cluster would only add its
+    start-up (the build took 2-3x as long); the map is the one-process map."""
+    from vinemap import blocks
+
+    def no_cluster(*a, **k):
+        raise AssertionError("a local cluster was started")
+
+    monkeypatch.setattr(blocks, "dask_client", no_cluster)
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(tmp_path), "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    assert ("note: --workers 2: sample_tile.png (800x800 px) fits one block of --block-size 3072 px; built in "
+            "this process instead (no local cluster)") in r.output
+    assert (tmp_path / "sample_tile.yaml").exists()
+
+
 def test_blocks_log_the_share_done_and_the_time_left(tmp_path):
     """-v: every finished block logs how much of the raster is done and how long the rest should take."""
     import re

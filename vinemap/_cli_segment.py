@@ -601,6 +601,19 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
             if _resamples(gsd, model):
                 raise UsageError(f"--workers/--scheduler: {tile} ({gsd:g} m/px) is resampled to the model's "
                                  f"{model.gsd:g} m/px, which runs in one process; drop --workers/--scheduler")
+        if workers is not None and row_opts is None:
+            import logging
+
+            from ._jit import NOTE
+            from .pipeline import map_block_plan
+
+            if len(map_block_plan((source.height, source.width), model, fusion, block_size)) == 1:
+                # a local cluster would only add its start-up (2-3x the build of such a raster)
+                logging.getLogger("vinemap").log(
+                    NOTE, "--workers %d: %s (%dx%d px) fits one block of --block-size %d px; built in this "
+                    "process instead (no local cluster)", workers, tile.name if mosaic is None else name,
+                    source.width, source.height, block_size or _default_block_size())
+                workers = None
         with _use_jobs(jobs), _client(scheduler, workers) as client, \
                 progress_bar(f"segmenting {tile.name}") as progress:
             if client is not None and jobs is None and workers is not None:
@@ -617,6 +630,12 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
     for p in written:
         if not p.name.endswith((".pgw", ".wld", ".prj", ".aux.xml")):  # the sidecars go unsaid
             echo_path(p)
+
+
+def _default_block_size() -> int:
+    from .blocks import BLOCK_SIZE
+
+    return BLOCK_SIZE
 
 
 COMMANDS = [train, segment, evaluate, build]

@@ -402,14 +402,23 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
                     int(opts.sheet_size))
 
 
+def map_block_plan(shape: tuple[int, int], model: SegmentationModel, traversability=None,
+                   block_size: int | None = None) -> list:
+    """The blocks (:func:`vinemap.blocks.plan_blocks`) that :func:`build_map` cuts a raster of ``shape`` into."""
+    from .blocks import BLOCK_ALIGN, BLOCK_SIZE, block_align, block_halo, plan_blocks
+
+    return plan_blocks(tuple(shape), BLOCK_SIZE if block_size is None else int(block_size),
+                       block_halo(model, traversability),
+                       align=math.lcm(BLOCK_ALIGN, block_align(model, traversability)))
+
+
 def _build_blocks(source, model, traversability, opts, f, block_size, *, n_jobs, progress, client):
     """The grid, pictures and GIS rasters of a raster built block by block (:mod:`vinemap.blocks`)."""
-    from .blocks import BLOCK_ALIGN, block_align, block_halo, map_blocks, plan_blocks
+    from .blocks import block_halo, map_blocks
 
     H, W = source.height, source.width
     _check_window(source, (H, W), model)
-    blocks = plan_blocks((H, W), block_size, block_halo(model, traversability),
-                         align=math.lcm(BLOCK_ALIGN, block_align(model, traversability)))
+    blocks = map_block_plan((H, W), model, traversability, block_size)
     if len(blocks) > 1:
         log.info("%s: %d blocks of %d px (halo %d px)%s", source.path, len(blocks), block_size,
                  block_halo(model, traversability), " on dask" if client is not None else "")
