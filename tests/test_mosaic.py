@@ -369,6 +369,25 @@ def test_workers_on_a_raster_of_one_block_build_in_this_process(tmp_path, monkey
     assert (tmp_path / "sample_tile.yaml").exists()
 
 
+def test_tiles_far_apart_are_refused_as_one_mosaic(tmp_path):
+    """Two tiles 6 km apart would be one map of 95+ % unknown cells (26,826 x 2,622 cells, 73 s): refused in one
+    line that says why and what to do; two tiles corner to corner (50 % of their box) still build."""
+    img = _sample_bands()[:, :200, :200]
+    (tmp_path / "far").mkdir()
+    _tif(tmp_path / "far" / "a.tif", img, *ORIGIN)
+    _tif(tmp_path / "far" / "b.tif", img, ORIGIN[0] + 6000.0, ORIGIN[1] - 500.0)
+    r = CliRunner().invoke(main, ["build", str(tmp_path / "far"), "--name", "m", "-o", str(tmp_path / "o")])
+    assert r.exit_code == 1, r.output
+    assert ("mosaic of 2 tiles: they cover at most 0 % of their bounding box (24200x2200 px; corners up to "
+            "6.0 km apart), so the map would be mostly unknown") in r.output
+    assert "Traceback" not in r.output and not (tmp_path / "o").exists()
+    (tmp_path / "diag").mkdir()
+    _tif(tmp_path / "diag" / "a.tif", img, *ORIGIN)
+    _tif(tmp_path / "diag" / "b.tif", img, ORIGIN[0] + 50.0, ORIGIN[1] - 50.0)
+    r = CliRunner().invoke(main, ["build", str(tmp_path / "diag"), "--name", "m", "-o", str(tmp_path / "o2")])
+    assert r.exit_code == 0, r.output
+
+
 def test_blocks_log_the_share_done_and_the_time_left(tmp_path):
     """-v: every finished block logs how much of the raster is done and how long the rest should take."""
     import re

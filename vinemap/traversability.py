@@ -170,7 +170,8 @@ def traversability_features(image: np.ndarray, p_vineyard: np.ndarray, *, resolu
     put(down(_box(L, 61)))
     band = _gauss(L, 0.75) - _gauss(L, 2.5)
     for k in (7, 17):
-        put(down(np.sqrt(_box(band * band, k))))
+        # a float box sum of squares can come out a hair below 0 (running sums over a gap's zeros)
+        put(down(np.sqrt(np.maximum(_box(band * band, k), np.float32(0.0)))))
     del band
     put(down(_gauss(L, 2.0) - _gauss(L, 6.0)))
     m1, m2 = _box(L, 5), _box(L * L, 5)

@@ -538,6 +538,11 @@ class MosaicRaster:
         return False
 
 
+#: the least share of its bounding box that a mosaic's tiles must cover (an L of three sheets covers 75 %,
+#: two sheets corner to corner 50 %; two tiles kilometres apart well under 1 %)
+MIN_MOSAIC_COVER = 0.25
+
+
 def _mosaic_layout(paths: list[Path]):
     """(tile infos, (W, H, transform, crs), per-tile (col, row) offsets), with one-line errors for misfits."""
     infos = []
@@ -569,6 +574,14 @@ def _mosaic_layout(paths: list[Path]):
         offsets.append((int(round(col)), int(round(row))))
     W = max(o[0] + i[1] for o, i in zip(offsets, infos))
     H = max(o[1] + i[2] for o, i in zip(offsets, infos))
+    covered = sum(i[1] * i[2] for i in infos)  # overlaps counted twice: an upper bound of the covered share
+    if covered < MIN_MOSAIC_COVER * W * H:
+        far = max(math.hypot(i[5] - j[5], i[6] - j[6]) for i in infos for j in infos)
+        raise ImageReadError(
+            f"mosaic of {len(paths)} tiles: they cover at most {100.0 * covered / (W * H):.0f} % of their "
+            f"bounding box ({W}x{H} px; corners up to {far / 1000:.1f} km apart), so the map would be mostly "
+            f"unknown: build the tiles (or the groups that touch) separately, or give a VRT of them if that "
+            f"sparse map is meant")
     _check_size(Path(f"mosaic of {len(paths)} tiles"), W, H)
     return infos, (W, H, (a0, 0.0, x0, 0.0, e0, y0), crs0), offsets
 
