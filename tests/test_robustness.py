@@ -487,3 +487,24 @@ def test_geotiff_nodata_is_masked(tmp_path):
     assert (m.grid[:30, :30] == -1).all()
     assert m.metadata.origin == (1000.0, 2000.0 - 160 * 0.25, 0.0)
     assert m.metadata.extras["crs"] == "EPSG:25830"
+
+
+@pytest.mark.parametrize("command", ["build", "segment"])
+def test_default_output_is_not_the_shipped_maps_folder(monkeypatch, command):
+    """Run from the repository root, the default -o maps would write into the shipped maps/: refused in one
+    line (exit 2, nothing written); -o maps given explicitly is the documented way to rebuild them."""
+    from click.testing import CliRunner
+
+    from conftest import ROOT, SAMPLE
+    from vinemap.cli import main
+
+    before = sorted(p.name for p in (ROOT / "maps").iterdir())
+    monkeypatch.chdir(ROOT)
+    r = CliRunner().invoke(main, [command, str(SAMPLE)])
+    assert r.exit_code == 2, r.output
+    assert "the default output folder maps/ is this repository's shipped maps/" in r.output
+    assert "Traceback" not in r.output
+    assert sorted(p.name for p in (ROOT / "maps").iterdir()) == before
+    if command == "build":  # explicit: past this check, to the existing map
+        r = CliRunner().invoke(main, [command, str(SAMPLE), "-o", "maps"])
+        assert r.exit_code == 1 and "maps/sample_tile.yaml: output exists; pass --overwrite" in r.output

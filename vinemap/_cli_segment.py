@@ -27,6 +27,30 @@ gsd_option = click.option(
     "--resolution", type=float, default=None, callback=finite_float("--resolution", min_value=0, min_inclusive=False),
     help="Ground sampling distance of the tile in m/px (overrides its GeoTIFF / world file).")
 tile_argument = click.argument("tile", type=click.Path(path_type=Path))
+def _shipped_maps_dir() -> Path | None:
+    """This source checkout's own ``maps/`` (the shipped sample maps), or None for an installed package."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        if 'name = "vinemap-robotics"' in (root / "pyproject.toml").read_text(errors="replace"):
+            return root / "maps"
+    except OSError:
+        pass
+    return None
+
+
+def _check_default_out_dir(value) -> None:
+    """Refuse the default ``-o maps`` where it is this checkout's shipped maps/ (run from the repository root)."""
+    import click.core
+
+    ctx = click.get_current_context()
+    if ctx.get_parameter_source("out_dir") is click.core.ParameterSource.DEFAULT:
+        shipped = _shipped_maps_dir()
+        if shipped is not None and Path(value).resolve() == shipped.resolve():
+            raise click.BadParameter(f"the default output folder maps/ is this repository's shipped maps/ "
+                                     f"({shipped}); write elsewhere with -o DIR (or pass -o maps to rebuild the "
+                                     f"shipped maps)", param_hint="-o")
+
+
 output_dir_option = click.option(
     "-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("maps"),
     show_default=True, help="Output folder.")
@@ -249,6 +273,7 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
     """
     from .pipeline import encode_pngs, segment_tile, segmentation_pictures
 
+    _check_default_out_dir(out_dir)
     name = _output_name(name, tile)
     model = load_model(model_path)
     t = read_tile(tile)
@@ -499,6 +524,7 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
     $ vinemap build ortho.tif -o maps/ --map-resolution 0.5
     $ vinemap build tile.png --model vineyard-4class --occupied-classes vineyard,trees
     """
+    _check_default_out_dir(out_dir)
     from .io.image import open_raster
     from .pipeline import MapOptions, build_map, check_map_options, write_build_outputs
 
