@@ -508,3 +508,21 @@ def test_default_output_is_not_the_shipped_maps_folder(monkeypatch, command):
     if command == "build":  # explicit: past this check, to the existing map
         r = CliRunner().invoke(main, [command, str(SAMPLE), "-o", "maps"])
         assert r.exit_code == 1 and "maps/sample_tile.yaml: output exists; pass --overwrite" in r.output
+
+
+@pytest.mark.parametrize("how", [["-m", "vinemap"], ["-c", "from vinemap._entry import run; run()"]])
+def test_ctrl_c_while_the_command_line_loads_is_one_line(how):
+    """A Ctrl-C before the command line has loaded (its imports take a few tenths of a second) is 'interrupted'
+    and exit 130, as later; it was a 30-line import traceback.  The interrupt is raised by the import itself."""
+    hook = ("import builtins\n"
+            "real = builtins.__import__\n"
+            "def imp(name, globals=None, locals=None, fromlist=(), level=0):\n"
+            "    if name == 'cli' and level == 1 or name == 'vinemap.cli':\n"
+            "        raise KeyboardInterrupt\n"
+            "    return real(name, globals, locals, fromlist, level)\n"
+            "builtins.__import__ = imp\n")
+    code = hook + ("import runpy; import sys; sys.argv = ['vinemap', '--help']; runpy.run_module('vinemap', "
+                   "run_name='__main__')" if how[0] == "-m" else how[1])
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 130, r.stderr
+    assert r.stderr == "Error: interrupted\n" and r.stdout == ""
