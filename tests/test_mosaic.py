@@ -1,8 +1,13 @@
 """Several sheets as one raster, and CRS safety (issue: whole estates and regions)."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import yaml
+from PIL import Image
 from click.testing import CliRunner
 
 from conftest import SAMPLE
@@ -386,6 +391,34 @@ def test_tiles_far_apart_are_refused_as_one_mosaic(tmp_path):
     _tif(tmp_path / "diag" / "b.tif", img, ORIGIN[0] + 50.0, ORIGIN[1] - 50.0)
     r = CliRunner().invoke(main, ["build", str(tmp_path / "diag"), "--name", "m", "-o", str(tmp_path / "o2")])
     assert r.exit_code == 0, r.output
+
+
+def test_ctrl_c_during_a_local_cluster_build_is_one_line(tmp_path):
+    """Ctrl-C at the terminal reaches every process of the foreground group: the dask worker processes printed a
+    KeyboardInterrupt traceback each.  They start with SIGINT ignored, so only vinemap is interrupted: it shuts
+    the cluster down and says 'interrupted' (exit 130), and no map is written."""
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    import signal
+
+    img = np.tile(np.array(Image.open(SAMPLE).convert("RGB")), (3, 3, 1))
+    Image.fromarray(img).save(tmp_path / "big.png")
+    (tmp_path / "big.pgw").write_text("0.25\n0\n0\n-0.25\n419745.625\n4624015.625\n")
+    p = subprocess.Popen([sys.executable, "-m", "vinemap", "-v", "build", str(tmp_path / "big.png"), "-o",
+                          str(tmp_path / "o"), "--workers", "2", "--block-size", "512"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    lines = []
+    for line in p.stderr:  # interrupt as the first block is done: the cluster is up and busy
+        lines.append(line)
+        if "block 1/" in line or "block 2/" in line:
+            break
+    os.killpg(p.pid, signal.SIGINT)
+    rest = p.communicate(timeout=120)[1]
+    err = "".join(lines) + rest
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert err.rstrip().endswith("Error: interrupted")
+    assert not (tmp_path / "o" / "big.yaml").exists()
 
 
 def test_blocks_log_the_share_done_and_the_time_left(tmp_path):

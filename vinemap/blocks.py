@@ -452,6 +452,24 @@ def _probe(address: str) -> None:
 
 
 @contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while the local cluster's processes start, so they inherit that (an ignored signal stays
+    ignored across exec): a Ctrl-C at the terminal, which reaches every process of the foreground group, then
+    interrupts only this one, which shuts the cluster down, instead of printing a traceback from each worker."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None):
     """A dask.distributed client: on the scheduler at ``scheduler``, or on a local cluster of ``workers``
     processes (one task at a time each, loopback only); closed (and the local cluster shut down) after."""
@@ -477,7 +495,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
         else:
             import warnings
 
-            with warnings.catch_warnings():
+            with warnings.catch_warnings(), _sigint_ignored():
                 warnings.simplefilter("ignore")
                 cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                        host="127.0.0.1", dashboard_address=None,
