@@ -12,6 +12,8 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pnoa"))
 
@@ -30,7 +32,9 @@ def main() -> int:
                 b = build_map(src, model, MapOptions(), traversability=fus, block_size=512)
         else:
             b = build_map(read_tile(p), model, MapOptions(), traversability=fus, block_size=512)
-        pics = {k: int((b.pictures[k] != whole.pictures[k]).any(-1).sum()) for k in whole.pictures}
+        # palette-index and grey pictures are (M, N), the overlay (M, N, 3) RGB
+        pics = {k: int(np.count_nonzero((b.pictures[k] != whole.pictures[k]).reshape(whole.pictures[k].shape[:2] + (-1,))
+                                        .any(-1))) for k in whole.pictures}
         print(f"{p.name}: grid cells differing {int((b.grid != whole.grid).sum())} of {whole.grid.size}; "
               f"picture pixels differing {pics}", flush=True)
     return 0

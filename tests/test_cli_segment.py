@@ -50,10 +50,13 @@ def test_segment_writes_pictures(tmp_path, model_file, crop_tile):
     assert r.exit_code == 0, r.output
     written = r.output.split()
     assert [p.rsplit("/", 1)[-1] for p in written] == ["crop_vineyard.png", "crop_classes.png", "crop_overlay.png"]
-    heat = np.array(Image.open(out / "crop_vineyard.png"))
-    assert heat.shape == (200, 240, 3)
-    classes = np.array(Image.open(out / "crop_classes.png"))
-    colours = {tuple(c) for c in classes.reshape(-1, 3)}
+    # the heatmap and the class map are palette PNGs (one byte a pixel), pixel for pixel on the tile
+    heat = Image.open(out / "crop_vineyard.png")
+    assert heat.mode == "P" and np.array(heat.convert("RGB")).shape == (200, 240, 3)
+    classes = Image.open(out / "crop_classes.png")
+    assert classes.mode == "P"
+    colours = {tuple(c) for c in np.array(classes.convert("RGB")).reshape(-1, 3)}
+    assert np.array(Image.open(out / "crop_overlay.png")).shape == (200, 240, 3)
     from vinemap.render import CLASS_COLOURS
 
     assert colours == {CLASS_COLOURS["vineyard"], CLASS_COLOURS["other"]} == {(150, 0, 150), (215, 215, 215)}

@@ -32,10 +32,13 @@ def test_every_picture_and_the_pgm_open_in_place(gis_map):
     for kind, path in files.items():
         if path.suffix not in (".png", ".pgm"):
             continue
+        # the overlay (RGB) is a preview at every 2nd pixel: its world file gives 2 x the pixel size
+        step = 2 if kind == "overlay" else 1
         with rasterio.open(path) as ds:  # ...the pictures are where the orthophoto is
             assert ds.crs.to_string() == "EPSG:25830", kind
-            assert tuple(ds.transform)[:6] == pytest.approx(t), kind
-            assert ds.shape == (800, 800)
+            assert tuple(ds.transform)[:6] == pytest.approx([t[0] * step, t[1], t[2], t[3], t[4] * step, t[5]]), kind
+            assert ds.shape == (800 // step, 800 // step), kind
+            assert ds.bounds == pytest.approx((t[2], t[5] - 200.0, t[2] + 200.0, t[5])), kind
 
 
 def test_cloud_optimized_geotiffs_read_back(gis_map):

@@ -41,10 +41,10 @@ def test_streamed_geotiff_equals_in_memory(geotiff):
     # the SVM's running sums restart at window starts (probabilities in the halo move by ~1e-7): a cell
     # within a hair of a threshold may differ, nothing else
     assert (streamed.grid != in_memory.grid).mean() < 1e-4
-    for k in ("classes", "overlay"):
-        assert (streamed.pictures[k] != in_memory.pictures[k]).any(-1).mean() < 1e-4, k
-    diff = np.abs(streamed.pictures["vineyard"].astype(int) - in_memory.pictures["vineyard"])
-    assert diff.max() <= 2 and (diff > 0).mean() < 0.01
+    assert (streamed.pictures["classes"] != in_memory.pictures["classes"]).mean() < 1e-4
+    assert (streamed.pictures["overlay"] != in_memory.pictures["overlay"]).any(-1).mean() < 1e-4
+    diff = np.abs(streamed.pictures["vineyard"].astype(int) - in_memory.pictures["vineyard"])  # palette indices
+    assert diff.max() <= 1 and (diff > 0).mean() < 0.01
     assert streamed.metadata == in_memory.metadata
     assert streamed.metadata.origin == (419745.5, 4624015.75 - 800 * 0.25, 0.0)
 
@@ -52,7 +52,8 @@ def test_streamed_geotiff_equals_in_memory(geotiff):
 def test_blocks_give_the_whole_rasters_default_map(geotiff):
     """The default map built in 2 x 2 blocks is the map of the raster processed whole: the same grid and
     pictures, except (vinemap.blocks says why) the fused obstacle heatmap, where a few pixels on a rounding
-    edge move by one of 1024 levels (6 of 592,000 on this raster)."""
+    edge may move by one of its 255 palette levels (6 of 592,000 moved by one of 1024 RGB levels on this raster
+    when the heatmaps were RGB)."""
     from vinemap.traversability import load_traversability
 
     path, _ = geotiff
@@ -64,7 +65,7 @@ def test_blocks_give_the_whole_rasters_default_map(geotiff):
     assert 0.05 < np.mean(whole.grid == 100) < 0.95
     for k in whole.pictures:
         if k == "obstacles":
-            diff = np.abs(blocks.pictures[k].astype(int) - whole.pictures[k]).max(-1)
+            diff = np.abs(blocks.pictures[k].astype(int) - whole.pictures[k])  # palette indices
             assert diff.max() <= 1 and (diff > 0).mean() < 1e-4
         else:
             assert np.array_equal(blocks.pictures[k], whole.pictures[k]), k
@@ -77,7 +78,10 @@ def test_large_rasters_get_subsampled_pictures(geotiff, monkeypatch):
     with GeoTiffRaster(path) as src:  # in blocks of 512 px: the pictures' pixels fall at 513, 516, ... there
         built = build_map(src, load_model(), MapOptions(), block_size=512)
     assert built.grid.shape == (800, 740)
-    for k in ("vineyard", "classes", "overlay", "occupancy"):
-        assert built.pictures[k].shape == (267, 247, 3), k
+    for k in ("vineyard", "classes", "occupancy"):  # palette indices (the occupancy picture: grey)
+        assert built.pictures[k].shape == (267, 247), k
+    assert built.pictures["overlay"].shape == (134, 124, 3)  # RGB, every OVERLAY_STEP = 2nd picture pixel
+    assert built.steps == {"vineyard": 3, "classes": 3, "overlay": 6, "occupancy": 3}
     assert np.array_equal(built.grid, full.grid)
     assert np.array_equal(built.pictures["classes"], full.pictures["classes"][::3, ::3])
+    assert np.array_equal(built.pictures["overlay"], full.pictures["overlay"][::3, ::3])

@@ -271,7 +271,7 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
     $ vinemap segment tile.png -o out/
     $ vinemap segment ortho.tif --model vineyard-4class -o out/
     """
-    from .pipeline import encode_pngs, segment_tile, segmentation_pictures
+    from .pipeline import segment_tile, segmentation_pngs
 
     _check_default_out_dir(out_dir)
     name = _output_name(name, tile)
@@ -288,7 +288,7 @@ def segment(tile, model_path, out_dir, name, resolution, jobs, overwrite):
         t = normalised_source(t, model)  # as the model reads it (the pictures show it too, as build's)
         seg = segment_tile(t, model, gsd=resolution, n_jobs=jobs, progress=progress, normalise=False)
         _log_segmented(tile, t, model)
-        pngs = encode_pngs(segmentation_pictures(t, seg), n_jobs=jobs)
+        pngs = segmentation_pngs(t, seg, n_jobs=jobs)
     files = [(targets[k], v) for k, v in pngs.items()]
     for p in write_files_atomically(files, overwrite=overwrite):
         echo_path(p)

@@ -152,8 +152,8 @@ def run_block(read_window, model, traversability, opts, block: Block, step: int 
     model alone, as :func:`vinemap.pipeline.build_map` documents).
     """
     from .occupancy import FREE, OCCUPIED, UNKNOWN
-    from .pipeline import _occupancy
-    from .render import class_map_image, heatmap, overlay
+    from .pipeline import OVERLAY_STEP, _occupancy
+    from .render import class_palette, heatmap_index, overlay
     from .segment import Segmentation, segment_image
 
     t0 = time.perf_counter()
@@ -171,8 +171,10 @@ def run_block(read_window, model, traversability, opts, block: Block, step: int 
     seg = Segmentation(seg.probabilities[(slice(None),) + core], model.classes, valid_c)
     labels, confidence = seg.labels_and_confidence()
     sl = (_steps(a, b, step), _steps(c, d, step))
-    classes = class_map_image(labels[sl], seg.classes)
-    pics = {"vineyard": heatmap(seg.vineyard[sl]), "classes": classes, "overlay": overlay(image[core][sl], classes)}
+    so = (_steps(a, b, step * OVERLAY_STEP), _steps(c, d, step * OVERLAY_STEP))
+    # palette indices (the overlay: RGB, every OVERLAY_STEP-th picture pixel), as build_map's pictures
+    pics = {"vineyard": heatmap_index(seg.vineyard[sl]), "classes": np.ascontiguousarray(labels[sl]),
+            "overlay": overlay(image[core][so], class_palette(seg.classes)[labels[so]])}
     rasters = {}
     if opts.gis:
         p = seg.vineyard
@@ -190,7 +192,7 @@ def run_block(read_window, model, traversability, opts, block: Block, step: int 
         del pv
         grid = np.where(pobs >= np.float32(traversability.threshold), OCCUPIED, FREE).astype(np.int8)
         grid[~valid_c | np.isnan(pobs)] = UNKNOWN  # NaN: no data to decide from
-        pics["obstacles"] = heatmap(pobs[sl])
+        pics["obstacles"] = heatmap_index(pobs[sl])
         if opts.gis:
             ok = ~np.isnan(pobs)
             rasters["obstacles"] = np.where(ok, np.rint(np.nan_to_num(pobs) * 100), 255).astype(np.uint8)

@@ -19,10 +19,10 @@ from .io.mapfile import MapMetadata, encode_pgm, map_yaml_text
 from .model import SegmentationModel
 from .occupancy import (FREE, OCCUPIED, UNKNOWN, downsample_occupancy, occupancy_from_classes,
                         occupancy_from_probability, remove_specks)
-from .render import class_map_image, heatmap, occupancy_image, overlay
+from .render import HEAT_PALETTE, class_map_image, class_palette, heatmap, heatmap_index, occupancy_gray, overlay
 from .segment import Segmentation, StripResult, default_jobs, segment_image, segment_strips
 
-__all__ = ["segment_tile", "segmentation_pictures", "encode_pngs", "MapOptions", "BuiltMap", "build_map",
+__all__ = ["segment_tile", "segmentation_pictures", "segmentation_pngs", "encode_pngs", "MapOptions", "BuiltMap", "build_map",
            "check_map_options", "write_build_outputs"]
 
 log = logging.getLogger("vinemap")
@@ -96,12 +96,21 @@ def _check_window(tile, shape, model: SegmentationModel) -> None:
         )
 
 
-def encode_pngs(pictures: dict[str, np.ndarray], n_jobs: int | None = None) -> dict[str, bytes]:
-    """PNG-encode several pictures on threads (OpenCV releases the GIL); default: one per CPU."""
+def encode_pngs(pictures: dict[str, np.ndarray], n_jobs: int | None = None,
+                palettes: dict | None = None) -> dict[str, bytes]:
+    """PNG-encode several pictures on threads (OpenCV releases the GIL); default: one per CPU.
+
+    A picture whose key is in ``palettes`` is an (M, N) index into that
+    palette and becomes a palette PNG; other (M, N) pictures are grey, and
+    (M, N, 3) ones RGB (:func:`vinemap.io.image.encode_png`).  The largest go
+    first, so the threads finish together.
+    """
+    palettes = palettes or {}
     n = default_jobs() if n_jobs is None else int(n_jobs)
+    order = sorted(pictures, key=lambda k: -np.asarray(pictures[k]).size)
     with ThreadPoolExecutor(max(1, min(n, len(pictures)))) as ex:
-        futures = {k: ex.submit(encode_png, v) for k, v in pictures.items()}
-        return {k: f.result() for k, f in futures.items()}
+        futures = {k: ex.submit(encode_png, pictures[k], palette=palettes.get(k)) for k in order}
+        return {k: futures[k].result() for k in pictures}
 
 
 def segmentation_pictures(tile: Tile, seg: Segmentation) -> dict[str, np.ndarray]:
@@ -112,6 +121,17 @@ def segmentation_pictures(tile: Tile, seg: Segmentation) -> dict[str, np.ndarray
         "classes": classes,
         "overlay": overlay(tile.image, classes),
     }
+
+
+def segmentation_pngs(tile: Tile, seg: Segmentation, n_jobs: int | None = None) -> dict[str, bytes]:
+    """PNG bytes of ``vinemap segment``'s pictures, pixel for pixel on the tile: the vineyard heatmap and the
+    class map as palette PNGs (:data:`vinemap.render.HEAT_PALETTE`, :func:`vinemap.render.class_palette`), the
+    class map over the tile as RGB."""
+    labels = seg.labels
+    palette = class_palette(seg.classes)
+    pictures = {"vineyard": heatmap_index(seg.vineyard), "classes": labels,
+                "overlay": overlay(tile.image, palette[labels])}
+    return encode_pngs(pictures, n_jobs=n_jobs, palettes={"vineyard": HEAT_PALETTE, "classes": palette})
 
 
 @dataclass(frozen=True)
@@ -243,8 +263,11 @@ def _whole(strips: list[StripResult], H: int) -> StripResult:
 
 
 #: pictures of rasters larger than this (pixels on a side) are subsampled to fit: they are previews, and
-#: a 400 MP raster's four pictures then take 0.2 GB, not 0.5 (``--gis`` writes full-resolution GeoTIFFs)
+#: a 400 MP raster's pictures then take 0.1 GB, not 0.5 (``--gis`` writes full-resolution GeoTIFFs)
 PREVIEW_MAX = 4096
+#: ``build``'s overlay picture (the class map over the tile, RGB) samples every OVERLAY_STEP-th pixel of the
+#: other pictures' grid: a photograph compresses badly, and at full resolution it alone took 0.04 s/MP to encode
+OVERLAY_STEP = 2
 
 
 @dataclass(frozen=True)
@@ -257,10 +280,13 @@ class BuiltMap:
     rows: object = None  # a vinemap.rows.RowResult with build --rows
     geojson: dict | None = None
     steps: dict = field(default_factory=dict)  # picture key -> the pixel step it was drawn at
+    #: picture key -> its (256, 3) palette: those pictures are (M, N) indices (``vinemap.render.picture_rgb``);
+    #: other (M, N) pictures are grey (the occupancy picture), (M, N, 3) ones RGB
     rasters: dict = field(default_factory=dict)  # --gis: uint8 rasters on the tile's grid (+ "grid")
     parcels: dict | None = None  # --gis: the parcel polygons (GeoJSON FeatureCollection)
     class_names: tuple = ()  # the model's classes (the class raster's values)
     sheet_size: int = 16384  # a map larger than this (cells, either side) is written as sheets
+    palettes: dict = field(default_factory=dict)
 
 
 def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None,
@@ -274,7 +300,8 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     ``block_size`` pixels (default :data:`vinemap.blocks.BLOCK_SIZE`) is
     processed in blocks with halos (:mod:`vinemap.blocks`): only one block's
     window is in memory at a time, besides the grid (1 byte per pixel), the
-    pictures (subsampled to at most ``PREVIEW_MAX`` pixels on a side) and,
+    pictures (subsampled to at most ``PREVIEW_MAX`` pixels on a side; the
+    overlay to every ``OVERLAY_STEP``-th pixel of that) and,
     with ``opts.gis``, the GIS rasters (1 byte per pixel each).  With a
     dask.distributed ``client`` the blocks are tasks on its workers, with the
     same bytes as a run in this process.
@@ -363,7 +390,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         res = float(opts.map_resolution)
         oy = top - grid.shape[0] * res  # the top edge stays; a partial bottom row extends the map down
     g = max(1, math.ceil(max(grid.shape) / PREVIEW_MAX))
-    pics["occupancy"] = occupancy_image(grid[::g, ::g])
+    pics["occupancy"] = occupancy_gray(grid[::g, ::g])
     extras = {"source_image": str(source.path)}
     if crs:
         extras["crs"] = crs
@@ -384,7 +411,10 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
         geojson = rows_feature_collection(row_result, transform=transform, crs=crs,
                                           resolution=transform[0], name=f"{name}_rows")
     steps = {k: f for k in pics}
+    steps["overlay"] = f * OVERLAY_STEP
     steps["occupancy"] = g
+    palettes = {k: HEAT_PALETTE for k in ("vineyard", "obstacles") if k in pics}
+    palettes["classes"] = class_palette(tuple(model.classes))
     parcels = None
     if rasters:
         from .io.gis import parcels_feature_collection
@@ -399,7 +429,7 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
                                     for feat in geojson["features"]]
         rasters["grid"] = grid
     return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, tuple(model.classes),
-                    int(opts.sheet_size))
+                    int(opts.sheet_size), palettes)
 
 
 def map_block_plan(shape: tuple[int, int], model: SegmentationModel, traversability=None,
@@ -423,9 +453,8 @@ def _build_blocks(source, model, traversability, opts, f, block_size, *, n_jobs,
         log.info("%s: %d blocks of %d px (halo %d px)%s", source.path, len(blocks), block_size,
                  block_halo(model, traversability), " on dask" if client is not None else "")
     grid = np.empty((H, W), np.int8)
-    ph, pw = -(-H // f), -(-W // f)
     keys = ("vineyard", "classes", "overlay") + (("obstacles",) if traversability is not None else ())
-    pics = {k: np.empty((ph, pw, 3), np.uint8) for k in keys}
+    pics, pstep = _picture_arrays(keys, H, W, f)
     rasters = {}
     if opts.gis:
         rasters = {k: np.full((H, W), 255, np.uint8) for k in ("vineyard", "classes")}
@@ -437,11 +466,21 @@ def _build_blocks(source, model, traversability, opts, f, block_size, *, n_jobs,
         (a, b), (c, d) = blocks[res.index].rows, blocks[res.index].cols
         grid[a:b, c:d] = res.grid
         for k, p in res.pictures.items():
-            pics[k][-(-a // f):-(-b // f), -(-c // f):-(-d // f)] = p
+            g = pstep[k]
+            pics[k][-(-a // g):-(-b // g), -(-c // g):-(-d // g)] = p
         for k, r in res.rasters.items():
             rasters[k][a:b, c:d] = r
         any_valid = any_valid or res.any_valid
     return grid, pics, rasters, any_valid
+
+
+def _picture_arrays(keys, H: int, W: int, f: int):
+    """Empty pictures of an H x W raster, by key, and the pixel step of each: every ``f``-th pixel, the overlay
+    (RGB) every ``f * OVERLAY_STEP``-th; the others are (M, N) palette indices."""
+    steps = {k: f * OVERLAY_STEP if k == "overlay" else f for k in keys}
+    pics = {k: np.empty((-(-H // g), -(-W // g)) + ((3,) if k == "overlay" else ()), np.uint8)
+            for k, g in steps.items()}
+    return pics, steps
 
 
 def _build_whole(source, model, traversability, opts, f, own_gsd, resample, rows, *, n_jobs, progress,
@@ -479,8 +518,9 @@ def _build_whole(source, model, traversability, opts, f, own_gsd, resample, rows
     # the row stage refines the vineyard map (the model's own), whichever map is written
     vine = np.zeros((H, W), bool) if rows is not None else None
     vine_grid = (grid if traversability is None else np.empty((H, W), np.int8)) if rows is not None else None
-    ph, pw = -(-H // f), -(-W // f)
-    pics = {k: np.empty((ph, pw, 3), np.uint8) for k in ("vineyard", "classes", "overlay")}
+    pics, pstep = _picture_arrays(("vineyard", "classes", "overlay"), H, W, f)
+    go = pstep["overlay"]
+    palette = class_palette(tuple(model.classes))
     rasters = {k: np.full((H, W), 255, np.uint8) for k in ("vineyard", "classes")} if opts.gis else {}
     if opts.gis and traversability is not None:
         rasters["obstacles"] = np.full((H, W), 255, np.uint8)
@@ -504,7 +544,7 @@ def _build_whole(source, model, traversability, opts, f, own_gsd, resample, rows
                                             valid=st.valid)
             grid[a:b] = np.where(pobs >= np.float32(traversability.threshold), OCCUPIED, FREE)
             grid[a:b][~st.valid | np.isnan(pobs)] = UNKNOWN  # NaN: no data to decide from (resampled edges)
-            pics["obstacles"] = heatmap(pobs[::f, ::f])
+            pics["obstacles"] = heatmap_index(pobs[::f, ::f])
             if "obstacles" in rasters:
                 ok = ~np.isnan(pobs)
                 rasters["obstacles"][a:b][ok] = np.rint(pobs[ok] * 100).astype(np.uint8)
@@ -512,11 +552,11 @@ def _build_whole(source, model, traversability, opts, f, own_gsd, resample, rows
                 vine_grid[a:b] = occ
         if vine is not None:
             vine[a:b] = _vineyard(seg, opts, labels, confidence)
-        pic_rows = slice(a // f, a // f + -(-(b - a) // f))
-        classes = class_map_image(labels[::f, ::f], seg.classes)
-        pics["vineyard"][pic_rows] = heatmap(seg.vineyard[::f, ::f])
-        pics["classes"][pic_rows] = classes
-        pics["overlay"][pic_rows] = overlay(st.image[::f, ::f], classes)
+        # the picture rows of this strip: raster rows r in [a, b) with r % step == 0
+        pics["vineyard"][-(-a // f):-(-b // f)] = heatmap_index(seg.vineyard[(-a) % f::f, ::f])
+        pics["classes"][-(-a // f):-(-b // f)] = labels[(-a) % f::f, ::f]
+        pics["overlay"][-(-a // go):-(-b // go)] = overlay(st.image[(-a) % go::go, ::go],
+                                                           palette[labels[(-a) % go::go, ::go]])
         if rasters:
             pv = seg.vineyard
             ok = st.valid & ~np.isnan(pv)
@@ -621,7 +661,7 @@ def _map_data(built: BuiltMap, n_jobs, mosaic) -> dict:
     """The bytes of a build's pictures, rows GeoJSON and mosaic VRT, by key."""
     from .io.vector import encode_geojson
 
-    data = dict(encode_pngs(built.pictures, n_jobs=n_jobs))
+    data = dict(encode_pngs(built.pictures, n_jobs=n_jobs, palettes=built.palettes))
     if built.geojson is not None:
         data["rows_geojson"] = encode_geojson(built.geojson)
     if mosaic is not None:

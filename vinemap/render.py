@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["CLASS_COLOURS", "heatmap", "class_map_image", "overlay", "occupancy_image", "rows_image", "ROW_COLOURS",
-           "legend_strip", "INFLATED_COLOUR"]
+           "legend_strip", "INFLATED_COLOUR", "HEAT_PALETTE", "heatmap_index", "class_palette", "occupancy_gray",
+           "picture_rgb"]
 
 #: class colours (RGB): what a ground robot must not drive into is dark and saturated (vineyard purple,
 #: trees dark green), where it can drive is light (road amber, other land light grey), so a class map
@@ -46,12 +47,66 @@ def heatmap(prob: np.ndarray) -> np.ndarray:
     return out
 
 
-def class_map_image(labels: np.ndarray, classes: tuple[str, ...]) -> np.ndarray:
-    """(M, N) class indices (255 = unclassified) -> RGB in Fig. 7's colours."""
+#: the palette of :func:`heatmap_index` pictures: 255 levels of :func:`heatmap`'s colours (index ``i`` is the
+#: probability ``i / 254``), then no-data black at index 255
+HEAT_PALETTE = np.concatenate([
+    np.rint(np.stack([np.interp(np.linspace(0, 1, 255), _STOPS, _COLOURS[:, i]) for i in range(3)], axis=-1)),
+    [NODATA_COLOUR]]).astype(np.uint8)
+
+
+def heatmap_index(prob: np.ndarray) -> np.ndarray:
+    """(M, N) probability in [0, 1] -> (M, N) uint8 index into :data:`HEAT_PALETTE` (NaN -> 255, black).
+
+    The pictures that ``build`` and ``segment`` write are palette PNGs of
+    these indices: one byte a pixel, so they encode 3x faster than RGB.
+
+    Examples
+    --------
+    >>> heatmap_index(np.array([[0.0, 0.5, 1.0, np.nan]]))
+    array([[  0, 127, 254, 255]], dtype=uint8)
+    >>> HEAT_PALETTE[[0, 127, 254, 255]]
+    array([[  0,   0, 160],
+           [255, 255,   0],
+           [200,   0,   0],
+           [  0,   0,   0]], dtype=uint8)
+    """
+    p = np.asarray(prob, np.float32)
+    idx = np.clip(np.nan_to_num(p, nan=0.0) * np.float32(254.0) + np.float32(0.5), 0, 254).astype(np.uint8)
+    idx[np.isnan(p)] = 255
+    return idx
+
+
+def class_palette(classes: tuple[str, ...]) -> np.ndarray:
+    """(256, 3) uint8 palette of class-index pictures: class ``i`` in :data:`CLASS_COLOURS`, the rest (255 =
+    unclassified) black, so ``class_palette(classes)[labels]`` is :func:`class_map_image`."""
     lut = np.zeros((256, 3), np.uint8)
     for i, name in enumerate(classes):
         lut[i] = CLASS_COLOURS[name]
-    return lut[np.asarray(labels, np.uint8)]
+    return lut
+
+
+def occupancy_gray(grid: np.ndarray) -> np.ndarray:
+    """(M, N) {-1, 0, 100} grid -> (M, N) uint8 grey as in the map's PGM: free 254, occupied 0, unknown 205."""
+    lut = np.full(256, 205, np.uint8)
+    lut[0] = 254
+    lut[100] = 0
+    return lut[np.asarray(grid, np.int8).view(np.uint8)]
+
+
+def picture_rgb(pixels: np.ndarray, palette: np.ndarray | None = None) -> np.ndarray:
+    """(M, N, 3) RGB of a picture as the PNG shows it: an (M, N) index with its ``palette``, an (M, N) grey
+    picture (no palette) or an RGB one (returned as it is)."""
+    pixels = np.asarray(pixels)
+    if pixels.ndim == 3:
+        return pixels
+    if palette is not None:
+        return np.asarray(palette, np.uint8)[pixels]
+    return np.repeat(pixels[..., None], 3, axis=-1)
+
+
+def class_map_image(labels: np.ndarray, classes: tuple[str, ...]) -> np.ndarray:
+    """(M, N) class indices (255 = unclassified) -> RGB in Fig. 7's colours."""
+    return class_palette(classes)[np.asarray(labels, np.uint8)]
 
 
 def overlay(image: np.ndarray, colours: np.ndarray, alpha: float = 0.45) -> np.ndarray:

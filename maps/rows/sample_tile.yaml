@@ -1,4 +1,4 @@
-image: sample_tile.be3338bb.pgm
+image: sample_tile.caf5e1dd.pgm
 mode: trinary
 resolution: 0.25
 origin: [419745.5, 4623815.75, 0.0]
@@ -9,10 +9,10 @@ source_image: ../../vinemap/data/sample_tile.png
 crs: EPSG:25830
 transform: [0.25, 0.0, 419745.5, 0.0, -0.25, 4624015.75]
 files:
-  vineyard: sample_tile.be3338bb_vineyard.png
-  obstacles: sample_tile.be3338bb_obstacles.png
-  classes: sample_tile.be3338bb_classes.png
-  overlay: sample_tile.be3338bb_overlay.png
-  occupancy: sample_tile.be3338bb_occupancy.png
-  rows: sample_tile.be3338bb_rows.png
-  rows_geojson: sample_tile.be3338bb_rows.geojson
+  vineyard: sample_tile.caf5e1dd_vineyard.png
+  obstacles: sample_tile.caf5e1dd_obstacles.png
+  classes: sample_tile.caf5e1dd_classes.png
+  overlay: sample_tile.caf5e1dd_overlay.png
+  occupancy: sample_tile.caf5e1dd_occupancy.png
+  rows: sample_tile.caf5e1dd_rows.png
+  rows_geojson: sample_tile.caf5e1dd_rows.geojson

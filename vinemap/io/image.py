@@ -663,18 +663,59 @@ def read_mask(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> 
     return arr
 
 
-def encode_png(image: np.ndarray, *, compression: int = 2) -> bytes:
-    """Deterministic PNG bytes of an (M, N) or (M, N, 3) uint8 RGB array.
+def encode_png(image: np.ndarray, *, palette: np.ndarray | None = None, compression: int = 1) -> bytes:
+    """Deterministic PNG bytes of an (M, N, 3) uint8 RGB array, an (M, N) uint8 grey one, or an (M, N) uint8
+    index with its ``palette`` ((K, 3) uint8, K <= 256: an 8-bit palette PNG).
 
-    ``compression`` is zlib's level (0-9); the default favours speed, as these
-    pictures are for people and the maps are PGM.
+    ``compression`` is zlib's level (0-9).  Every row is written with PNG's
+    "up" filter instead of libpng's per-row trial of all five (2x faster for
+    the same size), and one-channel pictures with zlib's run-length strategy:
+    these pictures are for people and the maps are PGM, so the defaults
+    favour speed.
     """
     import cv2
 
     image = np.ascontiguousarray(image)
+    if palette is not None:
+        palette = np.asarray(palette, np.uint8)
+        if image.ndim != 2 or palette.ndim != 2 or palette.shape[1] != 3 or not 0 < len(palette) <= 256:
+            raise ValueError("a palette picture is an (M, N) uint8 index with a (K <= 256, 3) palette")
     if image.ndim == 3:
         image = np.ascontiguousarray(image[..., ::-1])  # RGB -> BGR for OpenCV
-    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
+    params = [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+    if image.ndim == 2:
+        params += [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+    ok, buf = cv2.imencode(".png", image, params)
     if not ok:
         raise ImageReadError("could not encode PNG")
-    return buf.tobytes()
+    data = buf.tobytes()
+    return data if palette is None else _as_palette_png(data, palette)
+
+
+def _png_chunk(kind: bytes, payload: bytes) -> bytes:
+    import zlib
+
+    return len(payload).to_bytes(4, "big") + kind + payload + zlib.crc32(kind + payload).to_bytes(4, "big")
+
+
+def _as_palette_png(data: bytes, palette: np.ndarray) -> bytes:
+    """An 8-bit greyscale PNG made a palette PNG: the pixel bytes of both are the same (one byte a pixel), so
+    only the header's colour type changes and a PLTE chunk goes before the first IDAT."""
+    if data[:8] != b"\x89PNG\r\n\x1a\n" or data[12:16] != b"IHDR" or data[24:26] != b"\x08\x00":
+        raise ImageReadError("could not encode PNG: not an 8-bit greyscale PNG to give a palette")
+    ihdr = bytearray(data[16:29])
+    ihdr[9] = 3  # colour type 3: palette
+    out = [data[:8], _png_chunk(b"IHDR", bytes(ihdr))]
+    pos = 33
+    while pos < len(data):
+        n = int.from_bytes(data[pos:pos + 4], "big")
+        kind = data[pos + 4:pos + 8]
+        if kind == b"IDAT":
+            out.append(_png_chunk(b"PLTE", palette.tobytes()))
+            out.append(data[pos:])
+            break
+        out.append(data[pos:pos + 12 + n])
+        pos += 12 + n
+    else:
+        raise ImageReadError("could not encode PNG: no image data")
+    return b"".join(out)
