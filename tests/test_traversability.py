@@ -37,6 +37,39 @@ def test_ensemble_matches_sklearn():
     np.testing.assert_allclose(ens.probability(Xt), clf.predict_proba(Xt)[:, 1], atol=1e-6)
 
 
+@pytest.mark.parametrize("which", ["shipped", "fitted"])
+def test_level_by_level_kernel_gives_the_node_by_node_scores_to_the_bit(which):
+    """The trees padded to one depth and scored level by level (float32 thresholds rounded down) reach the
+    same leaves as the flat arrays, values at and beside the thresholds and NaN included, and sum them in
+    the same order: the same float64 bits.  A chain too deep to pad takes the node-by-node kernel."""
+    from vinemap.traversability import _ensemble_kernel
+
+    ens = load_traversability().ensemble if which == "shipped" else _model().ensemble
+    assert ens._heap is not None
+    rng = np.random.default_rng(3)
+    M, F = 20000, len(FEATURES)
+    X = rng.normal(0, 1, (M, F)).astype(np.float32)
+    nodes = np.flatnonzero(ens.feature >= 0)
+    pick = rng.choice(nodes, M)
+    at = ens.threshold[pick].astype(np.float32)
+    X[np.arange(M), ens.feature[pick]] = np.where(rng.random(M) < 0.5, at, np.nextafter(at, np.float32(np.inf)))
+    X[rng.random((M, F)) < 0.02] = np.nan
+    ref = _ensemble_kernel()(X, ens.feature, np.ascontiguousarray(ens.threshold, np.float64), ens.left, ens.right,
+                             ens.value, ens.roots, float(ens.baseline))
+    assert np.array_equal(ens.decision(X), ref)
+    assert np.array_equal(ens.decision_columns(np.ascontiguousarray(X.T)), ref)
+    n = 61  # a chain of 30 splits: 2^30 leaves once padded, so the flat kernel scores it
+    feature, left, right = (np.full(n, -1, np.int32) for _ in range(3))
+    for i in range(30):
+        feature[2 * i], left[2 * i], right[2 * i] = i % F, 2 * i + 1, 2 * i + 2
+    chain = TreeEnsemble(feature, np.zeros(n), left, right, np.arange(n, dtype=np.float64), np.array([0], np.int32),
+                         0.5)
+    assert chain._heap is None
+    assert np.array_equal(chain.decision_columns(np.ascontiguousarray(X.T)),
+                          _ensemble_kernel()(X, chain.feature, chain.threshold, chain.left, chain.right, chain.value,
+                                             chain.roots, 0.5))
+
+
 def _model():
     clf, _ = _fitted(f=len(FEATURES))
     return TraversabilityModel(TreeEnsemble.from_sklearn(clf), svm_sha256="ab" * 32, threshold=0.55,
