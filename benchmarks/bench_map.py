@@ -7,7 +7,8 @@ España / ITACyL), best of 3 after a warm-up:
 1. the SVM's dense vineyard probability (the shipped 2-class model, unsmoothed);
 2. the stage's features (:func:`vinemap.traversability.traversability_features`);
 3. the tree ensemble on every 1 m cell: the compiled kernel against a plain
-   NumPy traversal (one vectorised step per tree level), whose scores must agree;
+   NumPy traversal (one vectorised step per tree level), whose scores must agree,
+   and against the node-by-node kernel it replaced (the same bits);
 4. the edge-aware refinement (a guided filter on the obstacle probability)
    against a plain float64 version with SciPy's box means;
 5. the track rule against a plain version with scikit-image's openings (the same footprints,
@@ -120,8 +121,17 @@ def main() -> int:
     res["features_s_per_mp"], res["features_s_per_mp_median"] = t / mp, tm / mp
     F, h, w = X.shape
     rows = X.reshape(F, -1).T.copy()
-    t, tm, fast = best(lambda: fus.ensemble.decision(rows))
+    # as obstacle_probability scores them: the features' own (F, cells) layout, the level-by-level kernel
+    t, tm, fast = best(lambda: fus.ensemble.decision_columns(X.reshape(F, -1)))
     res["ensemble_s_per_mp"], res["ensemble_cells"] = t / mp, int(rows.shape[0])
+    # the node-by-node kernel it replaced (still the one for trees too deep to pad), in the same run
+    from vinemap.traversability import _ensemble_kernel
+
+    e = fus.ensemble
+    t, _, node = best(lambda: _ensemble_kernel()(rows, e.feature, e.threshold, e.left, e.right, e.value, e.roots,
+                                                  float(e.baseline)))
+    res["ensemble_node_by_node_s_per_mp"] = t / mp
+    res["ensemble_same_bits_as_node_by_node"] = bool(np.array_equal(node, fast))
     t0 = time.perf_counter()
     ref = plain_decision(fus.ensemble, rows)
     res["ensemble_plain_s_per_mp"] = (time.perf_counter() - t0) / mp
@@ -184,6 +194,8 @@ def main() -> int:
     print(f"  traversability features         {res['features_s_per_mp']:.3f} s/MP")
     print(f"  tree ensemble: compiled {res['ensemble_s_per_mp']:.4f} s/MP, plain {res['ensemble_plain_s_per_mp']:.3f} "
           f"s/MP ({res['ensemble_ratio']:.0f}x), max |d score| {res['ensemble_max_abs_diff']:.2e}")
+    print(f"  tree ensemble, node-by-node kernel (before the level-by-level one): "
+          f"{res['ensemble_node_by_node_s_per_mp']:.4f} s/MP, same bits: {res['ensemble_same_bits_as_node_by_node']}")
     print(f"  guided filter (r = {r} px): {res['guided_filter_s_per_mp']:.4f} s/MP, plain float64 "
           f"{res['guided_filter_plain_s_per_mp']:.3f} s/MP, max |d| {res['guided_filter_max_abs_diff']:.1e}")
     print(f"  track rule: {res['tracks_s_per_mp']:.4f} s/MP, plain (scikit-image openings) "

@@ -11,7 +11,8 @@ pictures together, as ``vinemap build`` encodes them
 zlib level 1, the overlay every 2nd pixel), on one thread and on every CPU.  In
 the same run it times the previous way, for comparison: the same five
 pictures as full-resolution RGB at zlib level 2 with libpng's adaptive filters
-(what ``build`` wrote before), also on one thread and on every CPU.
+(what ``build`` wrote before; the heatmaps here in their 255 palette colours,
+not the previous 1024 levels), also on one thread and on every CPU.
 """
 
 from __future__ import annotations
