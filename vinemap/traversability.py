@@ -502,11 +502,39 @@ def guided_filter(guide: np.ndarray, p: np.ndarray, radius: int, eps: float) -> 
         return cv2.boxFilter(a, -1, k, borderType=cv2.BORDER_REFLECT)
 
     mi, mp = box(guide), box(p)
-    a = box(guide * p) - mi * mp
-    a /= box(guide * guide) - mi * mi + np.float32(eps)
-    b = mp - a * mi
-    del mp
-    return box(a) * guide + box(b)
+    a, d = box(guide * p), box(guide * guide)
+    eps32 = np.float32(eps)
+    for sl in _row_chunks(a.shape[0]):  # the same float32 operations, a strip at a time (cache-sized)
+        a[sl] -= mi[sl] * mp[sl]
+        d[sl] -= mi[sl] * mi[sl]
+        d[sl] += eps32
+        a[sl] /= d[sl]
+        mp[sl] -= a[sl] * mi[sl]  # b
+    del d, mi
+    out, b = box(a), box(mp)
+    del a, mp
+    for sl in _row_chunks(out.shape[0]):
+        out[sl] *= guide[sl]
+        out[sl] += b[sl]
+    return out
+
+
+def _row_chunks(n: int, rows: int = 64):
+    return [slice(r, r + rows) for r in range(0, n, rows)]
+
+
+def _luminance(image: np.ndarray) -> np.ndarray:
+    """(H, W) float32 luminance (0-1) of an RGB uint8 image, a strip of rows at a time."""
+    H, W = image.shape[:2]
+    L = np.empty((H, W), np.float32)
+    for sl in _row_chunks(H):
+        rgb = np.asarray(image[sl], np.float32)
+        Ls = rgb[..., 0] * np.float32(0.299)
+        Ls += rgb[..., 1] * np.float32(0.587)
+        Ls += rgb[..., 2] * np.float32(0.114)
+        Ls *= np.float32(1 / 255)
+        L[sl] = Ls
+    return L
 
 
 def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: TraversabilityModel, *,
@@ -531,12 +559,10 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
     up = np.ascontiguousarray(up, np.float32)
     L = None
     if model.edge_radius > 0 or ground_cells is not None:
-        rgb = np.asarray(image, np.float32)
-        L = (rgb[..., 0] * np.float32(0.299) + rgb[..., 1] * np.float32(0.587) + rgb[..., 2] * np.float32(0.114))
-        del rgb
-        L *= np.float32(1 / 255)
+        L = _luminance(image)
     if model.edge_radius > 0:
-        up = np.clip(guided_filter(L, up, int(model.edge_radius), float(model.edge_eps)), 0, 1).astype(np.float32)
+        up = guided_filter(L, up, int(model.edge_radius), float(model.edge_eps))
+        np.clip(up, np.float32(0), np.float32(1), out=up)
     if model.tracks is not None:
         from .tracks import track_mask
 
