@@ -64,7 +64,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from scipy import fft as sfft
-from scipy import ndimage
 
 from .errors import UsageError
 
@@ -729,6 +728,8 @@ def _block_labels(blocks: list[_Block], shape_low: tuple[int, int], maps) -> np.
     for bi, b in enumerate(blocks):
         idx[b.low_mask] = bi + 1
     if (idx == 0).any() and (idx > 0).any():
+        from scipy import ndimage  # here: the default map imports this module for its periodicity cue only
+
         _, (ir, ic) = ndimage.distance_transform_edt(idx == 0, return_indices=True)
         idx = idx[ir, ic]
     return cv2.remap(idx.astype(np.float32), maps[0], maps[1], cv2.INTER_NEAREST,
