@@ -55,7 +55,8 @@ def main() -> int:
     from vinemap.segment import default_jobs
     from vinemap.traversability import load_traversability
 
-    path = args.tile or Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pnoa")) / "train" / f"{TILE}.png"
+    data = Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pnoa"))
+    path = args.tile or data / "train" / f"{TILE}.png"
     if not path.is_file():
         raise SystemExit(f"{path}: the real tile is needed (set VINEMAP_DATA)")
     tile = read_tile(path)
@@ -77,11 +78,10 @@ def main() -> int:
     t1, m1, _ = best(lambda: encode_pngs(pics, n_jobs=1, palettes=pal), args.repeats)
     tn, mn, _ = best(lambda: encode_pngs(pics, n_jobs=ncpu, palettes=pal), args.repeats)
     # the previous pictures: five full-resolution RGB arrays, zlib level 2, libpng's adaptive filters
-    old = {k: picture_rgb(v, pal.get(k)) for k, v in pics.items()}
-    old["overlay"] = None
     from vinemap.render import overlay
 
-    old["overlay"] = overlay(built_image(tile, built), old["classes"])
+    old = {k: picture_rgb(v, pal.get(k)) for k, v in pics.items()}
+    old["overlay"] = overlay(built_image(tile), old["classes"])  # at full resolution
     old_params = [cv2.IMWRITE_PNG_COMPRESSION, 2]
 
     def enc_old(v):
@@ -97,7 +97,8 @@ def main() -> int:
     res.update(total_bytes=total, one_thread_s=t1, one_thread_median_s=m1, threads_s=tn, threads_median_s=mn,
                previous={"one_thread_s": o1, "threads_s": on, "total_bytes": int(sum(len(b) for b in ob))})
     print(f"all pictures, 1 thread:   {t1:.3f} s = {t1 / mp:.4f} s/MP  (previous: {o1:.3f} s = {o1 / mp:.4f} s/MP)")
-    print(f"all pictures, {ncpu} threads:  {tn:.3f} s = {tn / mp:.4f} s/MP  (previous: {on:.3f} s = {on / mp:.4f} s/MP)")
+    print(f"all pictures, {ncpu} threads:  {tn:.3f} s = {tn / mp:.4f} s/MP  "
+          f"(previous: {on:.3f} s = {on / mp:.4f} s/MP)")
     print(f"bytes: {total / 1e6:.2f} MB  (previous: {res['previous']['total_bytes'] / 1e6:.2f} MB)")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -105,7 +106,7 @@ def main() -> int:
     return 0
 
 
-def built_image(tile, built):
+def built_image(tile):
     """The normalised tile the pictures show (as build_map reads it)."""
     from vinemap.io.model import load_model
     from vinemap.photometric import normalised_source

@@ -126,6 +126,14 @@ def where(py: Path | str) -> str:
                           capture_output=True, text=True, cwd=tempfile.gettempdir()).stdout.strip()
 
 
+def _head() -> str:
+    """This checkout's commit, with "+changes" when vinemap/ differs from it."""
+    def git(*a):
+        return subprocess.run(["git", "-C", str(ROOT), *a], capture_output=True, text=True).stdout.strip()
+
+    return git("rev-parse", "--short", "HEAD") + ("+changes" if git("status", "--porcelain", "vinemap") else "")
+
+
 def run(cmd: list[str], env: dict) -> float:
     t = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tempfile.gettempdir())
@@ -193,8 +201,8 @@ def main() -> int:
 
         rows = [("vinemap --help (s)", "help"), (f"build {inputs['tile'][1]:.2f} MP, default (s)", "build")]
         print()
-        print(f"release {args.release} vs current ({subprocess.run(['git', '-C', str(ROOT), 'rev-parse', '--short', 'HEAD'], capture_output=True, text=True).stdout.strip()}"
-              f"), best of {args.repeats}, interleaved, {os.cpu_count()} CPUs:")
+        print(f"release {args.release} vs current ({_head()}), best of {args.repeats}, interleaved, "
+              f"{os.cpu_count()} CPUs:")
         print(f"{'measure':<44} {'release':>9} {'current':>9} {'ratio':>7}")
         for label, key in rows:
             r, c = best["release"][key], best["current"][key]
@@ -210,7 +218,8 @@ def main() -> int:
         print(f"{'segment marginal (s/MP, pictures included)':<44} {mr:9.3f} {mc:9.3f} {mc / mr:7.2f}")
         if args.json:
             doc = {"release": args.release, "repeats": args.repeats, "cpus": os.cpu_count(),
-                   "machine": platform.processor() or platform.machine(), "inputs_mp": {k: v[1] for k, v in inputs.items()},
+                   "machine": platform.processor() or platform.machine(), "current": _head(),
+                   "inputs_mp": {k: v[1] for k, v in inputs.items()},
                    "best_s": best, "median_s": med, "all_s": times,
                    "segment_marginal_s_per_mp": {"release": mr, "current": mc},
                    "rows_added_s": best["current"]["rows"] - best["current"]["build"]}

@@ -33,8 +33,10 @@ def main() -> int:
         else:
             b = build_map(read_tile(p), model, MapOptions(), traversability=fus, block_size=512)
         # palette-index and grey pictures are (M, N), the overlay (M, N, 3) RGB
-        pics = {k: int(np.count_nonzero((b.pictures[k] != whole.pictures[k]).reshape(whole.pictures[k].shape[:2] + (-1,))
-                                        .any(-1))) for k in whole.pictures}
+        pics = {}
+        for k, w in whole.pictures.items():
+            diff = b.pictures[k] != w
+            pics[k] = int(np.count_nonzero(diff.any(-1) if diff.ndim == 3 else diff))
         print(f"{p.name}: grid cells differing {int((b.grid != whole.grid).sum())} of {whole.grid.size}; "
               f"picture pixels differing {pics}", flush=True)
     return 0

@@ -22,8 +22,8 @@ from .occupancy import (FREE, OCCUPIED, UNKNOWN, downsample_occupancy, occupancy
 from .render import HEAT_PALETTE, class_map_image, class_palette, heatmap, heatmap_index, occupancy_gray, overlay
 from .segment import Segmentation, StripResult, default_jobs, segment_image, segment_strips
 
-__all__ = ["segment_tile", "segmentation_pictures", "segmentation_pngs", "encode_pngs", "MapOptions", "BuiltMap", "build_map",
-           "check_map_options", "write_build_outputs"]
+__all__ = ["segment_tile", "segmentation_pictures", "segmentation_pngs", "encode_pngs", "MapOptions", "BuiltMap",
+           "build_map", "check_map_options", "write_build_outputs"]
 
 log = logging.getLogger("vinemap")
 
@@ -280,12 +280,12 @@ class BuiltMap:
     rows: object = None  # a vinemap.rows.RowResult with build --rows
     geojson: dict | None = None
     steps: dict = field(default_factory=dict)  # picture key -> the pixel step it was drawn at
-    #: picture key -> its (256, 3) palette: those pictures are (M, N) indices (``vinemap.render.picture_rgb``);
-    #: other (M, N) pictures are grey (the occupancy picture), (M, N, 3) ones RGB
     rasters: dict = field(default_factory=dict)  # --gis: uint8 rasters on the tile's grid (+ "grid")
     parcels: dict | None = None  # --gis: the parcel polygons (GeoJSON FeatureCollection)
     class_names: tuple = ()  # the model's classes (the class raster's values)
     sheet_size: int = 16384  # a map larger than this (cells, either side) is written as sheets
+    #: picture key -> its (256, 3) palette: those pictures are (M, N) indices (``vinemap.render.picture_rgb``);
+    #: other (M, N) pictures are grey (the occupancy picture), (M, N, 3) ones RGB
     palettes: dict = field(default_factory=dict)
 
 
