@@ -19,10 +19,10 @@ raster; only the float32 running sums of the SVM restart at a window's edge
 instead of at the whole raster's 256-row unit or 512-column tile, which moves
 the SVM's probabilities in the halo by up to ~2e-4 and the fusion stage's
 features of the block's own cells by up to ~4e-6 (measured on the sample).
-On the real tiles and the sample, blocks of 512 px gave the whole raster's
-default grid byte for byte; a cell whose score sits on a tree split could
-still flip (6 of the sample's 592,000 obstacle-heatmap pixels move by one of
-1024 levels).  With ``--vineyard-only``, whose 16 px smoothing reads that part
+A cell whose score sits on a tree split or a rule's edge can flip: with
+blocks of 512 px, 8 of pnoa_0398_3-1_0's 1,051,170 cells did (its orchards
+are cut by the blocks), none on the other real tiles and the sample, where a
+few obstacle-heatmap pixels moved by one level (``scripts/check_blocks.py``).  With ``--vineyard-only``, whose 16 px smoothing reads that part
 of the halo, 59 pixels of one tile's heatmap moved by one or two of 1024
 levels (its grid did not change).  A raster that fits one block is processed whole.
 
