@@ -53,11 +53,14 @@ def test_cloud_optimized_geotiffs_read_back(gis_map):
             data = ds.read(1)
         if kind == "occupancy_tif":  # the occupancy grid itself: 0 free, 100 occupied, 255 unknown
             np.testing.assert_array_equal(data, np.where(m.grid < 0, 255, m.grid))
-        elif kind == "classes_tif":
-            assert set(np.unique(data)) <= {0, 1, 255}
+        elif kind == "classes_tif":  # what the map says: free, occupied vineyard, other obstacles; unknown 255
+            assert set(np.unique(data)) <= {0, 1, 2, 255}
             with rasterio.open(files[kind]) as ds:
                 names = {int(k[6:]): v for k, v in ds.tags().items() if k.startswith("class_")}
-                assert sorted(names.values()) == ["other", "vineyard"]
+                assert names == {0: "free", 1: "vineyard", 2: "obstacle"}
+                np.testing.assert_array_equal(data == 0, m.grid == 0)
+                np.testing.assert_array_equal(np.isin(data, (1, 2)), m.grid == 100)
+                np.testing.assert_array_equal(data == 255, m.grid == -1)
                 for i, name in names.items():
                     assert ds.colormap(1)[i][:3] == CLASS_COLOURS[name]
         else:

@@ -153,7 +153,7 @@ def run_block(read_window, model, traversability, opts, block: Block, step: int 
     """
     from .occupancy import FREE, OCCUPIED, UNKNOWN
     from .pipeline import OVERLAY_STEP, _occupancy
-    from .render import class_palette, heatmap_index, overlay
+    from .render import heatmap_index
     from .segment import Segmentation, segment_image
 
     t0 = time.perf_counter()
@@ -173,8 +173,9 @@ def run_block(read_window, model, traversability, opts, block: Block, step: int 
     sl = (_steps(a, b, step), _steps(c, d, step))
     so = (_steps(a, b, step * OVERLAY_STEP), _steps(c, d, step * OVERLAY_STEP))
     # palette indices (the overlay: RGB, every OVERLAY_STEP-th picture pixel), as build_map's pictures
+    # (the overlay holds the tile's pixels: build_map blends the map's classes over them)
     pics = {"vineyard": heatmap_index(seg.vineyard[sl]), "classes": np.ascontiguousarray(labels[sl]),
-            "overlay": overlay(image[core][so], class_palette(seg.classes)[labels[so]])}
+            "overlay": np.ascontiguousarray(image[core][so])}
     rasters = {}
     if opts.gis:
         p = seg.vineyard

@@ -23,7 +23,7 @@ from .render import HEAT_PALETTE, class_map_image, class_palette, heatmap, heatm
 from .segment import Segmentation, StripResult, default_jobs, segment_image, segment_strips
 
 __all__ = ["segment_tile", "segmentation_pictures", "segmentation_pngs", "encode_pngs", "MapOptions", "BuiltMap",
-           "build_map", "check_map_options", "write_build_outputs"]
+           "build_map", "check_map_options", "write_build_outputs", "MAP_CLASSES", "map_class_index", "map_block_plan"]
 
 log = logging.getLogger("vinemap")
 
@@ -282,7 +282,7 @@ class BuiltMap:
     steps: dict = field(default_factory=dict)  # picture key -> the pixel step it was drawn at
     rasters: dict = field(default_factory=dict)  # --gis: uint8 rasters on the tile's grid (+ "grid")
     parcels: dict | None = None  # --gis: the parcel polygons (GeoJSON FeatureCollection)
-    class_names: tuple = ()  # the model's classes (the class raster's values)
+    class_names: tuple = ()  # the class picture's and raster's classes: MAP_CLASSES, or the model's
     sheet_size: int = 16384  # a map larger than this (cells, either side) is written as sheets
     #: picture key -> its (256, 3) palette: those pictures are (M, N) indices (``vinemap.render.picture_rgb``);
     #: other (M, N) pictures are grey (the occupancy picture), (M, N, 3) ones RGB
@@ -383,6 +383,15 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
 
         pics["rows"] = rows_image(image, grid, row_result, step=f)
         del image, valid
+    classes = tuple(model.classes)
+    if traversability is not None:  # the pictures and the GIS classes tell what the map says
+        vine_index = classes.index("vineyard")
+        pics["classes"] = map_class_index(grid[::f, ::f], pics["classes"] == vine_index)
+        if "classes" in rasters:
+            rasters["classes"] = map_class_index(grid, rasters["classes"] == vine_index)
+        classes = MAP_CLASSES
+    pics["overlay"] = overlay(pics["overlay"], class_palette(classes)[pics["classes"][::OVERLAY_STEP,
+                                                                                       ::OVERLAY_STEP]])
     top = oy + H * res
     factor = _map_factor(opts, res)
     if factor > 1:
@@ -414,22 +423,42 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
     steps["overlay"] = f * OVERLAY_STEP
     steps["occupancy"] = g
     palettes = {k: HEAT_PALETTE for k in ("vineyard", "obstacles") if k in pics}
-    palettes["classes"] = class_palette(tuple(model.classes))
+    palettes["classes"] = class_palette(classes)
     parcels = None
     if rasters:
         from .io.gis import parcels_feature_collection
 
         vine_p = np.where(rasters["vineyard"] == 255, np.nan, rasters["vineyard"] / np.float32(100))
-        parcels = parcels_feature_collection(rasters["classes"], vine_p, model.classes, transform=transform, crs=crs,
-                                             resolution=transform[0], name=f"{name}_parcels")
+        parcels = parcels_feature_collection(rasters["classes"], vine_p, classes, transform=transform, crs=crs,
+                                             resolution=transform[0], name=f"{name}_parcels",
+                                             kinds=("vineyard", "obstacle") if traversability is not None
+                                             else ("vineyard", "trees"))
         if geojson is not None:  # the row stage's parcels, rows and corridors in the same file, told apart
             for feat in parcels["features"]:
                 feat["properties"]["layer"] = "parcels"
             parcels["features"] += [dict(feat, properties=dict(feat["properties"], layer="rows"))
                                     for feat in geojson["features"]]
         rasters["grid"] = grid
-    return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, tuple(model.classes),
+    return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, classes,
                     int(opts.sheet_size), palettes)
+
+
+#: the classes of a traversability map's class picture, GIS class raster and parcels: what the map says
+#: (free; occupied where the SVM sees vineyard; occupied elsewhere: trees, buildings and other obstacles)
+MAP_CLASSES = ("free", "vineyard", "obstacle")
+
+
+def map_class_index(grid: np.ndarray, vineyard: np.ndarray) -> np.ndarray:
+    """Indices into :data:`MAP_CLASSES` of a grid's cells (255 unknown), ``vineyard`` the SVM's vineyard cells.
+
+    Examples
+    --------
+    >>> map_class_index(np.array([[0, 100, 100, -1]], np.int8), np.array([[True, True, False, True]]))
+    array([[  0,   1,   2, 255]], dtype=uint8)
+    """
+    grid = np.asarray(grid)
+    out = np.where(grid == OCCUPIED, np.where(vineyard, 1, 2), np.where(grid == FREE, 0, 255))
+    return out.astype(np.uint8)
 
 
 def map_block_plan(shape: tuple[int, int], model: SegmentationModel, traversability=None,
@@ -520,7 +549,6 @@ def _build_whole(source, model, traversability, opts, f, own_gsd, resample, rows
     vine_grid = (grid if traversability is None else np.empty((H, W), np.int8)) if rows is not None else None
     pics, pstep = _picture_arrays(("vineyard", "classes", "overlay"), H, W, f)
     go = pstep["overlay"]
-    palette = class_palette(tuple(model.classes))
     rasters = {k: np.full((H, W), 255, np.uint8) for k in ("vineyard", "classes")} if opts.gis else {}
     if opts.gis and traversability is not None:
         rasters["obstacles"] = np.full((H, W), 255, np.uint8)
@@ -555,8 +583,7 @@ def _build_whole(source, model, traversability, opts, f, own_gsd, resample, rows
         # the picture rows of this strip: raster rows r in [a, b) with r % step == 0
         pics["vineyard"][-(-a // f):-(-b // f)] = heatmap_index(seg.vineyard[(-a) % f::f, ::f])
         pics["classes"][-(-a // f):-(-b // f)] = labels[(-a) % f::f, ::f]
-        pics["overlay"][-(-a // go):-(-b // go)] = overlay(st.image[(-a) % go::go, ::go],
-                                                           palette[labels[(-a) % go::go, ::go]])
+        pics["overlay"][-(-a // go):-(-b // go)] = st.image[(-a) % go::go, ::go]  # blended in build_map
         if rasters:
             pv = seg.vineyard
             ok = st.valid & ~np.isnan(pv)

@@ -16,6 +16,9 @@ CLASS_COLOURS = {
     "trees": (0, 110, 0),
     "road": (255, 200, 0),
     "other": (215, 215, 215),
+    # a traversability map's classes (vinemap.pipeline.MAP_CLASSES): free as other land, obstacles as trees
+    "free": (215, 215, 215),
+    "obstacle": (0, 110, 0),
 }
 #: cells that are free in the map but closer to an obstacle than the robot radius (path overlays)
 INFLATED_COLOUR = (255, 60, 160)
