@@ -107,7 +107,7 @@ def test_row_map_rebuild_gives_the_same_bytes(tmp_path):
     r = CliRunner().invoke(main, ["build", str(SAMPLE), "--rows", "-o", str(tmp_path), "-j", "2"])
     assert r.exit_code == 0, r.output
     same_files(tmp_path / "sample_tile.yaml", MAPS / "rows" / "sample_tile.yaml",
-               ["image", "rows_geojson", "rows", "occupancy"])
+               ["image", "rows_geojson", "route_geojson", "rows", "occupancy"])
 
 
 def _another_cpu() -> dict[str, str]:
@@ -140,7 +140,7 @@ def test_another_cpu_gives_the_same_bytes(tmp_path, rows):
     assert r.returncode == 0, r.stderr
     if rows:
         same_files(out / "sample_tile.yaml", MAPS / "rows" / "sample_tile.yaml",
-                   ["image", "rows_geojson", "rows", "occupancy", "vineyard", "obstacles", "classes", "overlay"])
+                   ["image", "rows_geojson", "route_geojson", "rows", "occupancy", "vineyard", "obstacles", "classes", "overlay"])
     else:
         same_files(out / "sample_tile.yaml", MAPS / "sample_tile.yaml", KINDS)
 

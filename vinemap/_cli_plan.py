@@ -403,6 +403,11 @@ _FROM_YAML = Path("@the-map-yaml-s-row-file")
               is_flag=False, flag_value=_FROM_YAML, metavar="[ROWS.geojson]",
               help="Also plan along every corridor of the map's row file (build --rows; the one its YAML "
                    "names, or this file), entry to exit.")
+@click.option("--route", "route_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              is_flag=False, flag_value=_FROM_YAML, metavar="[ROUTE.geojson]",
+              help="Also check the map's route graph (build --rows; the one its YAML names, or this file): nav2 "
+                   "loads it, every edge is free for --robot-radius, one piece where the map connects it, "
+                   "corridor edges within 0.3 m of the row file's mid-lines.")
 @click.option("--min-passable", type=float, default=0.9, show_default=True,
               callback=finite_float("--min-passable", min_value=0, max_value=1),
               help="With --rows: smallest share of passable corridors, and of corridors entered (both ends "
@@ -419,7 +424,7 @@ _FROM_YAML = Path("@the-map-yaml-s-row-file")
               help="Smallest share of the free space that its largest component must hold (0: no requirement).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the text report.")
 @_common_options
-def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, corridor_factor, waypoints,
+def check(map_yaml, pairs, planners, length_factor, rows_path, route_path, min_passable, corridor_factor, waypoints,
           min_largest_share, as_json, allow_outside, robot_radius, unknown, seed, time_limit):
     """Check that a robot can plan on a map: A* and OMPL must agree.
 
@@ -465,6 +470,13 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
         if rows_path is None:
             raise MapFormatError(f"{map_yaml}: the YAML names no row file (files: rows_geojson); build the map "
                                  f"with --rows or pass --rows ROWS.geojson")
+    if route_path == _FROM_YAML:
+        from .io.mapfile import map_files
+
+        route_path = map_files(occ).get("route_geojson")
+        if route_path is None:
+            raise MapFormatError(f"{map_yaml}: the YAML names no route graph (files: route_geojson); build the map "
+                                 f"with --rows or pass --route ROUTE.geojson")
     if rows_path is not None:
         from .io.vector import read_corridors
 
@@ -537,6 +549,15 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
         if results and share_in < min_passable:
             failures.append(f"{n_in}/{len(results)} corridors entered ({share_in:.1%}: both ends reachable from "
                             f"the largest free area), under --min-passable {min_passable:.0%}")
+    route_report = None
+    if route_path is not None:
+        route_report = _check_route(occ, route_path, rows_path, corridors, robot_radius, unknown)
+        say(f"route graph ({route_report['path']}): {route_report['nodes']} nodes, {route_report['edges']} edges, "
+            f"{len(route_report['pieces'])} piece(s); {len(route_report['blocked_edges'])} edge(s) not free for a "
+            f"{robot_radius:g} m robot" + ("" if route_report["off_corridor"] is None else
+                                           f", {len(route_report['off_corridor'])} corridor edge(s) off their "
+                                           f"mid-line"))
+        failures += [f"route graph: {f}" for f in route_report["failures"]]
     say("result: " + ("OK" if not failures else f"FAILED ({len(failures)} problem(s))"))
     if as_json:
         import json
@@ -553,6 +574,7 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
             "pairs": [{"kind": p.kind, "start_cell": list(p.start_cell), "goal_cell": list(p.goal_cell),
                        "length_m": p.length_m, "time_s": p.time_s, "ok": p.ok} for p in report.pairs],
             "waypoints": stop_report,
+            "route": route_report,
             "corridors": None if results is None else {
                 "passable": sum(r["passable"] for r in results), "entered": sum(r["entered"] for r in results),
                 "count": len(results), "results": results},
@@ -562,6 +584,43 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, min_passable, cor
         more = len(failures) - 1
         raise NavigabilityError(f"{map_yaml}: not navigable: {failures[0]}"
                                 + (f" (and {more} more problem(s))" if more else ""))
+
+
+#: bound of a route graph file's size
+MAX_ROUTE_BYTES = 256 * 1024 * 1024
+
+
+def _check_route(occ, route_path: Path, rows_path, corridors, robot_radius: float, unknown: str) -> dict:
+    """vinemap.routes.check_route on the route graph at ``route_path``, with the row file's corridors when
+    --rows gave them or the YAML names a row file."""
+    import json
+
+    from .io.mapfile import map_files
+    from .routes import check_route
+
+    files = map_files(occ)
+    try:
+        if not route_path.is_file():
+            raise MapFormatError(f"{route_path}: no such file (expected the route graph build --rows writes)")
+        if route_path.stat().st_size > MAX_ROUTE_BYTES:
+            raise MapFormatError(f"{route_path}: over the {MAX_ROUTE_BYTES}-byte limit for a route graph")
+        doc = json.loads(route_path.read_bytes())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MapFormatError(f"{route_path}: cannot read ({exc.__class__.__name__})") from None
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise MapFormatError(f"{route_path}: not valid JSON ({getattr(exc, 'msg', exc)})") from None
+    if corridors is None and files.get("rows_geojson") is not None and files["rows_geojson"].is_file():
+        from .io.vector import read_corridors
+
+        corridors = read_corridors(files["rows_geojson"])
+        dx, dy = _datum(occ.metadata)
+        for cor in corridors:
+            cor["xy"] = cor["xy"] - [dx, dy]
+    report = check_route(occ.grid, doc, resolution=occ.metadata.resolution, origin=occ.metadata.origin,
+                         robot_radius=robot_radius, corridors=corridors, unknown=unknown)
+    if corridors is None:
+        report["off_corridor"] = None
+    return dict(report, path=str(route_path))
 
 
 #: bounds of a waypoints file (each waypoint costs a flood of its component)

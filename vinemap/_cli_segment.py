@@ -473,12 +473,16 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 @click.option("--row-width", type=float, default=None,
               callback=finite_float("--row-width", min_value=0, min_inclusive=False),
               help="With --rows: width of the occupied band of a vine row (m; default: measured from the image).")
+@click.option("--robot-radius", "route_radius", type=float, default=None,
+              callback=finite_float("--robot-radius", min_value=0),
+              help="With --rows: radius (m) of the robot the route graph NAME.TAG_route.geojson is drivable for "
+                   "[default: 0.35].")
 @jobs_option
 @overwrite_option
 def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_area, resolution, origin,
           map_resolution, occupied_classes, free_classes, min_confidence, crs, reproject, sheet_size, gis, local_frame, with_rows,
           vineyard_only, block_size, workers, scheduler,
-          row_width, jobs, overwrite):
+          row_width, route_radius, jobs, overwrite):
     """Segment a tile and write a ROS map_server map (NAME.yaml + NAME.TAG.pgm) and pictures.
 
     The default map is a traversability map: vines and trees are occupied
@@ -554,6 +558,8 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
                                  "--resolution and --crs", param_hint="--reproject")
     if row_width is not None and not with_rows:
         raise click.BadParameter("--row-width needs --rows.", param_hint="--row-width")
+    if route_radius is not None and not with_rows:
+        raise click.BadParameter("--robot-radius needs --rows (it sizes the route graph).", param_hint="--robot-radius")
     if block_size < 512 or block_size % 512:
         raise click.BadParameter(f"--block-size == {block_size}, must be a positive multiple of 512 px.",
                                  param_hint="--block-size")
@@ -567,7 +573,8 @@ def build(tiles, model_path, out_dir, name, occupied_thresh, free_thresh, min_ar
     if with_rows:
         from .rows import RowOptions
 
-        row_opts = RowOptions(row_width=row_width)
+        row_opts = RowOptions(row_width=row_width) if route_radius is None else \
+            RowOptions(row_width=row_width, route_radius=route_radius)
     from .io.image import mosaic_inputs, mosaic_vrt
 
     inputs = mosaic_inputs(tiles)

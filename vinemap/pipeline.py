@@ -287,6 +287,7 @@ class BuiltMap:
     #: picture key -> its (256, 3) palette: those pictures are (M, N) indices (``vinemap.render.picture_rgb``);
     #: other (M, N) pictures are grey (the occupancy picture), (M, N, 3) ones RGB
     palettes: dict = field(default_factory=dict)
+    route: dict | None = None  # build --rows: the route graph (vinemap.routes.route_feature_collection)
 
 
 def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float | None = None,
@@ -439,8 +440,31 @@ def build_map(source, model: SegmentationModel, opts: MapOptions, *, gsd: float 
             parcels["features"] += [dict(feat, properties=dict(feat["properties"], layer="rows"))
                                     for feat in geojson["features"]]
         rasters["grid"] = grid
+    route = None
+    if geojson is not None:
+        route = _route(grid, geojson, meta, rows, name)
     return BuiltMap(grid, meta, pics, row_result, geojson, steps, rasters, parcels, classes,
-                    int(opts.sheet_size), palettes)
+                    int(opts.sheet_size), palettes, route)
+
+
+def _route(grid, geojson: dict, meta: MapMetadata, rows, name: str) -> dict:
+    """The route graph of a row map (:mod:`vinemap.routes`), on the grid it ships with, in a frame whose
+    coordinates nav2's float32 keeps to the millimetre: the map frame of a ``--local-frame`` map, else
+    ``vinemap_route`` (the map frame with the map's lower-left corner at 0, 0)."""
+    from .routes import ROUTE_FRAME, route_feature_collection, route_graph
+
+    datum = meta.extras.get("datum")
+    shift = (float(datum["x"]), float(datum["y"])) if datum else (0.0, 0.0)  # row file: CRS; map frame: - datum
+    corridors = [{"parcel": f["properties"].get("parcel"), "index": f["properties"].get("index"),
+                  "xy": np.asarray(f["geometry"]["coordinates"], float) - shift}
+                 for f in geojson["features"] if f["properties"].get("kind") == "corridor"]
+    graph = route_graph(grid, corridors, resolution=meta.resolution, origin=meta.origin,
+                        robot_radius=rows.route_radius)
+    log.info("route graph: %d nodes, %d edges, %d piece(s) %s; %d corridor(s) left out", len(graph.nodes),
+             len(graph.edges), len(graph.components), list(graph.components), len(graph.skipped))
+    if datum:
+        return route_feature_collection(graph, frame="map", name=f"{name}_route")
+    return route_feature_collection(graph, frame=ROUTE_FRAME, offset=meta.origin[:2], name=f"{name}_route")
 
 
 #: the classes of a traversability map's class picture, GIS class raster and parcels: what the map says
@@ -595,7 +619,7 @@ def _build_whole(source, model, traversability, opts, f, own_gsd, resample, rows
 #: the files of a build besides the YAML, as (picture key or file kind, suffix), in writing order
 BUILD_FILES = (("vineyard", "_vineyard.png"), ("obstacles", "_obstacles.png"), ("classes", "_classes.png"),
                ("overlay", "_overlay.png"), ("occupancy", "_occupancy.png"), ("rows", "_rows.png"),
-               ("rows_geojson", "_rows.geojson"), ("mosaic", "_mosaic.vrt"),
+               ("rows_geojson", "_rows.geojson"), ("route_geojson", "_route.geojson"), ("mosaic", "_mosaic.vrt"),
                ("vineyard_tif", "_vineyard.tif"), ("obstacles_tif", "_obstacles.tif"),
                ("classes_tif", "_classes.tif"), ("occupancy_tif", "_occupancy.tif"),
                ("parcels_geojson", "_parcels.geojson"), ("image", ".pgm"))
@@ -691,6 +715,8 @@ def _map_data(built: BuiltMap, n_jobs, mosaic) -> dict:
     data = dict(encode_pngs(built.pictures, n_jobs=n_jobs, palettes=built.palettes))
     if built.geojson is not None:
         data["rows_geojson"] = encode_geojson(built.geojson)
+    if built.route is not None:
+        data["route_geojson"] = encode_geojson(built.route)
     if mosaic is not None:
         data["mosaic"] = mosaic.encode()
     return data

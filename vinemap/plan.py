@@ -47,6 +47,7 @@ import numpy as np
 from .errors import NoPathError, UsageError
 
 __all__ = [
+    "astar_searcher",
     "PLANNERS",
     "OMPL_PLANNERS",
     "free_space",
@@ -496,6 +497,37 @@ def astar_path(free, start, goal, *, return_stats: bool = False):
     cells = np.column_stack(np.divmod(np.asarray(flat, np.int64), free.shape[1])).astype(np.int64)
     length = _grid_path_length(cells)
     return (cells, length, expanded) if return_stats else (cells, length)
+
+
+def astar_searcher(free):
+    """A reusable :func:`astar_path` on one mask: ``search(start, goal) -> (cells, length)`` or None when there
+    is no path (an end outside the grid or blocked, or the goal in another component).  The move graph and
+    the connected components are built once, for any number of queries.
+
+    Examples
+    --------
+    >>> f = np.ones((3, 3), bool); f[1, :2] = False
+    >>> search = astar_searcher(f)
+    >>> round(search((0, 0), (2, 0))[1], 3), search((0, 0), (1, 0))
+    (4.828, None)
+    """
+    free = _check_free(free)
+    labels, _ = free_components(free)
+    graph = _GridGraph(free)
+    H, W = free.shape
+
+    def search(start, goal):
+        (r0, c0), (r1, c1) = (int(v) for v in start), (int(v) for v in goal)
+        if not (0 <= r0 < H and 0 <= c0 < W and 0 <= r1 < H and 0 <= c1 < W) or not (free[r0, c0] and free[r1, c1]) \
+                or labels[r0, c0] != labels[r1, c1]:
+            return None
+        flat, _ = _astar_search(free, (r0, c0), (r1, c1), graph)
+        if flat is None:  # pragma: no cover - components said reachable
+            return None
+        cells = np.column_stack(np.divmod(np.asarray(flat, np.int64), W)).astype(np.int64)
+        return cells, _grid_path_length(cells)
+
+    return search
 
 
 # --------------------------------------------------------------------------- #

@@ -96,8 +96,12 @@ class RowOptions:
     periodic_cue: bool = True  # also look for rows where 32 m windows are periodic, outside the given vineyard
     window_concentration: float = 0.15  # share of a window's energy in its row peak
     window_amplitude: float = 15.0  # grey levels
+    route_radius: float = 0.35  # m: the robot the route graph (NAME.TAG_route.geojson) is drivable for
 
     def __post_init__(self):
+        if not (isinstance(self.route_radius, (int, float)) and math.isfinite(self.route_radius)
+                and 0 <= self.route_radius <= 10):
+            raise UsageError(f"--robot-radius == {self.route_radius!r}, must be a number of metres in 0..10")
         for name in ("min_spacing", "max_spacing", "min_prominence", "min_periodicity", "radial_sigma",
                      "angular_sigma_deg"):
             v = getattr(self, name)
