@@ -492,3 +492,28 @@ def test_cleanup_removes_only_this_maps_own_generations(tmp_path):
 
         mine = set(map_folder_names(tmp_path / "field.yaml"))
         assert names == set(other) | mine  # and of map "field", only its current generation
+
+
+def test_overwrite_keeps_another_map_named_like_a_generation(tmp_path):
+    """Issue 23: `--overwrite` of map "m" deleted the YAML of another map named "m.TAG" (TAG: m's own current
+    generation), orphaning that map's files. Only m's own generation files go; the other map stays whole."""
+    folder = tmp_path / "maps"
+    atomic.write_map_set(folder, "m", _set(b"old"), _yaml)
+    tag = atomic.generation_tag(_set(b"old"))
+    other = f"m.{tag}"
+    atomic.write_map_set(folder, other, _set(b"oth"), _yaml)
+    atomic.write_map_set(folder, f"{other}_vineyard", _set(b"vin"), _yaml)
+    import yaml
+
+    def others():
+        out = {}
+        for n in (other, f"{other}_vineyard"):
+            doc = yaml.safe_load((folder / f"{n}.yaml").read_text())
+            for f in [f"{n}.yaml", doc["image"], *doc["files"].values()]:
+                out[f] = (folder / f).read_bytes()
+        return out
+
+    before = others()
+    atomic.write_map_set(folder, "m", _set(b"new"), _yaml, overwrite=True)
+    assert _which_map(folder)[0] == "new"
+    assert others() == before

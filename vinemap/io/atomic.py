@@ -305,8 +305,14 @@ TAG_DIGITS = 8
 def _generation_pattern(name: str):
     import re
 
-    # NAME.TAG.pgm, NAME.TAG.wld, NAME.TAG_vineyard.png, NAME.TAG_vineyard.pgw, NAME.TAG_mosaic.vrt, ...
-    return re.compile(rf"{re.escape(name)}\.[0-9a-f]{{{TAG_DIGITS}}}(?:_[a-z][a-z_]*)?(?:\.[a-z]{{3,7}})+")
+    # NAME.TAG.pgm, NAME.TAG.wld, NAME.TAG_vineyard.png, NAME.TAG_vineyard.pgw, NAME.TAG_mosaic.vrt, ...: only
+    # the extensions a map's files have, never a YAML (NAME.TAG.yaml is another map, named "NAME.TAG")
+    return re.compile(rf"{re.escape(name)}\.[0-9a-f]{{{TAG_DIGITS}}}(?:_[a-z][a-z_]*)?"
+                      rf"(?:\.(?:{'|'.join(_GENERATION_EXTENSIONS)}))+")
+
+
+#: the extensions of a map's tagged files (pictures, grids, vectors, GIS sidecars), never ``yaml``
+_GENERATION_EXTENSIONS = ("pgm", "png", "pgw", "wld", "prj", "aux", "xml", "geojson", "vrt", "tif")
 
 
 def generation_tag(parts: list[tuple[str, bytes]]) -> str:
