@@ -394,6 +394,27 @@ def test_outputs_that_are_inputs_are_refused(tmp_path, which):
     assert target.read_bytes() == before
 
 
+@pytest.mark.parametrize("which", ["rows", "tagged_rows", "sidecar", "lock", "pending"])
+def test_outputs_that_are_the_maps_own_files_are_refused(tmp_path, which):
+    """Issue 23: `plan --overwrite -o` replaced the map's rows file (named under the YAML's files:) or the
+    folder's lock file. Every file of the map's generation and vinemap's bookkeeping files are refused."""
+    grid = np.zeros((8, 8), np.int8)
+    (tmp_path / "rows.geojson").write_text('{"type": "FeatureCollection", "features": []}')
+    meta = MapMetadata("i.pgm", 0.5, (0.0, 0.0, 0.0), extras={"files": {"rows_geojson": "rows.geojson"}})
+    yaml_path, pgm_path = write_map(grid, meta, tmp_path / "i")
+    stem = pgm_path.name[:-len(".pgm")]
+    (tmp_path / f"{stem}_rows.geojson").write_text("{}")
+    target = {"rows": tmp_path / "rows.geojson", "tagged_rows": tmp_path / f"{stem}_rows.geojson",
+              "sidecar": tmp_path / f"{stem}.wld", "lock": tmp_path / ".vinemap.lock",
+              "pending": tmp_path / ".i.vinemap-pending"}[which]
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    r = CliRunner().invoke(main, ["plan", str(yaml_path), "--pixels", "--start", "1", "1", "--goal", "6", "6",
+                                  "-o", str(target), "--overwrite"])
+    assert r.exit_code == 2, r.output
+    assert "write the output elsewhere" in r.output and "Traceback" not in r.output
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
 def _two_rooms(tmp_path):
     """Two free rooms split by a wall; 0.5 m cells, origin (0, 0): room A x < 5 m, room B x > 5.5 m."""
     grid = np.zeros((20, 22), np.int8)

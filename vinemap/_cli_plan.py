@@ -207,6 +207,38 @@ def _source_image_path(occ) -> Path:
     return path
 
 
+def _map_files(occ, map_yaml: Path) -> dict:
+    """The files that make up a map besides its YAML and image, by what they are: every file its YAML names
+    under ``files:`` (the rows GeoJSON, the pictures, the mosaic VRT)."""
+    files = occ.metadata.extras.get("files")
+    out = {}
+    if isinstance(files, dict):
+        for kind, name in files.items():
+            if isinstance(name, str) and name:
+                out[f"the map's {kind} file"] = map_yaml.parent / name
+    return out
+
+
+def _refuse_map_folder_files(outputs, map_yaml: Path, image: str) -> None:
+    """Outputs that would replace vinemap's own files (a folder's lock, a map's pending record) or a file of
+    the map's generation (``NAME.TAG*`` beside a tagged ``NAME.TAG.pgm``, its sidecars included) are usage
+    errors, even with --overwrite."""
+    import os
+    import re
+
+    from .io.atomic import LOCK_NAME, TAG_DIGITS
+
+    m = re.fullmatch(rf"(.+\.[0-9a-f]{{{TAG_DIGITS}}})\.pgm", Path(image).name)
+    folder = os.path.realpath(map_yaml.parent / Path(image).parent)
+    for out in outputs:
+        name = Path(out).name
+        if name == LOCK_NAME or ".vinemap-pending" in name:
+            raise click.BadParameter(f"{out} is vinemap's own bookkeeping file; write the output elsewhere.")
+        if m and os.path.realpath(Path(out).parent) == folder and name.startswith(m.group(1)):
+            raise click.BadParameter(f"{out} is a file of the map {map_yaml} (its generation "
+                                     f"{m.group(1)}); write the output elsewhere.")
+
+
 def _refuse_inputs_as_outputs(outputs, inputs: dict) -> None:
     """An output path that is one of the command's inputs is a usage error (even with --overwrite)."""
     import os
@@ -326,7 +358,8 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
     meta = occ.metadata
     source = _source_image_path(occ) if overlay_image is not None else None
     _refuse_inputs_as_outputs(outputs, {"the map YAML": map_yaml, "the map image": map_yaml.parent / meta.image,
-                                        "the source image": source})
+                                        "the source image": source, **_map_files(occ, map_yaml)})
+    _refuse_map_folder_files(outputs, map_yaml, meta.image)
     if not pixels:
         _refuse_lonlat(occ, {"--start": start, "--goal": goal})
 
