@@ -526,3 +526,23 @@ def test_ctrl_c_while_the_command_line_loads_is_one_line(how):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 130, r.stderr
     assert r.stderr == "Error: interrupted\n" and r.stdout == ""
+
+
+@pytest.mark.parametrize("value", ["inf", "1e400", "-inf", "nan", "9" * 300])
+def test_bad_max_pixels_is_one_warning_not_a_traceback(tmp_path, value):
+    """Issue 23: VINEMAP_MAX_PIXELS=inf (or 1e400) gave a traceback on every command, --help included; a bad
+    value's warning was printed twice (at import and again at each map read), and a 300-digit value echoed."""
+    import os
+
+    env = dict(os.environ, VINEMAP_MAX_PIXELS=value)
+    y = a_map(tmp_path)
+    for argv in (["--help"], ["info", str(y)]):
+        r = subprocess.run([sys.executable, "-m", "vinemap", *argv], capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
+        assert "Traceback" not in r.stderr
+        if value == "9" * 300:  # a finite (huge) limit: no warning
+            assert "VINEMAP_MAX_PIXELS" not in r.stderr
+            continue
+        warned = [ln for ln in r.stderr.splitlines() if "VINEMAP_MAX_PIXELS" in ln]
+        assert len(warned) == 1 and "not a finite positive number" in warned[0], r.stderr
+        assert len(warned[0]) < 200

@@ -35,17 +35,25 @@ from ..errors import ImageReadError, MaskError
 __all__ = ["Tile", "GeoTiffRaster", "MosaicRaster", "read_tile", "open_raster", "read_mask", "MAX_PIXELS",
            "encode_png", "read_world_file", "read_prj_file", "mosaic_inputs", "mosaic_vrt"]
 
+_MAX_PIXELS_WARNED: set = set()
+
+
 def _max_pixels() -> int:
+    """VINEMAP_MAX_PIXELS as a whole number of pixels (default 400000000); a value that is not a finite
+    positive number (``inf``, ``1e400``, ``nan``, ``abc``, ``-5``) is warned about, once, and the default used."""
     value = os.environ.get("VINEMAP_MAX_PIXELS", "400000000")
     try:
         n = int(float(value))
-    except ValueError:
+    except (ValueError, OverflowError):  # not a number, nan, inf, 1e400
         n = 0
     if n <= 0:
-        import logging
+        if value not in _MAX_PIXELS_WARNED:  # once per value, not at every read of a map
+            import logging
 
-        logging.getLogger("vinemap").warning("VINEMAP_MAX_PIXELS=%r is not a positive number; using 400000000",
-                                             value)
+            _MAX_PIXELS_WARNED.add(value)
+            shown = value if len(value) <= 40 else value[:20] + "..." + value[-8:]
+            logging.getLogger("vinemap").warning(
+                "VINEMAP_MAX_PIXELS=%r is not a finite positive number of pixels; using 400000000", shown)
         n = 400_000_000
     return n
 
