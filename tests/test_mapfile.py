@@ -2,6 +2,7 @@
 
 import dataclasses
 import hashlib
+import os
 import re
 import struct
 import tempfile
@@ -318,6 +319,13 @@ BAD_MAPS = [
     ("resolution-400-digits", {"resolution": 10 ** 400}, r"resolution: must be a finite number, got 1000.*\(401 characters\)"),
     ("origin-400-digits", {"origin": [10 ** 400, 0.0, 0.0]}, r"origin: x should be a finite number, got 1000.*\(401 characters\)"),
     ("image-nul", {"image": "m\x00.pgm"}, "image: contains a NUL character"),
+    # issue 23: a sparse file (a few bytes on disk, hundreds of MB long) was read whole before any check
+    ("image-sparse-pgm", {"image": "sparse.pgm"},
+     r"image: .*sparse.pgm is 200000000 bytes long, more than its declared 2x1 pixels need"),
+    ("image-sparse-png", {"image": "sparse.png"},
+     r"image: .*sparse.png is 200000000 bytes long, more than its declared 2x2 pixels need"),
+    ("image-sparse-unknown", {"image": "sparse.bin"},
+     r"image: .*sparse.bin is 3000000000 bytes long, more than an image of the limit of 400000000 pixels"),
 ]
 
 
@@ -341,6 +349,13 @@ def map_folder(tmp_path):
     _write_png(folder / "deep.png", np.zeros((2, 2), np.uint16))
     (folder / "palette.png").write_bytes(_palette_png())
     (tmp_path / "outside.pgm").write_bytes(pgm_bytes([[0]]))
+    for name, head, size in (("sparse.pgm", pgm_bytes([[0, 254]]), 200_000_000),
+                             ("sparse.png", None, 200_000_000), ("sparse.bin", b"\x00" * 16, 3_000_000_000)):
+        if head is None:
+            _write_png(folder / name, np.zeros((2, 2), np.uint8))
+        else:
+            (folder / name).write_bytes(head)
+        os.truncate(folder / name, size)  # sparse: nothing more on disk
     return folder
 
 

@@ -676,9 +676,10 @@ def _pnm_header(data: bytes) -> tuple[str, int] | None:
     return magic, maxval
 
 
-def _check_declared_size(where: str, image_path: Path, data: bytes) -> None:
+def _check_declared_size(where: str, image_path: Path, data: bytes) -> tuple[int, int] | None:
     """Refuse an image whose header declares more pixels than the tile reader's limit, before decoding it
-    (a 279 KB PNG can declare 16000 x 16000)."""
+    (a 279 KB PNG can declare 16000 x 16000).  *data* may be the file's head only.  Returns the declared
+    (width, height), or None when Pillow cannot read the header."""
     import io
 
     from PIL import Image
@@ -691,13 +692,55 @@ def _check_declared_size(where: str, image_path: Path, data: bytes) -> None:
         with Image.open(io.BytesIO(data)) as im:
             w, h = im.size
     except Exception:  # not something Pillow knows: the decoder says so next
-        return
+        return None
     finally:
         Image.MAX_IMAGE_PIXELS = bomb
     limit = _max_pixels()
     if w * h > limit:
         raise MapFormatError(f"{where}: image: {image_path} declares {w}x{h} pixels, over the limit of {limit} "
                              f"(VINEMAP_MAX_PIXELS)")
+    return w, h
+
+
+#: the head of a map image read first: its header is checked before the rest is read
+_IMAGE_HEAD_BYTES = 1 << 20
+#: bytes an image file may hold per declared pixel, by PNM magic (ASCII: "255 " per sample); others (PNG, at
+#: worst a little over its raw RGBA; BMP; JPEG) 5; and slack for headers, comments and metadata chunks
+_BYTES_PER_PIXEL = {"P1": 2, "P2": 4, "P3": 12, "P4": 1, "P5": 1, "P6": 3}
+_OTHER_BYTES_PER_PIXEL, _IMAGE_SLACK_BYTES = 5, 16 << 20
+
+
+def _read_image_bytes(where: str, image_path: Path) -> bytes:
+    """The map image's bytes, after its header and its size on disk are checked against the pixel limit: a
+    sparse file (4 KB on disk, 6 GB long) or a header declaring a huge size is refused before it is read."""
+    from .image import _max_pixels
+
+    try:
+        with open(image_path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            head = fh.read(_IMAGE_HEAD_BYTES)
+            try:
+                pnm = _pnm_header(head)
+            except ValueError:
+                pnm = None  # a truncated header: reported once the whole file is read
+            declared = _check_declared_size(where, image_path, head)
+            pixels = declared[0] * declared[1] if declared else _max_pixels()
+            per_pixel = _BYTES_PER_PIXEL.get(pnm[0], 12) if pnm else _OTHER_BYTES_PER_PIXEL
+            budget = per_pixel * pixels + _IMAGE_SLACK_BYTES
+            if size > budget:
+                what = (f"more than its declared {declared[0]}x{declared[1]} pixels need" if declared
+                        else f"more than an image of the limit of {_max_pixels()} pixels (VINEMAP_MAX_PIXELS) needs")
+                raise MapFormatError(f"{where}: image: {image_path} is {size} bytes long, {what}; "
+                                     f"not a map image (a sparse or padded file?)")
+            if len(head) < _IMAGE_HEAD_BYTES:
+                return head
+            rest = fh.read(budget + 1 - len(head))  # bounded even if the file grows meanwhile
+    except OSError as exc:
+        raise MapFormatError(f"{where}: image: cannot read {image_path} ({exc.strerror or exc})") from None
+    data = head + rest
+    if len(data) > budget:
+        raise MapFormatError(f"{where}: image: {image_path} grew while it was read; not a map image")
+    return data
 
 
 def _decode_image(data: bytes) -> np.ndarray | None:
@@ -722,10 +765,7 @@ def _load_pixels(where: str, image_path: Path) -> np.ndarray:
         raise MapFormatError(f"{where}: image: file not found: {image_path}")
     if not image_path.is_file():
         raise MapFormatError(f"{where}: image: not a file: {image_path}")
-    try:
-        data = image_path.read_bytes()
-    except OSError as exc:
-        raise MapFormatError(f"{where}: image: cannot read {image_path} ({exc.strerror or exc})") from None
+    data = _read_image_bytes(where, image_path)
     try:
         pnm = _pnm_header(data)
     except ValueError:
