@@ -517,3 +517,23 @@ def test_overwrite_keeps_another_map_named_like_a_generation(tmp_path):
     atomic.write_map_set(folder, "m", _set(b"new"), _yaml, overwrite=True)
     assert _which_map(folder)[0] == "new"
     assert others() == before
+
+
+@pytest.mark.parametrize("writer", ["map_set", "files"])
+def test_failed_write_leaves_no_empty_folder(tmp_path, monkeypatch, writer):
+    """Issue 23: a failed build (disk full, a name too long) left the output folder it created behind, empty.
+    The folders a failed write created are removed again; a folder that existed before stays."""
+    (tmp_path / "kept").mkdir()
+
+    def full(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(atomic.os, "fsync", full)
+    for out in (tmp_path / "a" / "b" / "c", tmp_path / "kept"):
+        with pytest.raises(VinemapError, match="No space left on device"):
+            if writer == "map_set":
+                atomic.write_map_set(out, "m", _set(b"new"), _yaml)
+            else:
+                write_files_atomically([(out / "a.pgm", b"x"), (out / "a.yaml", b"y")])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept"]
+    assert list((tmp_path / "kept").iterdir()) == []

@@ -428,6 +428,7 @@ def test_bad_input(tmp_path, case, makers, argv, status, message):
     assert message in err_lines[0]
     after = {p for p in tmp_path.rglob("*")}
     assert {p for p in after - before if p.is_file()} == set(), "no output may be written"
+    assert after - before == set(), "no (empty) output folder may be left behind"
 
 
 def test_existing_outputs_are_kept_without_overwrite(tmp_path):
@@ -546,3 +547,21 @@ def test_bad_max_pixels_is_one_warning_not_a_traceback(tmp_path, value):
         warned = [ln for ln in r.stderr.splitlines() if "VINEMAP_MAX_PIXELS" in ln]
         assert len(warned) == 1 and "not a finite positive number" in warned[0], r.stderr
         assert len(warned[0]) < 200
+
+
+def test_failed_build_leaves_no_empty_output_folder(tmp_path, monkeypatch):
+    """Issue 23: a build that failed while writing (here: disk full) left its new output folder behind."""
+    import os
+
+    from vinemap.io import atomic
+
+    t = rgb(tmp_path, (64, 64))
+
+    def full(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(atomic.os, "fsync", full)
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(tmp_path / "out" / "new")])
+    assert r.exit_code == 1 and "No space left on device" in r.output, r.output
+    assert "Traceback" not in r.output
+    assert sorted(os.listdir(tmp_path)) == ["t.png"]

@@ -178,6 +178,26 @@ def check_writable_dir(folder: str | os.PathLike, *, create: bool = True) -> Pat
     return folder
 
 
+def _missing_folders(folder: Path) -> list[Path]:
+    """``folder`` and those of its parents that do not exist yet, deepest first."""
+    missing = []
+    f = Path(os.path.abspath(folder))
+    while not os.path.lexists(f) and f != f.parent:
+        missing.append(f)
+        f = f.parent
+    return missing
+
+
+def _remove_empty_folders(folders: list[Path]) -> None:
+    """Remove, deepest first, the folders a failed write created, if they are still empty (rmdir refuses
+    a folder that holds anything: another writer's files stay)."""
+    for f in folders:
+        try:
+            os.rmdir(f)
+        except OSError:
+            return
+
+
 def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, overwrite: bool = False,
                            lock_timeout: float = 120.0, remove: tuple = ()) -> list[Path]:
     """Write ``(path, data)`` pairs so that readers see old files or new ones, never a mix.
@@ -206,8 +226,18 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
             if t.exists():
                 raise OutputExistsError(f"{t}: output exists; pass --overwrite to replace it")
     folders = sorted({Path(os.path.realpath(t.parent)) for t in targets})
-    for folder in folders:
-        check_writable_dir(folder)
+    made = [m for folder in folders for m in _missing_folders(folder)]
+    try:
+        for folder in folders:
+            check_writable_dir(folder)
+        _write_files_locked(files, targets, folders, overwrite, lock_timeout, remove)
+    except BaseException:  # a failed write leaves no empty folder behind
+        _remove_empty_folders(sorted(set(made), key=lambda f: -len(f.parts)))
+        raise
+    return targets
+
+
+def _write_files_locked(files, targets, folders, overwrite, lock_timeout, remove) -> None:
     try:
         with contextlib.ExitStack() as locks:
             for folder in folders:  # sorted: two writers lock shared folders in the same order
@@ -223,7 +253,6 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         os.kill(os.getpid(), signal.SIGTERM)
         raise
-    return targets
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -417,7 +446,18 @@ def write_map_set(folder: str | os.PathLike, name: str, parts: list[tuple[str, b
             raise OutputExistsError(f"{yaml_path}: output exists; pass --overwrite to replace it")
 
     refuse_existing()
-    check_writable_dir(folder)
+    made = _missing_folders(folder)
+    try:
+        check_writable_dir(folder)
+        return _write_map_set_locked(folder, name, parts, names, tag, yaml_path, yaml_bytes, refuse_existing,
+                                     lock_timeout, overwrite, legacy)
+    except BaseException:  # a failed write leaves no empty folder behind
+        _remove_empty_folders(made)
+        raise
+
+
+def _write_map_set_locked(folder, name, parts, names, tag, yaml_path, yaml_bytes, refuse_existing, lock_timeout,
+                          overwrite, legacy) -> list[Path]:
     real = Path(os.path.realpath(folder))
     targets = [folder / n for n in names.values()] + [yaml_path]
     try:
