@@ -537,3 +537,63 @@ def test_failed_write_leaves_no_empty_folder(tmp_path, monkeypatch, writer):
                 write_files_atomically([(out / "a.pgm", b"x"), (out / "a.yaml", b"y")])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["kept"]
     assert list((tmp_path / "kept").iterdir()) == []
+
+
+def test_ctrl_c_as_the_yaml_is_renamed_reports_the_committed_map(tmp_path, monkeypatch):
+    """Issue 23: Ctrl-C just as the YAML was renamed (held, then raised after the commit) reported
+    "interrupted" and exit 130 for a map that was whole. The map is reported, with a warning, exit 0."""
+    import signal
+
+    import numpy as np
+    from click.testing import CliRunner
+    from PIL import Image
+
+    from conftest import SAMPLE, map_folder_names
+    from vinemap.cli import main
+
+    t = tmp_path / "t.png"
+    Image.fromarray(np.array(Image.open(SAMPLE))[:64, :64]).save(t)
+    out = tmp_path / "out"
+    real = os.replace
+
+    def replace(a, b):
+        real(a, b)
+        if str(b).endswith(".yaml"):
+            os.kill(os.getpid(), signal.SIGINT)  # held by the renames' deferral
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(out), "--resolution", "0.25", "--origin", "0", "0",
+                                  "--crs", "EPSG:25830"])
+    assert r.exit_code == 0, r.output
+    assert "interrupted after the map was written" in r.output and str(out / "t.yaml") in r.output
+    assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / "t.yaml")
+    assert not atomic.take_interrupt()
+    # Ctrl-C as the first of the map's files is renamed: held until the YAML is in place too, so the same
+    calls = []
+
+    def replace_early(a, b):
+        calls.append(b)
+        if str(b).endswith(".pgm"):
+            os.kill(os.getpid(), signal.SIGINT)
+        real(a, b)
+
+    monkeypatch.setattr(atomic.os, "replace", replace_early)
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(out), "--resolution", "0.25", "--origin", "0", "0",
+                                  "--crs", "EPSG:25830", "--overwrite", "--vineyard-only"])
+    assert r.exit_code == 0 and "interrupted after the map was written" in r.output, r.output
+    assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / "t.yaml")
+    # Ctrl-C before the renames (as the pending record is written): interrupted, the old map stays
+    before = (out / "t.yaml").read_bytes()
+    calls.clear()
+
+    def replace_pending(a, b):
+        if str(b).endswith("vinemap-pending"):
+            os.kill(os.getpid(), signal.SIGINT)
+        real(a, b)
+
+    monkeypatch.setattr(atomic.os, "replace", replace_pending)
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(out), "--resolution", "0.25", "--origin", "0", "0",
+                                  "--crs", "EPSG:25830", "--overwrite"])
+    assert r.exit_code == 130 and "Error: interrupted" in r.output, r.output
+    assert (out / "t.yaml").read_bytes() == before
+    assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / "t.yaml")

@@ -33,7 +33,11 @@ class VinemapGroup(click.Group):
 
     def invoke(self, ctx: click.Context):
         try:
-            return super().invoke(ctx)
+            result = super().invoke(ctx)
+            atomic = sys.modules.get("vinemap.io.atomic")
+            if atomic is not None and atomic.take_interrupt():  # Ctrl-C as the map's YAML was renamed
+                log.warning("interrupted after the map was written: it is whole, as listed above")
+            return result
         except UsageError as exc:
             raise click.UsageError(str(exc), ctx=self._subcommand_context(ctx)) from None
         except VinemapError as exc:

@@ -754,6 +754,10 @@ def _write_sheets(out_dir, name: str, built: BuiltMap, *, overwrite: bool, n_job
 
             written += [p for p in write_map_set(out_dir, sname, parts, make_yaml, overwrite=overwrite)
                         if p.suffix in (".pgm", ".yaml")]
+            from .io.atomic import take_interrupt
+
+            if take_interrupt():  # Ctrl-C as this sheet was committed: the index is not, so stop here
+                raise KeyboardInterrupt
             del parts
             from .blocks import _trim
 

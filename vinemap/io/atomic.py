@@ -4,7 +4,8 @@ Each file is first written (and fsynced) to a temporary name in its target
 folder, then all are renamed into place in the order given (put the map YAML
 last).  A failure, Ctrl-C or SIGTERM while the temporaries are written removes
 them and leaves the old files untouched; SIGINT and SIGTERM are held while the
-renames run.  A SIGKILL or a power cut between two renames could still leave
+renames run (a Ctrl-C held while a map's YAML was renamed is not raised: that
+map is committed; see :func:`take_interrupt`).  A SIGKILL or a power cut between two renames could still leave
 a mix, as each rename is atomic on its own, so maps are written with
 :func:`write_map_set`: their files have generation-tagged names and the YAML
 that names them is renamed last, the one commit point.  Writers into one folder take turns: an exclusive lock on the folder's
@@ -30,13 +31,30 @@ from ..errors import OutputExistsError, VinemapError
 __all__ = ["write_files_atomically", "write_map_set", "generation_tag", "check_writable_dir"]
 
 
+#: a Ctrl-C held while a map set's YAML was renamed into place: the map was committed, so the writer returned
+#: normally; :func:`take_interrupt` tells (and forgets) it
+_INTERRUPTED_AFTER_COMMIT = []
+
+
+def take_interrupt() -> bool:
+    """Whether a Ctrl-C (SIGINT) arrived while a map's files were renamed and the map was committed anyway;
+    cleared by the call.  A command with more to do than that map raises KeyboardInterrupt then; one whose
+    map was its last step reports the map (it is whole) and says it was interrupted after it."""
+    held = bool(_INTERRUPTED_AFTER_COMMIT)
+    _INTERRUPTED_AFTER_COMMIT.clear()
+    return held
+
+
 @contextlib.contextmanager
-def _signals_deferred():
+def _signals_deferred(state: dict | None = None):
     """Hold SIGINT/SIGTERM while the renames run, so Ctrl-C cannot split a set of files.
 
     Python runs signal handlers in the main thread whichever thread the signal
     reaches (OpenCV, BLAS and numba keep worker threads), so a recording handler
-    defers the signal for the whole process; it is raised again afterwards.
+    defers the signal for the whole process; it is raised again afterwards,
+    except a SIGINT once ``state["committed"]`` is set (a map's YAML is in
+    place): that one is noted for :func:`take_interrupt` instead, so a
+    committed map is not reported as interrupted.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -61,6 +79,9 @@ def _signals_deferred():
         for sig, h in old.items():
             signal.signal(sig, h)
         for sig in dict.fromkeys(received):
+            if sig == signal.SIGINT and state is not None and state.get("committed"):
+                _INTERRUPTED_AFTER_COMMIT.append(sig)
+                continue
             signal.raise_signal(sig)
 
 
@@ -281,6 +302,7 @@ def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path
     created: list[Path] = []
     target = targets[0]
     committed = False
+    state: dict = {}
     try:
         with _sigterm_raises():
             for target, data in zip(targets, datas):
@@ -291,7 +313,7 @@ def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path
                     fh.flush()
                     os.fsync(fh.fileno())
                 os.chmod(tmp, 0o644)
-        with _signals_deferred():
+        with _signals_deferred(state if commit else None):
             for i, (tmp, target) in enumerate(zip(temps, targets)):
                 if commit and i == len(targets) - 1:
                     _fsync_dir(target.parent)
@@ -299,7 +321,7 @@ def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path
                 os.replace(tmp, target)
                 if not existed:
                     created.append(target)
-            committed = True
+            committed = state["committed"] = True
             if commit:
                 _fsync_dir(targets[-1].parent)
             for old in remove:
