@@ -306,6 +306,32 @@ def fifo_rows(tmp):
     return p
 
 
+def zero_pixel_world_file(tmp):
+    """A PNG whose world file gives a pixel size of 0 (was reported as a "tile of 1x1 px")."""
+    p = rgb(tmp, (64, 64))
+    p.with_suffix(".pgw").write_text("0\n0\n0\n-0\n419595.5\n4623566.5\n")
+    return p
+
+
+def zero_pixel_tif(tmp):
+    import rasterio
+    from affine import Affine
+
+    p = tmp / "zero.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=64, height=64, count=3, dtype="uint8", crs="EPSG:25830",
+                       transform=Affine(0.0, 0.0, 1000.0, 0.0, 0.0, 2000.0)) as ds:
+        ds.write(_sample_bands(64))
+    return p
+
+
+def one_px(tmp):
+    return rgb(tmp, (1, 1))
+
+
+def two_px(tmp):
+    return rgb(tmp, (2, 2))
+
+
 OUT = "{out}"
 
 # case id, files to make (name -> maker), argv (with {name} placeholders), exit status, message
@@ -407,6 +433,17 @@ CASES = [
      "t.png: this is a PNG image, not a model file"),
     ("rows-file-is-a-fifo", {"y": a_map, "r": fifo_rows}, ["check", "{y}", "--rows", "{r}"], 1,
      "rows.geojson: not a regular file"),
+    # issue 23: misleading messages
+    ("zero-pixel-size-world-file", {"t": zero_pixel_world_file}, ["build", "{t}", "-o", OUT], 1,
+     "t.pgw: world file gives a pixel size of 0 x -0"),
+    ("zero-pixel-size-world-file-segment", {"t": zero_pixel_world_file}, ["segment", "{t}", "-o", OUT], 1,
+     "t.pgw: world file gives a pixel size of 0 x -0"),
+    ("zero-pixel-size-geotiff", {"t": zero_pixel_tif}, ["build", "{t}", "-o", OUT], 1,
+     "zero.tif: its georeference gives a pixel size of 0 x 0"),
+    ("one-pixel-tile", {"t": one_px}, ["build", "{t}", "-o", OUT], 1,
+     "t.png: tile of 1x1 px (at the model's 0.25 m/px) is smaller than the 48x48 px descriptor window"),
+    ("two-pixel-tile", {"t": two_px}, ["build", "{t}", "-o", OUT, "--rows"], 1,
+     "t.png: tile of 2x2 px (at the model's 0.25 m/px) is smaller than the 48x48 px descriptor window"),
     ("unknown-class-policy", {"t": rgb},
      ["build", "{t}", "-o", OUT, "--model", "vineyard-4class", "--occupied-classes", "vines"], 2,
      "unknown classes ['vines']"),

@@ -217,6 +217,10 @@ def _map_factor(opts: MapOptions, res: float) -> int:
 def check_map_options(source, model: SegmentationModel, opts: MapOptions, rows=None) -> None:
     """Everything about the options that can fail, checked before any segmentation."""
     res, _, _, _ = _georeference(source, opts, model)
+    scale = res / model.gsd  # as segment_tile resamples it: a tile under the window is that, not a --min-area
+    shape = ((max(1, round(source.height * scale)), max(1, round(source.width * scale)))
+             if abs(scale - 1.0) > 0.01 else (source.height, source.width))
+    _check_window(source, shape, model)
     tile_m2 = source.height * source.width * res * res
     if opts.min_area > tile_m2:
         raise UsageError(f"--min-area == {opts.min_area:g} m², larger than the whole tile ({tile_m2:g} m²): every "

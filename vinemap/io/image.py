@@ -142,6 +142,10 @@ class GeoTiffRaster:
         ds = self._ds
         t = ds.transform
         self.transform = (t.a, t.b, t.c, t.d, t.e, t.f) if not t.is_identity else None
+        if self.transform is not None and (t.a == 0 or t.e == 0) and t.b == 0 and t.d == 0:
+            self.close()
+            raise ImageReadError(f"{path}: its georeference gives a pixel size of {t.a:g} x {t.e:g}; fix its "
+                                 f"transform (gdal_edit.py -tr) or its world file")
         self.crs = ds.crs.to_string() if ds.crs else None
         self.height, self.width = ds.height, ds.width
 
@@ -263,6 +267,9 @@ def read_world_file(path: Path) -> tuple[float, ...] | None:
                 if len(vals) != 6 or not all(map(math.isfinite, vals)):
                     raise ImageReadError(f"{cand}: world file must hold 6 finite numbers, got {len(vals)}")
                 a, d, b, e, cx, cy = vals
+                if (a == 0 or e == 0) and b == 0 and d == 0:
+                    raise ImageReadError(f"{cand}: world file gives a pixel size of {a:g} x {e:g}; fix it, or "
+                                         f"remove it and pass --resolution and --origin")
                 # world file gives the centre of the upper-left pixel
                 return (a, b, cx - a / 2 - b / 2, d, e, cy - d / 2 - e / 2)
     return None
