@@ -576,3 +576,25 @@ def test_crs_coordinates_on_a_local_frame_map_are_named(tmp_path):
         "(build --local-frame): map x, y = CRS x, y - datum (419745.5, 4623815.75); give (0.75, 0.5)")
     r = CliRunner().invoke(main, ["info", str(yaml_path)])
     assert "datum:       (419745.5, 4623815.75) in EPSG:25830: a local frame" in r.output
+
+
+@pytest.mark.parametrize("argv", [
+    ["plan", "{y}", "--start", "1e308", "1e308", "--goal", "101", "201"],
+    ["plan", "{y}", "--start", "-1e308", "1e308", "--goal", "101", "201"],
+    ["plan", "{y}", "--start", "100.5", "200.5", "--goal", "1e300", "201"],
+    ["plan", "{y}", "--pixels", "--start", "1e308", "1", "--goal", "2", "2"],
+    ["check", "{y}", "--pairs", "0", "--waypoints", "{w}"],
+])
+def test_huge_coordinates_give_a_short_message_and_no_numpy_warning(map_yaml, tmp_path, argv):
+    """Issue 23: a start at 1e308 m gave numpy's 'invalid value encountered in cast' and a 309-digit echo."""
+    import warnings
+
+    w = tmp_path / "w.csv"
+    w.write_text("x,y\n1e308,1e308\n101,201\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        r = run(*[a.format(y=map_yaml, w=w) for a in argv])
+    assert r.exit_code == 1, r.output
+    assert not isinstance(r.exception, Exception) or isinstance(r.exception, SystemExit), r.exception
+    assert "outside the map" in r.output and "e+30" in r.output
+    assert max(len(line) for line in r.output.splitlines()) < 200, r.output

@@ -649,7 +649,10 @@ def _m(v) -> str:
     >>> _m(4623570.25), _m(419600.0), _m(0.4), _m(-0.0005)
     ('4623570.25', '419600', '0.4', '-0.001')
     """
-    text = f"{float(v):.3f}".rstrip("0").rstrip(".")
+    v = float(v)
+    if abs(v) >= 1e12:  # no coordinate of a map: short, not a 300-digit echo of 1e308
+        return f"{v:.6g}"
+    text = f"{v:.3f}".rstrip("0").rstrip(".")
     return "0" if text in ("-0", "") else text
 
 
@@ -906,8 +909,10 @@ def xy_to_cell(x, y, *, resolution: float, origin, shape) -> tuple[np.ndarray, n
     y = np.asarray(y, float)
     if not (np.isfinite(x).all() and np.isfinite(y).all()):
         raise UsageError("map coordinates must be finite numbers.")
-    col = np.floor((x - ox) / res).astype(np.int64)
-    row = (h - 1 - np.floor((y - oy) / res)).astype(np.int64)
+    big = float(1 << 62)  # far outside any map, and castable: 1e308 m gives no overflow warning
+    with np.errstate(over="ignore", invalid="ignore"):
+        col = np.clip(np.floor((x - ox) / res), -big, big).astype(np.int64)
+        row = np.clip(h - 1 - np.floor((y - oy) / res), -big, big).astype(np.int64)
     return row, col
 
 
