@@ -332,6 +332,21 @@ def two_px(tmp):
     return rgb(tmp, (2, 2))
 
 
+def _corridor_rows(tmp, x0_text, name="rows.geojson"):
+    p = tmp / name
+    p.write_text('{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {"kind": '
+                 '"corridor"}, "geometry": {"type": "LineString", "coordinates": [[' + x0_text + ', 2], [3, 4]]}}]}')
+    return p
+
+
+def rows_400_digits(tmp):
+    return _corridor_rows(tmp, "1" * 400)
+
+
+def rows_5000_digits(tmp):
+    return _corridor_rows(tmp, "1" * 5000)
+
+
 OUT = "{out}"
 
 # case id, files to make (name -> maker), argv (with {name} placeholders), exit status, message
@@ -444,6 +459,12 @@ CASES = [
      "t.png: tile of 1x1 px (at the model's 0.25 m/px) is smaller than the 48x48 px descriptor window"),
     ("two-pixel-tile", {"t": two_px}, ["build", "{t}", "-o", OUT, "--rows"], 1,
      "t.png: tile of 2x2 px (at the model's 0.25 m/px) is smaller than the 48x48 px descriptor window"),
+    ("rows-400-digit-coordinate", {"y": a_map, "r": rows_400_digits}, ["check", "{y}", "--rows", "{r}"], 1,
+     "rows.geojson: features[0]: a corridor needs a LineString of at least two finite points"),
+    ("rows-5000-digit-coordinate", {"y": a_map, "r": rows_5000_digits}, ["check", "{y}", "--rows", "{r}"], 1,
+     "rows.geojson: not valid JSON (a number with too many digits)"),
+    ("scheduler-unclosed-ipv6", {"t": rgb}, ["build", "{t}", "-o", OUT, "--scheduler", "tcp://[::1"], 2,
+     "--scheduler tcp://[::1: not an address (expected tcp://HOST:PORT)"),
     ("unknown-class-policy", {"t": rgb},
      ["build", "{t}", "-o", OUT, "--model", "vineyard-4class", "--occupied-classes", "vines"], 2,
      "unknown classes ['vines']"),

@@ -311,6 +311,16 @@ def test_score_rows_against_known_truth():
     ('{"parcels": [{"pattern": "rows", "inside": [NaN, 2]}]}', "'inside' must be an"),
     (json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2], "spacing_m": "3"}]}), "'spacing_m' == '3'"),
     (json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2], "spacing_m": -3}]}), "'spacing_m' == -3"),
+    # issue 23: a 400-digit integer was an internal error (OverflowError), and echoed whole
+    pytest.param(json.dumps({"parcels": [{"pattern": "rows", "inside": [int("1" * 400), 2]}]}),
+                 "'inside' must be an", id="inside-400-digits"),
+    pytest.param(json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2],
+                                          "rows": [[[1, 2], [int("9" * 400), 3]]]}]}),
+                 r"rows\[0\]: expected a list of at least two", id="row-point-400-digits"),
+    pytest.param(json.dumps({"parcels": [{"pattern": "rows", "inside": [1, 2], "spacing_m": int("7" * 400)}]}),
+                 r"'spacing_m' == 77777777777777777777\.\.\.\(400 characters\), must be", id="spacing-400-digits"),
+    pytest.param('{"parcels": [{"pattern": "rows", "inside": [' + "1" * 5000 + ', 2]}]}',
+                 r"not valid JSON \(a number with too", id="inside-5000-digits"),
 ])
 def test_read_rows_truth_errors(tmp_path, text, message):
     from vinemap.errors import VinemapError

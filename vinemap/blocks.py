@@ -421,19 +421,23 @@ def _probe(address: str) -> None:
     import socket
     from urllib.parse import urlsplit
 
-    u = urlsplit(address if "://" in address else f"tcp://{address}")
+    shown = address if len(address) <= 80 else f"{address[:60]}...({len(address)} characters)"
+    try:
+        u = urlsplit(address if "://" in address else f"tcp://{address}")
+    except ValueError:  # "tcp://[::1": an unclosed IPv6 bracket
+        raise UsageError(f"--scheduler {shown}: not an address (expected tcp://HOST:PORT)") from None
     if u.scheme not in ("tcp", "tls"):
-        raise UsageError(f"--scheduler {address}: vinemap connects to tcp:// or tls:// scheduler addresses")
+        raise UsageError(f"--scheduler {shown}: vinemap connects to tcp:// or tls:// scheduler addresses")
     try:
         host, port = u.hostname, u.port
     except ValueError:
-        raise UsageError(f"--scheduler {address}: not an address (expected tcp://HOST:PORT)") from None
+        raise UsageError(f"--scheduler {shown}: not an address (expected tcp://HOST:PORT)") from None
     if not host or not port:
-        raise UsageError(f"--scheduler {address}: not an address (expected tcp://HOST:PORT)")
+        raise UsageError(f"--scheduler {shown}: not an address (expected tcp://HOST:PORT)")
     try:
         sock = socket.create_connection((host, port), timeout=10)
     except OSError as exc:
-        raise VinemapError(f"--scheduler {address}: cannot reach the dask scheduler "
+        raise VinemapError(f"--scheduler {shown}: cannot reach the dask scheduler "
                            f"({exc.strerror or exc})") from None
     if u.scheme != "tcp":
         sock.close()

@@ -1124,7 +1124,12 @@ def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float
 
 # --------------------------------------------------------------------------- scoring against hand-drawn rows
 def _number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # a 400-digit integer: no coordinate
+        return False
 
 
 def read_rows_truth(path) -> dict:
@@ -1147,6 +1152,8 @@ def read_rows_truth(path) -> dict:
         raise VinemapError(f"{path}: cannot read the rows truth file ({exc.__class__.__name__})") from None
     except (json.JSONDecodeError, RecursionError) as exc:
         raise VinemapError(f"{path}: not valid JSON ({getattr(exc, 'msg', exc)})") from None
+    except ValueError:  # an integer of more than 4300 digits (Python's int-from-text limit)
+        raise VinemapError(f"{path}: not valid JSON (a number with too many digits)") from None
     parcels = doc.get("parcels") if isinstance(doc, dict) else None
     if not isinstance(parcels, list):
         raise VinemapError(f"{path}: expected an object with a 'parcels' list")
@@ -1167,7 +1174,8 @@ def read_rows_truth(path) -> dict:
             raise VinemapError(f"{where}: 'inside' must be an [x, y] pixel")
         sp = p.get("spacing_m")
         if sp is not None and not (_number(sp) and sp > 0):
-            raise VinemapError(f"{where}: 'spacing_m' == {sp!r}, must be a number > 0 (or absent)")
+            shown = repr(sp) if len(repr(sp)) <= 40 else f"{repr(sp)[:20]}...({len(repr(sp))} characters)"
+            raise VinemapError(f"{where}: 'spacing_m' == {shown}, must be a number > 0 (or absent)")
     return doc
 
 

@@ -157,6 +157,10 @@ def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024) -> list[dict]:
         raise MapFormatError(f"{path}: cannot read ({exc.__class__.__name__})") from None
     except (json.JSONDecodeError, RecursionError) as exc:
         raise MapFormatError(f"{path}: not valid JSON ({getattr(exc, 'msg', exc)})") from None
+    except MapFormatError:
+        raise
+    except ValueError:  # an integer of more than 4300 digits (Python's int-from-text limit)
+        raise MapFormatError(f"{path}: not valid JSON (a number with too many digits)") from None
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection" or not isinstance(doc.get("features"), list):
         raise MapFormatError(f"{path}: not a GeoJSON FeatureCollection")
     out = []
@@ -168,7 +172,7 @@ def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024) -> list[dict]:
         coords = geom.get("coordinates") if isinstance(geom, dict) and geom.get("type") == "LineString" else None
         try:
             xy = np.asarray(coords, float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: a 400-digit integer coordinate
             xy = np.zeros((0,))
         if (xy.ndim != 2 or xy.shape[1] < 2 or len(xy) < 2 or not np.all(np.isfinite(xy[:, :2]))
                 or np.abs(xy[:, :2]).max() > 1e9):
