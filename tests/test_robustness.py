@@ -347,6 +347,16 @@ def rows_5000_digits(tmp):
     return _corridor_rows(tmp, "1" * 5000)
 
 
+def rows_too_many_corridors(tmp):
+    import json
+
+    feat = {"type": "Feature", "properties": {"kind": "corridor"},
+            "geometry": {"type": "LineString", "coordinates": [[1, 2], [3, 4]]}}
+    p = tmp / "rows.geojson"
+    p.write_text('{"type": "FeatureCollection", "features": [' + ",".join([json.dumps(feat)] * 100_001) + "]}")
+    return p
+
+
 OUT = "{out}"
 
 # case id, files to make (name -> maker), argv (with {name} placeholders), exit status, message
@@ -463,6 +473,24 @@ CASES = [
      "rows.geojson: features[0]: a corridor needs a LineString of at least two finite points"),
     ("rows-5000-digit-coordinate", {"y": a_map, "r": rows_5000_digits}, ["check", "{y}", "--rows", "{r}"], 1,
      "rows.geojson: not valid JSON (a number with too many digits)"),
+    ("rows-too-many-corridors", {"y": a_map, "r": rows_too_many_corridors}, ["check", "{y}", "--rows", "{r}"], 1,
+     "rows.geojson: more than 100000 corridors"),
+    ("sheet-size-one", {"t": rgb}, ["build", "{t}", "-o", OUT, "--sheet-size", "1"], 2,
+     "--sheet-size == 1 would cut the 64 x 64 cell map into 4096 sheets, more than 256; give --sheet-size 4 or more"),
+    ("workers-48", {"t": rgb}, ["build", "{t}", "-o", OUT, "--workers", "100000"], 2,
+     "'--workers': 100000 is not in the range 1.."),
+    ("jobs-300-digits", {"t": rgb}, ["build", "{t}", "-o", OUT, "--jobs", "9" * 300], 2,
+     "'-j' / '--jobs': 99999999999999999999...(300 characters) is not in the range 1.."),
+    ("sheet-size-300-digits", {"t": rgb}, ["build", "{t}", "-o", OUT, "--sheet-size", "9" * 300], 2,
+     "'--sheet-size': 99999999999999999999...(300 characters) is not in the range 1..32767"),
+    ("block-size-300-digits", {"t": rgb}, ["build", "{t}", "-o", OUT, "--block-size", "-" + "9" * 300], 2,
+     "'--block-size': -9999999999999999999...(301 characters) is not in the range 512..32768"),
+    ("window-300-digits", {}, ["train", f"{SAMPLE}:{MASK}", "-o", OUT + "/m.npz", "--window", "9" * 300], 2,
+     "'--window': 99999999999999999999...(300 characters) is not in the range 8..512"),
+    ("pairs-unbounded", {"y": a_map}, ["check", "{y}", "--pairs", "10001"], 2,
+     "'--pairs': 10001 is not in the range 0..10000"),
+    ("seed-5000-digits", {"y": a_map}, ["check", "{y}", "--seed", "9" * 5000], 2,
+     "'--seed': 99999999999999999999...(5000 characters) is not a whole number"),
     ("scheduler-unclosed-ipv6", {"t": rgb}, ["build", "{t}", "-o", OUT, "--scheduler", "tcp://[::1"], 2,
      "--scheduler tcp://[::1: not an address (expected tcp://HOST:PORT)"),
     ("unknown-class-policy", {"t": rgb},

@@ -250,6 +250,29 @@ def test_bad_options(kwargs, message):
 
 
 # --------------------------------------------------------------------------- corridors and scoring
+def test_corridor_check_searches_a_repeated_corridor_once(monkeypatch):
+    """Issue 23: `check --rows` with a million corridors ran for half an hour; a file that repeats a corridor
+    (the same ends and length) now costs one search, and every copy gets its result."""
+    import vinemap.rows as rows_mod
+
+    grid = np.zeros((200, 300), np.int8)
+    grid[90, 20:280] = OCCUPIED
+    calls = []
+    real = rows_mod.passable
+
+    def counting(*a, **k):
+        calls.append(a[1:3])
+        return real(*a, **k)
+
+    monkeypatch.setattr(rows_mod, "passable", counting)
+    long = {"xy": np.array([[1.0, 1.0], [29.0, 19.0]])}  # corner to corner: the whole map is searched
+    short = {"xy": np.array([[1.0, 1.0], [5.0, 1.0]])}
+    out = corridor_check(grid, [long, short] * 2000, resolution=0.1, origin=(0.0, 0.0, 0.0), robot_radius=0.0)
+    assert len(out) == 4000 and len(calls) == 2
+    assert [o["passable"] for o in out[:2]] * 2000 == [o["passable"] for o in out]
+    assert out[1]["passable"]
+
+
 def test_corridor_check_plans_entry_to_exit():
     rgb, d = straight_rows(azimuth=0.0, period=12.0)
     vine = square(rgb.shape[:2], 30)

@@ -100,6 +100,54 @@ def finite_float(name: str, *, min_value: float | None = None, min_inclusive: bo
     return callback
 
 
+def short_text(value, limit: int = 40) -> str:
+    """*value* as text for a message, cut to ``limit`` characters (a 300-digit number is not echoed whole)."""
+    text = str(value)
+    return text if len(text) <= limit else f"{text[:20]}...({len(text)} characters)"
+
+
+def cpu_count() -> int:
+    """The CPUs this process may run on."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+class BoundedInt(click.ParamType):
+    """click type: a whole number in ``min..max`` (``max`` may be a function of nothing, read when the option
+    is parsed, with ``why`` saying where it comes from); a bad value is shown shortened."""
+
+    name = "integer"
+
+    def __init__(self, min: int | None = None, max=None, why=""):
+        self.min, self._max, self.why = min, max, why
+
+    @property
+    def max(self) -> int | None:
+        return self._max() if callable(self._max) else self._max
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int) and not isinstance(value, bool):
+            v = value
+        else:
+            try:
+                v = int(str(value).strip())
+            except ValueError:  # not a number, or more than 4300 digits
+                self.fail(f"{short_text(value)!s} is not a whole number", param, ctx)
+        lo, hi = self.min, self.max
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            span = f"{lo if lo is not None else ''}..{hi if hi is not None else ''}"
+            why = self.why() if callable(self.why) else self.why
+            self.fail(f"{short_text(v)} is not in the range {span}{why}", param, ctx)
+        return v
+
+    def __repr__(self) -> str:
+        return f"BoundedInt({self.min}, {self._max})"
+
+
 def echo_path(path) -> None:
     """Print one written path on stdout (the result of a command)."""
     click.echo(str(path))

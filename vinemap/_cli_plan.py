@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ._cli_common import echo_path, finite_float
+from ._cli_common import BoundedInt, echo_path, finite_float
 from .errors import MapFormatError, NavigabilityError, NoPathError, OutputExistsError, VinemapError
 from .plan import OMPL_PLANNERS, PLANNERS, _m, check_navigability, plan as plan_path
 
@@ -24,7 +24,7 @@ def _common_options(fn):
     fn = click.option("--time", "time_limit", type=float, default=1.0, show_default=True,
                       callback=finite_float("--time", min_value=0, min_inclusive=False, max_value=86400),
                       help="OMPL planning time budget per run (s, at most 86400).")(fn)
-    fn = click.option("--seed", type=int, default=0, show_default=True,
+    fn = click.option("--seed", type=BoundedInt(), default=0, show_default=True,
                       help="Random seed (OMPL, and the check's start/goal draws).")(fn)
     fn = click.option("--unknown", type=click.Choice(["obstacle", "free"]), default="obstacle",
                       show_default=True, help="Treat unknown cells as obstacles or as free space.")(fn)
@@ -424,9 +424,9 @@ _FROM_YAML = Path("@the-map-yaml-s-row-file")
 
 @click.command("check")
 @click.argument("map_yaml", metavar="MAP.yaml", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--pairs", type=click.IntRange(min=0), default=None,
+@click.option("--pairs", type=BoundedInt(0, 10000), default=None,
               help="Random start/goal pairs in the largest free component (and as many across components). "
-                   "Default: 10, or 0 with --rows (the corridors are the check there).")
+                   "Default: 10, or 0 with --rows (the corridors are the check there); at most 10000.")
 @click.option("--planner", "planners", type=click.Choice(OMPL_PLANNERS), multiple=True,
               help="OMPL planner(s) checked against A* (repeatable; default rrtconnect).")
 @click.option("--length-factor", type=float, default=1.5, show_default=True,

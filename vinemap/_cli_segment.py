@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from ._cli_common import echo_path, finite_float, progress_bar
+from ._cli_common import BoundedInt, cpu_count, echo_path, finite_float, progress_bar
 from .errors import OutputExistsError, UsageError, VinemapError
 from .io.atomic import check_writable_dir, write_files_atomically
 from .io.image import read_mask, read_tile
@@ -56,8 +56,10 @@ output_dir_option = click.option(
     show_default=True, help="Output folder.")
 name_option = click.option("--name", default=None, help="Output file prefix (default: the tile's name).")
 jobs_option = click.option(
-    "-j", "--jobs", type=click.IntRange(min=1), default=None,
-    help="Threads (default: every CPU this process may use). The results do not depend on it.")
+    "-j", "--jobs", type=BoundedInt(1, lambda: max(8, 4 * cpu_count()),
+                                    lambda: f" (this process may use {cpu_count()} CPUs; more threads than 4 a CPU "
+                                            f"only cost memory)"), default=None,
+    help="Threads (default: every CPU this process may use; at most 4 per CPU). The results do not depend on it.")
 
 
 @contextlib.contextmanager
@@ -161,13 +163,13 @@ def _parse_pair(value: str) -> tuple[Path, Path]:
               help="Model file to write (.npz).")
 @click.option("--descriptor", type=click.Choice(["by-colour", "plus-colour"]), default="by-colour", show_default=True)
 @click.option("--classes", "n_classes", type=click.Choice(["2", "4"]), default="2", show_default=True)
-@click.option("--window", "windows", type=click.IntRange(min=8, max=512), multiple=True,
+@click.option("--window", "windows", type=BoundedInt(8, 512), multiple=True,
               help="Descriptor window in px (repeat for several scales). Default: 48.")
-@click.option("--stride", type=click.IntRange(min=1), default=16, show_default=True, help="Block spacing (px).")
+@click.option("--stride", type=BoundedInt(1, 4096), default=16, show_default=True, help="Block spacing (px).")
 @click.option("--purity", type=float, default=0.75, show_default=True,
               callback=finite_float("--purity", min_value=0.5, max_value=1.0),
               help="Share of a block's labelled pixels that must have its class.")
-@click.option("--max-per-class", type=click.IntRange(min=10), default=600, show_default=True,
+@click.option("--max-per-class", type=BoundedInt(10, 1_000_000), default=600, show_default=True,
               help="Blocks per class and tile at most.")
 @click.option("--C", "C", type=float, default=None, callback=finite_float("--C", min_value=0, min_inclusive=False),
               help="SVM C (default: chosen by leave-one-tile-out).")
@@ -177,7 +179,7 @@ def _parse_pair(value: str) -> tuple[Path, Path]:
 @click.option("--smooth", type=float, default=16.0, show_default=True,
               callback=finite_float("--smooth", min_value=0, max_value=64),
               help="Gaussian smoothing of the decision maps (px, at most 64).")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=BoundedInt(), default=0, show_default=True)
 @overwrite_option
 def train(pairs, output, descriptor, n_classes, windows, stride, purity, max_per_class, C, gamma, smooth, seed,
           overwrite):
@@ -448,7 +450,7 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
 @click.option("--reproject", default=None, metavar="CRS|utm",
               help="Warp a GeoTIFF/VRT in another CRS (degrees, Web Mercator) to this projected CRS in "
                    "metres on the fly (GDAL, bilinear); 'utm': the UTM zone of the tile's centre.")
-@click.option("--sheet-size", type=int, default=16384, show_default=True, metavar="CELLS",
+@click.option("--sheet-size", type=BoundedInt(1, 32767, " cells (nav2's limit)"), default=16384, show_default=True, metavar="CELLS",
               help="A map wider or taller than this is written as sheets NAME_rIcJ of at most CELLS a side, "
                    "with an index NAME_sheets.yaml (nav2 loads at most 32767).")
 @click.option("--gis", is_flag=True,
@@ -462,11 +464,15 @@ def evaluate(tile, mask, model_path, resolution, jobs, rows_truth, vineyard_only
               help="Row-level map: vine rows occupied, inter-row corridors free; also writes "
                    "NAME.TAG_rows.geojson (parcels, rows, corridors) and NAME.TAG_rows.png.")
 @vineyard_only_option
-@click.option("--block-size", type=int, default=3072, show_default=True, metavar="PX",
+@click.option("--block-size", type=BoundedInt(512, 32768), default=3072, show_default=True, metavar="PX",
               help="Rasters larger than this are built in blocks of PX x PX pixels (a multiple of 512) with "
                    "halos; one block's window is in memory at a time (about 0.7 GB for 3072).")
-@click.option("--workers", type=click.IntRange(min=1), default=None, metavar="N",
-              help="Build the blocks on a local dask cluster of N worker processes (needs the [dask] extra).")
+@click.option("--workers", type=BoundedInt(1, lambda: max(4, 2 * cpu_count()),
+                                          lambda: f" (this process may use {cpu_count()} CPUs; more workers than "
+                                                  f"2 a CPU only cost memory, about 0.2 GB each)"),
+              default=None, metavar="N",
+              help="Build the blocks on a local dask cluster of N worker processes (needs the [dask] extra; at "
+                   "most 2 per CPU).")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="Build the blocks on the dask.distributed cluster at ADDRESS (e.g. tcp://head:8786); the "
                    "rasters must be at the same paths on every worker.")

@@ -214,6 +214,11 @@ def _map_factor(opts: MapOptions, res: float) -> int:
     return int(round(factor))
 
 
+#: most sheets a map is written as (each a map_server map of about five files; `vinemap info` reads an
+#: index of this many within its YAML limits)
+MAX_SHEETS = 256
+
+
 def check_map_options(source, model: SegmentationModel, opts: MapOptions, rows=None) -> None:
     """Everything about the options that can fail, checked before any segmentation."""
     res, _, _, _ = _georeference(source, opts, model)
@@ -228,9 +233,21 @@ def check_map_options(source, model: SegmentationModel, opts: MapOptions, rows=N
     if rows is not None and rows.min_spacing / res < 3:
         raise UsageError(f"--rows: vine rows {rows.min_spacing:g} m apart are not resolvable at {res:g} m/px "
                          f"(the row stage needs 3 px between rows); check --resolution")
-    _map_factor(opts, res)  # a --map-resolution that is no whole multiple fails here
+    factor = _map_factor(opts, res)  # a --map-resolution that is no whole multiple fails here
     if not 1 <= opts.sheet_size <= 32767:
-        raise UsageError(f"--sheet-size == {opts.sheet_size}, must be 1..32767 cells (nav2's limit)")
+        shown = str(opts.sheet_size) if len(str(opts.sheet_size)) <= 20 else f"{str(opts.sheet_size)[:12]}..."
+        raise UsageError(f"--sheet-size == {shown}, must be 1..32767 cells (nav2's limit)")
+    h, w = -(-source.height // factor), -(-source.width // factor)  # the map's cells
+    n = int(opts.sheet_size)
+    if max(h, w) > n and -(-h // n) * -(-w // n) > MAX_SHEETS:
+        least = n
+        while -(-h // least) * -(-w // least) > MAX_SHEETS:
+            least = max(least + 1, int(least * 1.05))
+        while least > n + 1 and -(-h // (least - 1)) * -(-w // (least - 1)) <= MAX_SHEETS:
+            least -= 1
+        raise UsageError(f"--sheet-size == {n} would cut the {w} x {h} cell map into "
+                         f"{-(-h // n) * -(-w // n)} sheets, more than {MAX_SHEETS}; give --sheet-size "
+                         f"{least} or more")
     if len(model.classes) > 2:
         unknown = sorted(set(opts.occupied_classes + opts.free_classes) - set(model.classes))
         if unknown:

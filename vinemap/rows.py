@@ -1095,6 +1095,7 @@ def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float
                                                                ltype=cv2.CV_32S)
     main = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) if n_lab > 1 else -1
     out = []
+    searched: dict = {}  # the same ends and limit: one search (a file may repeat a corridor many times)
     for c in corridors:
         xy = np.asarray(c["xy"], float)
         length_m = float(np.hypot(*np.diff(xy, axis=0).T).sum())
@@ -1113,7 +1114,10 @@ def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float
         elif not free[rr[0], cc[0]] or not free[rr[1], cc[1]]:
             entry.update(passable=False, path_m=None, reason="an end is blocked (within the robot radius of an obstacle)")
         else:
-            ok, plen = passable(free, (int(rr[0]), int(cc[0])), (int(rr[1]), int(cc[1])), length_m / res, length_factor)
+            key = (int(rr[0]), int(cc[0]), int(rr[1]), int(cc[1]), length_m)
+            if key not in searched:
+                searched[key] = passable(free, key[:2], key[2:4], length_m / res, length_factor)
+            ok, plen = searched[key]
             entry.update(passable=ok, path_m=None if plen is None else round(plen * res, 2))
             if not ok:
                 entry["reason"] = ("no path" if plen is None

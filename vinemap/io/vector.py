@@ -133,13 +133,18 @@ def encode_geojson(fc: dict) -> bytes:
     return text.encode("utf-8")
 
 
-def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024) -> list[dict]:
+#: most corridors a rows file may hold (a 16384-cell map of vineyard at 0.25 m has tens of thousands)
+MAX_CORRIDORS = 100_000
+
+
+def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024, max_corridors: int = MAX_CORRIDORS) -> list[dict]:
     """The ``kind == "corridor"`` LineStrings of a row GeoJSON: [{'parcel', 'index', 'xy': (K, 2)}].
 
     Raises
     ------
     MapFormatError
-        The file is unreadable, not GeoJSON, or a corridor geometry is bad.
+        The file is unreadable, not GeoJSON, holds more than ``max_corridors``
+        corridors, or a corridor geometry is bad.
     """
     from pathlib import Path
 
@@ -168,6 +173,9 @@ def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024) -> list[dict]:
         props = f.get("properties") if isinstance(f, dict) else None
         if not isinstance(props, dict) or props.get("kind") != "corridor":
             continue
+        if len(out) >= max_corridors:
+            raise MapFormatError(f"{path}: more than {max_corridors} corridors, more than vinemap checks in one "
+                                 f"run; split the file")
         geom = f.get("geometry")
         coords = geom.get("coordinates") if isinstance(geom, dict) and geom.get("type") == "LineString" else None
         try:
