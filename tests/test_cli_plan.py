@@ -92,6 +92,32 @@ def test_plan_both_planners_and_overlay(map_yaml, tmp_path):
     assert png.read_bytes() == first  # deterministic
 
 
+def test_plan_both_writes_the_astar_path_when_rrtconnect_fails(map_yaml, tmp_path, monkeypatch):
+    """Issue 23: with --planner both, an RRTConnect failure wrote nothing although A* had found a path. The A*
+    path (CSV and overlay) is written, and the failure is the one-line error (exit 1)."""
+    import vinemap._cli_plan as cli_plan
+    from vinemap.errors import NoPathError
+
+    real = cli_plan.plan_path
+
+    def rrt_fails(*a, planner, **k):
+        if planner == "rrtconnect":
+            raise NoPathError("no solution within the 1 s time budget")
+        return real(*a, planner=planner, **k)
+
+    monkeypatch.setattr(cli_plan, "plan_path", rrt_fails)
+    out, png = tmp_path / "p.csv", tmp_path / "p.png"
+    r = run("plan", map_yaml, "--start", 100.5, 200.5, "--goal", 103.5, 202.5, "--planner", "both", "-o", out,
+            "--overlay", png)
+    assert r.exit_code == 1, r.output
+    assert "astar: length" in r.output and str(tmp_path / "p_astar.csv") in r.output
+    err = [ln for ln in r.output.splitlines() if ln.startswith("Error:")]
+    assert err == ["Error: rrtconnect: no solution within the 1 s time budget (the astar path is written)"]
+    assert (tmp_path / "p_astar.csv").is_file() and png.is_file()
+    assert not (tmp_path / "p_rrtconnect.csv").exists()
+    np.testing.assert_allclose(read_csv(tmp_path / "p_astar.csv")[[0, -1]], [(100.55, 200.55), (103.55, 202.55)])
+
+
 def test_plan_overlay_on_source_image(tmp_path):
     photo = np.zeros((60, 80, 3), np.uint8)
     photo[..., 1] = 120

@@ -330,6 +330,8 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
     before it is reported.  Exit status 0 when a path is found, 1 when none
     is (the message says why: start or goal outside the map or in an
     obstacle, goal unreachable, no OMPL solution in time), 2 for bad usage.
+    With --planner both, the paths found are written even when the other
+    planner finds none (exit status 1, naming it).
 
     \b
     $ vinemap plan maps/sample.yaml --start 2.5 3.0 --goal 40.0 12.5
@@ -385,7 +387,7 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
         states = "" if r.n_states is None else f"{r.n_states} states, "
         click.echo(f"{r.planner}: length {r.length_m:.3f} m, time {r.time_s:.3f} s, {states}"
                    f"{len(r.path_xy)} way points")
-    if errors:
+    if errors and not results:
         raise NoPathError("; ".join(errors))
 
     files = [(csv_paths[r.planner], _path_geojson(r, meta) if csv_paths[r.planner].suffix.lower() == ".geojson"
@@ -415,6 +417,9 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
 
         for p in write_files_atomically(files, overwrite=overwrite):
             echo_path(p)
+    if errors:  # with --planner both: the paths found are written above; the planner that failed says so
+        raise NoPathError("; ".join(errors) + f" (the {', '.join(r.planner for r in results)} path is written)"
+                          if files else "; ".join(errors))
 
 
 # --------------------------------------------------------------------------- check
