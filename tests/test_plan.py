@@ -201,7 +201,7 @@ def test_astar_does_not_cut_corners():
 
 def test_astar_diagonal_staircase_wall_separates():
     f = ~np.eye(8, dtype=bool)[:, ::-1]  # anti-diagonal wall of cells touching at corners
-    with pytest.raises(NoPathError, match=r"goal \(7, 7\) not reachable from start \(0, 0\)"):
+    with pytest.raises(NoPathError, match=r"goal \(row 7, col 7\) not reachable from start \(row 0, col 0\)"):
         astar_path(f, (0, 0), (7, 7))
     assert len(free_components(f)[1]) == 2
 
@@ -212,11 +212,11 @@ def test_astar_start_equals_goal():
 
 
 @pytest.mark.parametrize("start, goal, match", [
-    ((0, 1), (2, 2), r"start \(0, 1\) is inside an obstacle"),
-    ((0, 0), (0, 1), r"goal \(0, 1\) is inside an obstacle"),
-    ((-1, 0), (2, 2), r"start \(-1, 0\) is outside the grid of 3 x 3 cells"),
-    ((0, 0), (3, 0), r"goal \(3, 0\) is outside the grid"),
-    ((0, 0), (0, 2), r"goal \(0, 2\) not reachable from start \(0, 0\)"),
+    ((0, 1), (2, 2), r"start \(row 0, col 1\) is inside an obstacle"),
+    ((0, 0), (0, 1), r"goal \(row 0, col 1\) is inside an obstacle"),
+    ((-1, 0), (2, 2), r"start \(row -1, col 0\) is outside the grid of 3 x 3 cells \(width x height\)"),
+    ((0, 0), (3, 0), r"goal \(row 3, col 0\) is outside the grid"),
+    ((0, 0), (0, 2), r"goal \(row 0, col 2\) not reachable from start \(row 0, col 0\)"),
 ])
 def test_astar_no_path_messages(start, goal, match):
     f = mask([".#.",
@@ -302,8 +302,25 @@ def test_validate_path_rejects_a_segment_through_an_obstacle():
     f = mask(["...",
               ".#.",
               "..."])
-    with pytest.raises(NoPathError, match=r"cell \(1, 1\), blocked\) on segment 1 from \(0, 2\) to \(2, 0\)"):
+    with pytest.raises(NoPathError, match=r"cell \(row 1, col 1\), blocked\) on segment 1 from \(row 0, col 2\) to \(row 2, col 0\)"):
         validate_path(f, [(0, 0), (0, 2), (2, 0)])
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda f: astar_path(f, (0, 0), (0, 7)), r"goal \(row 0, col 7\) is outside the grid of 7 x 3 cells "
+                                              r"\(width x height\)"),
+    (lambda f: astar_path(f, (5, 0), (0, 0)), r"start \(row 5, col 0\) is outside the grid of 7 x 3 cells"),
+    (lambda f: ompl_path(f, (0, 0), (0, 6.6)), r"goal \(row 0, col 6.6\) is outside the grid of 7 x 3 cells "
+                                               r"\(width x height\)"),
+    (lambda f: ompl_path(~f, (0, 0), (2, 6), time_limit=0.05),
+     r"start \(row 0, col 0\) \(cell \(row 0, col 0\)\) is inside an obstacle"),
+])
+def test_plan_messages_name_the_axes_as_info_does(call, match):
+    """Issue 23: plan's errors gave cells as bare (row, col) pairs and the grid as "H x W", while `vinemap info`
+    says "W x H cells (width x height)": a 3-row, 7-column grid read as 3 x 7. Both now name their axes."""
+    f = np.ones((3, 7), bool)
+    with pytest.raises(NoPathError, match=match):
+        call(f)
 
 
 def test_validate_path_rejects_points_outside_the_grid():

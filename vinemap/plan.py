@@ -164,13 +164,27 @@ def _check_point(name: str, point, *, integer: bool) -> tuple:
     return values
 
 
+def _cell(p) -> str:
+    """A (row, col) cell or continuous cell position for messages, its axes named.
+
+    >>> _cell((3, 4)), _cell((2.5, -0.25))
+    ('(row 3, col 4)', '(row 2.5, col -0.25)')
+    """
+    return f"(row {float(p[0]):.6g}, col {float(p[1]):.6g})"
+
+
+def _grid(h: int, w: int) -> str:
+    """A grid's size for messages, as `vinemap info` gives it: width x height."""
+    return f"{w} x {h} cells (width x height)"
+
+
 def _check_endpoint(free: np.ndarray, name: str, cell: tuple[int, int]) -> None:
     h, w = free.shape
     r, c = cell
     if not (0 <= r < h and 0 <= c < w):
-        raise NoPathError(f"{name} ({r}, {c}) is outside the grid of {h} x {w} cells.")
+        raise NoPathError(f"{name} {_cell(cell)} is outside the grid of {_grid(h, w)}.")
     if not free[r, c]:
-        raise NoPathError(f"{name} ({r}, {c}) is inside an obstacle.")
+        raise NoPathError(f"{name} {_cell(cell)} is inside an obstacle.")
 
 
 # --------------------------------------------------------------------------- #
@@ -488,11 +502,11 @@ def astar_path(free, start, goal, *, return_stats: bool = False):
     _check_endpoint(free, "goal", goal)
     labels, _ = free_components(free)
     if labels[start] != labels[goal]:
-        raise NoPathError(f"goal {goal} not reachable from start {start}: "
+        raise NoPathError(f"goal {_cell(goal)} not reachable from start {_cell(start)}: "
                           "they lie in different connected components of free space.")
     flat, expanded = _astar_search(free, start, goal)
     if flat is None:  # pragma: no cover - components said reachable
-        raise NoPathError(f"goal {goal} not reachable from start {start}.")
+        raise NoPathError(f"goal {_cell(goal)} not reachable from start {_cell(start)}.")
     cells = np.column_stack(np.divmod(np.asarray(flat, np.int64), free.shape[1])).astype(np.int64)
     length = _grid_path_length(cells)
     return (cells, length, expanded) if return_stats else (cells, length)
@@ -594,7 +608,7 @@ def validate_path(free, path_cells, *, step: float = 0.5, exact: bool = False) -
     >>> validate_path(f, [(0, 0), (2, 2)])
     Traceback (most recent call last):
     ...
-    vinemap.errors.NoPathError: path leaves free space at (0.666667, 0.666667) (cell (1, 1), blocked) on segment 0 from (0, 0) to (2, 2).
+    vinemap.errors.NoPathError: path leaves free space at (row 0.666667, col 0.666667) (cell (row 1, col 1), blocked) on segment 0 from (row 0, col 0) to (row 2, col 2).
     """
     free = _check_free(free)
     step = _check_positive("step", step)
@@ -620,18 +634,14 @@ def validate_path(free, path_cells, *, step: float = 0.5, exact: bool = False) -
         i = int(np.argmin(ok))
         k = int(seg[i])
         why = "blocked" if inside[i] else "outside the grid"
-        p, a, b = (_fmt(v) for v in (samples[i], pts[k], pts[min(k + 1, len(pts) - 1)]))
-        raise NoPathError(f"path leaves free space at {p} (cell {tuple(int(v) for v in cells[i])}, {why}) "
+        p, a, b = (_cell(v) for v in (samples[i], pts[k], pts[min(k + 1, len(pts) - 1)]))
+        raise NoPathError(f"path leaves free space at {p} (cell {_cell(cells[i])}, {why}) "
                           f"on segment {k} from {a} to {b}.")
     if exact:
         for k in range(len(pts) - 1):
             if not _segment_is_free(free, *pts[k], *pts[k + 1]):
-                raise NoPathError(f"path segment {k} from {_fmt(pts[k])} to {_fmt(pts[k + 1])} "
+                raise NoPathError(f"path segment {k} from {_cell(pts[k])} to {_cell(pts[k + 1])} "
                                   "touches a blocked cell.")
-
-
-def _fmt(p) -> str:
-    return "(" + ", ".join(f"{float(v):.6g}" for v in p) + ")"
 
 
 def _rc(cell) -> str:
@@ -763,10 +773,10 @@ def ompl_path(free, start, goal, *, planner: str = "rrtconnect", time_limit: flo
     h, w = free.shape
     for name, p in (("start", start), ("goal", goal)):
         if not (-0.5 <= p[0] <= h - 0.5 and -0.5 <= p[1] <= w - 0.5):
-            raise NoPathError(f"{name} {_fmt(p)} is outside the grid of {h} x {w} cells.")
+            raise NoPathError(f"{name} {_cell(p)} is outside the grid of {_grid(h, w)}.")
         cell = (min(int(math.floor(p[0] + 0.5)), h - 1), min(int(math.floor(p[1] + 0.5)), w - 1))
         if not free[cell]:
-            raise NoPathError(f"{name} {_fmt(p)} (cell {cell}) is inside an obstacle.")
+            raise NoPathError(f"{name} {_cell(p)} (cell {_cell(cell)}) is inside an obstacle.")
     if start == goal:
         return np.array([start], float), OmplStats(planner, 0.0, 0.0, 0, "Exact solution")
 
@@ -833,8 +843,8 @@ def ompl_path(free, start, goal, *, planner: str = "rrtconnect", time_limit: flo
             del pdata
         status_text = status.asString()
         if not exact:
-            raise NoPathError(f"{planner} found no exact path from {_fmt(start)} to {_fmt(goal)} "
-                              f"(cells; grid {h} x {w} at {res:g} m/cell) within {time_limit:g} s "
+            raise NoPathError(f"{planner} found no exact path from {_cell(start)} to {_cell(goal)} "
+                              f"(grid {_grid(h, w)} at {res:g} m/cell) within {time_limit:g} s "
                               f"(OMPL status: {status_text}).")
         sol = ss.getSolutionPath()
         path = np.array([(st[0], st[1]) for st in sol.getStates()], float)
