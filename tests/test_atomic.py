@@ -597,3 +597,25 @@ def test_ctrl_c_as_the_yaml_is_renamed_reports_the_committed_map(tmp_path, monke
     assert r.exit_code == 130 and "Error: interrupted" in r.output, r.output
     assert (out / "t.yaml").read_bytes() == before
     assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / "t.yaml")
+
+
+@pytest.mark.parametrize("name", ["it's", 'say "vines"', "two\nlines", "colon: and # hash"])
+def test_superseded_generations_of_a_name_with_a_quote_or_newline_are_removed(tmp_path, name):
+    """Issue 23: a map whose name holds a quote or a newline (which its YAML quotes or escapes) never had its
+    superseded generations removed: the YAML's image: was read with a regular expression. It is parsed now."""
+    import numpy as np
+    from click.testing import CliRunner
+    from PIL import Image
+
+    from conftest import SAMPLE, map_folder_names
+    from vinemap.cli import main
+
+    t = tmp_path / "t.png"
+    Image.fromarray(np.array(Image.open(SAMPLE))[:64, :64]).save(t)
+    out = tmp_path / "out"
+    base = ["build", str(t), "-o", str(out), "--name", name, "--resolution", "0.25", "--origin", "0", "0",
+            "--crs", "EPSG:25830"]
+    for extra in ([], ["--overwrite", "--vineyard-only"], ["--overwrite"]):
+        r = CliRunner().invoke(main, base + extra)
+        assert r.exit_code == 0, r.output
+        assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / f"{name}.yaml")

@@ -377,27 +377,46 @@ def generation_tag(parts: list[tuple[str, bytes]]) -> str:
     return h.hexdigest()[:TAG_DIGITS]
 
 
-def _yaml_image(yaml_path: Path) -> str | None:
-    """The ``image:`` value of an existing map YAML (read as text, bounded), or None."""
-    import re
-
+def _read_yaml(yaml_path: Path) -> dict | None:
+    """An existing map YAML or sheet index, parsed (bounded, shape-checked as read_map does), or None."""
     try:
         if not yaml_path.is_file() or yaml_path.stat().st_size > (1 << 20):
             return None
-        text = yaml_path.read_text(encoding="utf-8", errors="replace")
+        text = yaml_path.read_bytes()
     except OSError:
         return None
-    m = re.search(r"^image:\s*['\"]?([^'\"\n]+?)['\"]?\s*$", text, re.M)
-    return m.group(1) if m else None
+    import yaml
+
+    from ..errors import MapFormatError
+    from .mapfile import _check_yaml_shape
+
+    try:
+        _check_yaml_shape(str(yaml_path), text)
+        doc = yaml.safe_load(text)
+    except (MapFormatError, yaml.YAMLError, RecursionError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _yaml_image(yaml_path: Path) -> str | None:
+    """The ``image:`` value of an existing map YAML, or None."""
+    doc = _read_yaml(yaml_path)
+    image = doc.get("image") if doc else None
+    return image if isinstance(image, str) else None
 
 
 def _tags_named(yaml_path: Path, name: str) -> set[str]:
-    """The generation tag of the map a YAML names, if it is one of vinemap's (``NAME.TAG.pgm``)."""
-    import re
-
-    image = _yaml_image(yaml_path)
-    m = re.fullmatch(rf"{re.escape(name)}\.([0-9a-f]{{{TAG_DIGITS}}})\.pgm", image or "")
-    return {m.group(1)} if m else set()
+    """The generation tags of the files a YAML names (``image:`` and ``files:``) that are vinemap's files of
+    map ``name`` (``NAME.TAG.pgm``, ``NAME.TAG_vineyard.png``, ...): a sheet index names no image, only
+    pictures; a name may hold a quote or a newline, which the YAML escapes."""
+    doc = _read_yaml(yaml_path)
+    if not doc:
+        return set()
+    files = doc.get("files")
+    named = [doc.get("image")] + (list(files.values()) if isinstance(files, dict) else [])
+    pattern = _generation_pattern(name)
+    return {v[len(name) + 1:len(name) + 1 + TAG_DIGITS] for v in named
+            if isinstance(v, str) and pattern.fullmatch(v)}
 
 
 def _pending_tags(pending: Path) -> set[str]:
