@@ -117,14 +117,35 @@ def test_stale_temporaries_of_a_killed_run_are_removed(tmp_path):
 
 
 def test_a_second_writer_waits_for_the_lock_then_gives_up(tmp_path):
+    """Another thread (or process) holding the folder's lock makes a writer wait, then give up; the thread that
+    holds it takes it again freely (a sheet build holds it for all its sheets)."""
+    import threading
+
     from vinemap.io.atomic import LOCK_NAME, folder_lock
 
-    with folder_lock(tmp_path):
+    held, release = threading.Event(), threading.Event()
+
+    def holder():
+        with folder_lock(tmp_path):
+            held.set()
+            release.wait(10)
+
+    t = threading.Thread(target=holder)
+    t.start()
+    try:
+        assert held.wait(10)
         assert (tmp_path / LOCK_NAME).exists()
         with pytest.raises(VinemapError, match="another vinemap process has been writing into this folder"):
             write_files_atomically([(tmp_path / "a.yaml", b"y")], lock_timeout=0.2)
         assert not (tmp_path / "a.yaml").exists()
+    finally:
+        release.set()
+        t.join()
     assert not (tmp_path / LOCK_NAME).exists()  # released and removed
+    with folder_lock(tmp_path):  # re-entrant within a thread
+        write_files_atomically([(tmp_path / "b.yaml", b"y")], lock_timeout=0.2)
+        assert (tmp_path / LOCK_NAME).exists()  # the outer hold still has it
+    assert not (tmp_path / LOCK_NAME).exists()
     write_files_atomically([(tmp_path / "a.yaml", b"y")], lock_timeout=0.2)
     assert (tmp_path / "a.yaml").read_bytes() == b"y"
 

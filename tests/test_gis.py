@@ -159,3 +159,69 @@ def test_a_map_over_the_sheet_size_is_written_as_sheets_with_an_index(tmp_path):
     (tmp_path / "s" / "sample_tile_r2c2.yaml").unlink()
     r = CliRunner().invoke(main, ["info", str(tmp_path / "s" / "sample_tile_sheets.yaml")])
     assert r.exit_code == 1 and "1 sheet(s) missing: sample_tile_r2c2.yaml" in r.output
+
+
+def _sheet_map_names(index_path):
+    """The names a sheet map's folder should hold: the index, the files it names (with their sidecars), and
+    each sheet's YAML, files and sidecars."""
+    from conftest import map_folder_names
+
+    doc = yaml.safe_load(index_path.read_text())
+    names = {index_path.name}
+    for n in doc["files"].values():
+        names.add(n)
+        if n.endswith(".png"):
+            stem = n[: -len(".png")]
+            names |= {stem + ".pgw", stem + ".prj", n + ".aux.xml"}
+    for e in doc["sheets"]:
+        names |= set(map_folder_names(index_path.parent / e["yaml"]))
+    return sorted(names)
+
+
+def test_rebuilds_as_sheets_or_whole_leave_only_the_current_map(tmp_path):
+    """Issue 23: a rebuild with another sheet layout left the old layout's sheets (each naming the index), a
+    single map rebuilt as sheets kept its YAML beside the index, and the index's superseded pictures were
+    never removed. Each --overwrite now leaves exactly the current map."""
+    from conftest import map_folder_names
+
+    out = tmp_path / "o"
+    base = ["build", str(SAMPLE), "-o", str(out), "--vineyard-only", "--overwrite"]
+    r = CliRunner().invoke(main, base)
+    assert r.exit_code == 0, r.output
+    index = out / "sample_tile_sheets.yaml"
+    for size, n in (("300", 9), ("400", 4)):
+        r = CliRunner().invoke(main, [*base, "--sheet-size", size])
+        assert r.exit_code == 0, r.output
+        assert len(yaml.safe_load(index.read_text())["sheets"]) == n
+        assert sorted(p.name for p in out.iterdir()) == _sheet_map_names(index)
+    r = CliRunner().invoke(main, base)  # and whole again: the index and its sheets go
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / "sample_tile.yaml")
+
+
+def test_a_sheet_build_holds_the_folder_lock_from_its_first_sheet_to_its_index(tmp_path, monkeypatch):
+    """Issue 23: two sheet builds of one name at once both exited 0 with an index naming sheets of the other
+    build: the lock was taken per sheet. It is now held for the whole build, so another writer waits."""
+    import subprocess
+    import sys
+
+    from vinemap.io import atomic
+
+    out = tmp_path / "o"
+    probe = ("import sys\nfrom pathlib import Path\nfrom vinemap.io.atomic import folder_lock\n"
+             "try:\n    with folder_lock(Path(sys.argv[1]), timeout=0.3):\n        print('got it')\n"
+             "except Exception as exc:\n    print('busy')\n")
+    seen = []
+    real = atomic.write_map_set
+
+    def write_then_probe(folder, name, *a, **k):
+        paths = real(folder, name, *a, **k)
+        if not name.endswith("_sheets"):  # between two sheets, and between the last sheet and the index
+            r = subprocess.run([sys.executable, "-c", probe, str(out)], capture_output=True, text=True)
+            seen.append(r.stdout.strip() or r.stderr)
+        return paths
+
+    monkeypatch.setattr(atomic, "write_map_set", write_then_probe)
+    r = CliRunner().invoke(main, ["build", str(SAMPLE), "-o", str(out), "--vineyard-only", "--sheet-size", "400"])
+    assert r.exit_code == 0, r.output
+    assert seen == ["busy"] * 4

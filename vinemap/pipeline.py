@@ -644,14 +644,54 @@ def write_build_outputs(out_dir: str | os.PathLike, name: str, built: BuiltMap, 
     ``NAME.TAG_vineyard.png``, ...) and the YAML lists them under ``files:``,
     so the folder holds the whole old map or the whole new one whatever stops
     the run.  ``mosaic`` is the VRT of a build from several tiles: written as
-    ``NAME.TAG_mosaic.vrt`` and named as the map's ``source_image``.
+    ``NAME.TAG_mosaic.vrt`` and named as the map's ``source_image``.  With
+    ``overwrite``, a sheet map of this name (an index and its sheets) goes
+    once the single map is in place, as a single map does once a sheet map's
+    index is.
     """
-    from .io.atomic import write_map_set
-    from .io.gis import aux_xml, prj_text, world_file
-
     if max(built.grid.shape) > built.sheet_size:
         return _write_sheets(out_dir, name, built, overwrite=overwrite, n_jobs=n_jobs, mosaic=mosaic)
     out_dir = check_writable_dir(out_dir, create=False)
+    if overwrite and (Path(out_dir) / f"{name}_sheets.yaml").is_file():
+        # a sheet map rebuilt whole: its index and sheets go once the single map is in place
+        written = _write_single_map(out_dir, name, built, overwrite=overwrite, n_jobs=n_jobs, mosaic=mosaic)
+        _remove_sheet_index(out_dir, name)
+        return written
+    return _write_single_map(out_dir, name, built, overwrite=overwrite, n_jobs=n_jobs, mosaic=mosaic)
+
+
+def _old_sheets(out_dir, name: str) -> list[str] | None:
+    """The sheet names (``NAME_rIcJ``) the existing index ``NAME_sheets.yaml`` lists, or None when there is
+    none (or it is not vinemap's)."""
+    import re
+
+    from .io.atomic import _read_yaml
+
+    doc = _read_yaml(Path(out_dir) / f"{name}_sheets.yaml")
+    if not doc or doc.get("vinemap_sheets") != 1 or not isinstance(doc.get("sheets"), list):
+        return None
+    pattern = re.compile(rf"({re.escape(name)}_r\d+c\d+)\.yaml")
+    return [m.group(1) for e in doc["sheets"] if isinstance(e, dict) and isinstance(e.get("yaml"), str)
+            and (m := pattern.fullmatch(e["yaml"]))]
+
+
+def _remove_sheet_index(out_dir, name: str) -> None:
+    """Remove the sheet map ``NAME``: its index first, then its sheets."""
+    from .io.atomic import folder_lock, remove_map_set
+
+    with folder_lock(Path(os.path.realpath(out_dir))):
+        sheets = _old_sheets(out_dir, name)
+        if sheets is None:
+            return
+        remove_map_set(out_dir, f"{name}_sheets")
+        for sname in sheets:
+            remove_map_set(out_dir, sname)
+
+
+def _write_single_map(out_dir, name: str, built: "BuiltMap", *, overwrite: bool, n_jobs, mosaic) -> list[Path]:
+    from .io.atomic import write_map_set
+    from .io.gis import aux_xml, prj_text, world_file
+
     data = _map_data(built, n_jobs, mosaic)
     meta = built.metadata
     extras = dict(meta.extras)
@@ -734,14 +774,41 @@ def _picture_sidecars(data: dict, built: BuiltMap, transform, resolution: float,
 def _write_sheets(out_dir, name: str, built: BuiltMap, *, overwrite: bool, n_jobs, mosaic) -> list[Path]:
     """A map larger than ``built.sheet_size`` cells: sheets ``NAME_rIcJ`` (each a whole map_server map of at
     most that many cells a side, with its world file), then the index ``NAME_sheets.yaml`` (the sheets, their
-    origins and sizes; the pictures and a GeoJSON of the sheets' footprints), written last."""
+    origins and sizes; the pictures and a GeoJSON of the sheets' footprints), written last.  The whole build
+    holds the folder's lock; once the index is in place, the sheets of an older layout it does not list go,
+    and so does a single map of this name (with ``overwrite``)."""
+    from .io.atomic import _missing_folders, _remove_empty_folders, folder_lock, remove_map_set
+
+    out_dir = check_writable_dir(out_dir, create=False)
+    made = _missing_folders(out_dir)
+    try:
+        check_writable_dir(out_dir)
+        # one lock for the whole build (every sheet and the index): two builds of one name take turns, so an
+        # index never lists another build's sheets
+        with folder_lock(Path(os.path.realpath(out_dir))):
+            old = _old_sheets(out_dir, name) or []
+            written = _write_sheets_locked(out_dir, name, built, overwrite=overwrite, n_jobs=n_jobs, mosaic=mosaic)
+            # the index is in place: sheets of the old layout that it does not list, and a single map of this
+            # name (overwritten by this sheet map), go
+            new = {p.name[:-len(".yaml")] for p in written if p.suffix == ".yaml"}
+            for sname in old:
+                if sname not in new:
+                    remove_map_set(out_dir, sname)
+            if overwrite:
+                remove_map_set(out_dir, name)
+    except BaseException:
+        _remove_empty_folders(made)
+        raise
+    return written
+
+
+def _write_sheets_locked(out_dir, name: str, built: "BuiltMap", *, overwrite: bool, n_jobs, mosaic) -> list[Path]:
     import yaml
 
     from .io.atomic import write_map_set
     from .io.gis import aux_xml, prj_text, world_file
     from .io.vector import crs_urn, encode_geojson
 
-    out_dir = check_writable_dir(out_dir, create=False)
     meta = built.metadata
     extras = dict(meta.extras)
     crs = extras.get("crs")

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from ..errors import OutputExistsError, VinemapError
 
-__all__ = ["write_files_atomically", "write_map_set", "generation_tag", "check_writable_dir"]
+__all__ = ["write_files_atomically", "write_map_set", "remove_map_set", "generation_tag", "check_writable_dir"]
 
 
 #: a Ctrl-C held while a map set's YAML was renamed into place: the map was committed, so the writer returned
@@ -111,11 +111,24 @@ def _sigterm_raises():
 
 
 LOCK_NAME = ".vinemap.lock"
+#: (real folder, thread) -> how many times that thread holds the folder's lock: a thread that holds it (a
+#: sheet build, for all its sheets and its index) takes it again without waiting for itself
+_HELD: dict = {}
 
 
 @contextlib.contextmanager
 def folder_lock(folder: Path, timeout: float = 120.0):
-    """Hold an exclusive lock on ``folder/.vinemap.lock``; wait up to ``timeout`` s for another writer."""
+    """Hold an exclusive lock on ``folder/.vinemap.lock``; wait up to ``timeout`` s for another writer.
+
+    Re-entrant within a thread: a nested hold of the same folder's lock is free."""
+    key = (os.path.realpath(folder), threading.get_ident())
+    if key in _HELD:
+        _HELD[key] += 1
+        try:
+            yield
+        finally:
+            _HELD[key] -= 1
+        return
     try:
         import fcntl
     except ImportError:  # no flock (Windows): writers are not serialised
@@ -149,9 +162,11 @@ def folder_lock(folder: Path, timeout: float = 120.0):
         if same:
             break
         os.close(fd)
+    _HELD[key] = 1
     try:
         yield
     finally:
+        del _HELD[key]
         try:
             os.unlink(path)  # no lock file is left behind
         except OSError:
@@ -544,3 +559,36 @@ def _write_map_set_locked(folder, name, parts, names, tag, yaml_path, yaml_bytes
         os.kill(os.getpid(), signal.SIGTERM)
         raise
     return targets
+
+
+def remove_map_set(folder: str | os.PathLike, name: str, *, lock_timeout: float = 120.0) -> list[Path]:
+    """Remove map ``name`` of ``folder`` that vinemap wrote: its YAML first (so no reader finds a YAML whose
+    files are gone), then the files of its own generations (those its YAML names, and those of runs that did
+    not finish) and its pending record.  Files that merely look tagged, and other maps, stay.  Used when a map
+    is rebuilt in another form (a single map as sheets, a sheet layout with fewer sheets).
+
+    Returns the paths removed."""
+    folder = Path(folder)
+    yaml_path = folder / f"{name}.yaml"
+    removed: list[Path] = []
+    if not folder.is_dir():
+        return removed
+    with folder_lock(Path(os.path.realpath(folder)), lock_timeout):
+        pending = folder / f".{name}.vinemap-pending"
+        own = _tags_named(yaml_path, name) | _pending_tags(pending)
+        if not own:  # not one of vinemap's maps (or already gone): nothing is touched
+            return removed
+        pattern = _generation_pattern(name)
+        files = [p for p in folder.iterdir()
+                 if pattern.fullmatch(p.name) and p.name[len(name) + 1:len(name) + 1 + TAG_DIGITS] in own]
+        with _signals_deferred():
+            for p in [yaml_path, *sorted(files), pending]:
+                try:
+                    p.unlink()
+                    removed.append(p)
+                except FileNotFoundError:
+                    pass
+                except OSError:
+                    pass  # a file that cannot go is left, as a superseded generation's is
+            _fsync_dir(folder)
+    return removed
