@@ -357,6 +357,17 @@ def rows_too_many_corridors(tmp):
     return p
 
 
+def vrt_missing_source(tmp):
+    """A VRT whose one source is gone (GDAL opens it; reading its pixels fails)."""
+    from vinemap.io.image import mosaic_vrt
+
+    src = _tif_at(tmp, "gone.tif", 1000.0, 2000.0)
+    p = tmp / "m.vrt"
+    p.write_text(mosaic_vrt([src.resolve()]))
+    src.unlink()
+    return p
+
+
 OUT = "{out}"
 
 # case id, files to make (name -> maker), argv (with {name} placeholders), exit status, message
@@ -473,6 +484,8 @@ CASES = [
      "rows.geojson: features[0]: a corridor needs a LineString of at least two finite points"),
     ("rows-5000-digit-coordinate", {"y": a_map, "r": rows_5000_digits}, ["check", "{y}", "--rows", "{r}"], 1,
      "rows.geojson: not valid JSON (a number with too many digits)"),
+    ("vrt-missing-source", {"v": vrt_missing_source}, ["build", "{v}", "-o", OUT], 1,
+     "gone.tif is missing: no such file"),
     ("rows-too-many-corridors", {"y": a_map, "r": rows_too_many_corridors}, ["check", "{y}", "--rows", "{r}"], 1,
      "rows.geojson: more than 100000 corridors"),
     ("sheet-size-one", {"t": rgb}, ["build", "{t}", "-o", OUT, "--sheet-size", "1"], 2,

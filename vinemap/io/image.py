@@ -171,6 +171,9 @@ class GeoTiffRaster:
             data = self._ds.read(indexes=[1, 2, 3], window=window)
             mask = self._ds.dataset_mask(window=window) > 0
         except Exception as exc:  # truncated tiles fail only when their blocks are read
+            problem = _vrt_source_problem(self.path, self._src)
+            if problem:
+                raise ImageReadError(problem) from None
             raise ImageReadError(f"{self.path}: corrupt or truncated GeoTIFF (rows {r0}-{r1}, columns {c0}-{c1}: "
                                  f"{type(exc).__name__})") from None
         return np.ascontiguousarray(np.moveaxis(data, 0, -1)), mask
@@ -211,6 +214,22 @@ def _warped(ds, target: str, path: Path):
     has_mask = ds.nodata is not None or ColorInterp.alpha in ds.colorinterp
     return WarpedVRT(ds, crs=target, transform=t, width=w, height=h, resampling=Resampling.bilinear,
                      add_alpha=not has_mask)
+
+
+def _vrt_source_problem(path, ds) -> str | None:
+    """What is wrong with a VRT whose pixels cannot be read: a source file that is missing or unreadable
+    (GDAL opens a VRT without its sources and fails only when pixels are read); None for other rasters."""
+    if getattr(ds, "driver", None) != "VRT":
+        return None
+    sources = [f for f in (getattr(ds, "files", None) or [])[1:] if isinstance(f, str)]
+    missing = [f for f in sources if not os.path.exists(f)]
+    if missing:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        return f"{path}: its source {missing[0]}{more} is missing: no such file"
+    unreadable = [f for f in sources if not os.access(f, os.R_OK)]
+    if unreadable:
+        return f"{path}: its source {unreadable[0]} cannot be read (permission denied)"
+    return f"{path}: a source of this VRT cannot be read (corrupt or truncated)"
 
 
 def _open_geotiff(path: Path, rasterio):
