@@ -543,9 +543,10 @@ def test_existing_outputs_are_kept_without_overwrite(tmp_path):
 
 def test_real_process_exit_status_and_one_line(tmp_path):
     """Outside CliRunner: the installed command prints one line on stderr and exits 1."""
+    # run from tmp_path: from the repository root the default -o maps is refused first (the shipped maps/)
     r = subprocess.run([sys.executable, "-m", "vinemap", "segment", str(tmp_path / "nope.png")],
-                       capture_output=True, text=True)
-    assert r.returncode == 1
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 1, r.stderr
     assert r.stderr.strip().splitlines() == [f"Error: {tmp_path / 'nope.png'}: no such file"]
     assert r.stdout == ""
 
