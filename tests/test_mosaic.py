@@ -311,6 +311,8 @@ def test_block_and_cluster_options_fail_in_one_line(tmp_path, args, code, messag
     ("silent", "something listens there but it is not a dask scheduler (no handshake within 0.5 s)"),
     ("http", "something listens there but it is not a dask scheduler (no handshake within 0.5 s)"),
     ("ssh", "that is an SSH server, not a dask scheduler"),
+    # issue 23: a server that greets with text had its first 8 bytes read as a frame length (6.78 EiB)
+    ("smtp", "something listens there but it is not a dask scheduler (it greets with b'220 mail.example')"),
 ])
 def test_scheduler_that_does_not_speak_dask_fails_at_once(tmp_path, monkeypatch, server, message):
     """A --scheduler address where something accepts TCP but is no dask scheduler (a silent listener, an HTTP
@@ -335,6 +337,8 @@ def test_scheduler_that_does_not_speak_dask_fails_at_once(tmp_path, monkeypatch,
             held.append(conn)
             if server == "ssh":  # an SSH server greets first
                 conn.sendall(b"SSH-2.0-OpenSSH_9.2\r\n")
+            if server == "smtp":  # so does a mail server, with text
+                conn.sendall(b"220 mail.example ESMTP ready\r\n")
             if server == "http":  # answers whatever it is sent, as an HTTP server does to a bad request
                 conn.settimeout(5)
                 try:

@@ -444,18 +444,30 @@ def _probe(address: str) -> None:
         return
     # a dask scheduler writes its handshake as soon as it accepts; a silent listener, an HTTP server or
     # another service writes nothing (dask would then wait for it for minutes)
+    first = b""
     try:
         sock.settimeout(HANDSHAKE_TIMEOUT)
-        first = sock.recv(16)
+        while len(first) < 8:  # the handshake's first 8 bytes: the length of its frames
+            chunk = sock.recv(16 - len(first))
+            if not chunk:
+                break
+            first += chunk
     except OSError:
-        first = None
+        pass
     finally:
         sock.close()
     if not first:
-        raise VinemapError(f"--scheduler {address}: something listens there but it is not a dask scheduler "
+        raise VinemapError(f"--scheduler {shown}: something listens there but it is not a dask scheduler "
                            f"(no handshake within {HANDSHAKE_TIMEOUT:g} s)")
     if first.startswith(b"SSH-"):
-        raise VinemapError(f"--scheduler {address}: that is an SSH server, not a dask scheduler")
+        raise VinemapError(f"--scheduler {shown}: that is an SSH server, not a dask scheduler")
+    import struct
+
+    # a server that greets with text (SMTP, FTP, a database) would have its first 8 bytes read by dask as a
+    # frame length: 'Unable to allocate 6.78 EiB'. A dask handshake is a few hundred bytes.
+    if len(first) < 8 or not 0 < struct.unpack("<Q", first[:8])[0] < (1 << 24):
+        raise VinemapError(f"--scheduler {shown}: something listens there but it is not a dask scheduler "
+                           f"(it greets with {first[:24]!r})")
 
 
 @contextlib.contextmanager
