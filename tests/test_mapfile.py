@@ -664,3 +664,29 @@ def test_map_image_pixel_limit_is_checked_before_decoding(tmp_path, monkeypatch)
         read_map(tmp_path / "m.yaml")
     monkeypatch.setenv("VINEMAP_MAX_PIXELS", "120000")
     assert read_map(tmp_path / "m.yaml").grid.shape == (300, 400)
+
+
+def test_a_map_replaced_while_it_is_read_is_read_from_its_new_yaml(tmp_path, monkeypatch):
+    """Issue 23: a reader racing `build --overwrite` (read_map: info, check, plan) could open the old YAML and
+    find its image already removed (3 of 2,575 reads). A YAML replaced meanwhile is read again."""
+    import vinemap.io.mapfile as mapfile
+
+    old_grid, new_grid = np.zeros((4, 5), np.int8), np.full((4, 5), 100, np.int8)
+    yaml_path, old_pgm = write_map(old_grid, MapMetadata("m.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "m")
+    real = mapfile._load_pixels
+    raced = []
+
+    def load_after_a_writer(where, image_path):
+        if not raced:  # between this reader's YAML and its image, a writer replaces the map
+            raced.append(write_map(new_grid, MapMetadata("m.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "m",
+                                   overwrite=True))
+            assert not old_pgm.exists()
+        return real(where, image_path)
+
+    monkeypatch.setattr(mapfile, "_load_pixels", load_after_a_writer)
+    m = read_map(yaml_path)
+    assert raced and (m.grid == new_grid).all()
+    old_pgm_missing = tmp_path / "gone.yaml"  # a YAML that names a missing image still says so
+    old_pgm_missing.write_text(yaml_path.read_text().replace(raced[0][1].name, "nope.pgm"))
+    with pytest.raises(MapFormatError, match="image: file not found"):
+        read_map(old_pgm_missing)

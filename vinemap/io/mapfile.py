@@ -710,6 +710,10 @@ _BYTES_PER_PIXEL = {"P1": 2, "P2": 4, "P3": 12, "P4": 1, "P5": 1, "P6": 3}
 _OTHER_BYTES_PER_PIXEL, _IMAGE_SLACK_BYTES = 5, 16 << 20
 
 
+class _ImageMissing(MapFormatError):
+    """The image a map YAML names is not there (perhaps replaced by a writer since the YAML was read)."""
+
+
 def _read_image_bytes(where: str, image_path: Path) -> bytes:
     """The map image's bytes, after its header and its size on disk are checked against the pixel limit: a
     sparse file (4 KB on disk, 6 GB long) or a header declaring a huge size is refused before it is read."""
@@ -735,6 +739,8 @@ def _read_image_bytes(where: str, image_path: Path) -> bytes:
             if len(head) < _IMAGE_HEAD_BYTES:
                 return head
             rest = fh.read(budget + 1 - len(head))  # bounded even if the file grows meanwhile
+    except FileNotFoundError:  # gone since it was found (a writer replacing the map)
+        raise _ImageMissing(f"{where}: image: file not found: {image_path}") from None
     except OSError as exc:
         raise MapFormatError(f"{where}: image: cannot read {image_path} ({exc.strerror or exc})") from None
     data = head + rest
@@ -762,7 +768,7 @@ def _decode_image(data: bytes) -> np.ndarray | None:
 def _load_pixels(where: str, image_path: Path) -> np.ndarray:
     """The image as an (H, W) or (H, W, C) uint8 array, as the loaders see it."""
     if not image_path.exists():
-        raise MapFormatError(f"{where}: image: file not found: {image_path}")
+        raise _ImageMissing(f"{where}: image: file not found: {image_path}")
     if not image_path.is_file():
         raise MapFormatError(f"{where}: image: not a file: {image_path}")
     data = _read_image_bytes(where, image_path)
@@ -923,7 +929,9 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
     """Read a ``map_server`` map (YAML + image) into an :class:`OccupancyMap`.
 
     Any ``map_server`` map is read, not only vinemap's, with the semantics of
-    the ROS 1 ``map_server`` and nav2 humble loaders.
+    the ROS 1 ``map_server`` and nav2 humble loaders.  A map replaced while
+    it is read (``build --overwrite`` removes the old image right after the
+    new YAML is in place) is read again from its new YAML.
 
     Parameters
     ----------
@@ -980,6 +988,28 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
       in ``metadata.extras``.
     """
     yaml_path = Path(yaml_path)
+    for attempt in range(3):
+        before = _identity(yaml_path)
+        try:
+            return _read_map_once(yaml_path, allow_outside)
+        except _ImageMissing:
+            # a writer (vinemap build --overwrite) replaced the YAML and removed the image it named since
+            # this read opened the YAML: read the new YAML; a YAML that did not change names a missing image
+            if attempt == 2 or before is None or _identity(yaml_path) in (None, before):
+                raise
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _identity(path: Path):
+    """What changes when a file is replaced (a new inode) or rewritten, or None when it is not there."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_mtime_ns, st.st_size
+
+
+def _read_map_once(yaml_path: Path, allow_outside: bool) -> "OccupancyMap":
     where = str(yaml_path)
     try:
         st = yaml_path.stat()
