@@ -494,3 +494,37 @@ def test_a_mosaic_keeps_few_tiles_open(sheets, monkeypatch):
             assert len(m._open) == 1
             np.testing.assert_array_equal(got[0], img)
             np.testing.assert_array_equal(got[1], ok)
+
+
+def test_a_cancelled_block_task_is_one_line_not_a_traceback(monkeypatch):
+    """Issue 23: a block task the cluster dropped (a killed worker, a lost scheduler) was reported as "a dask
+    task failed: FutureCancelledError: vinemap-block-0-... cancelled for reason: unknown." It now says what
+    happened and what to do."""
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    import warnings
+
+    from distributed import Client, LocalCluster
+
+    from vinemap.errors import VinemapError
+    from vinemap.io.image import open_raster
+    from vinemap.io.model import load_model
+    from vinemap.pipeline import MapOptions, build_map
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None)
+    try:
+        with Client(cluster) as client:
+            real = client.submit
+
+            def submit_then_cancel(*a, **k):
+                fut = real(*a, **k)
+                fut.cancel()
+                return fut
+
+            monkeypatch.setattr(client, "submit", submit_then_cancel)
+            source = open_raster(SAMPLE)
+            with pytest.raises(VinemapError, match=r"the dask cluster cancelled a block's task \(reason: "):
+                build_map(source, load_model(None, n_classes=2), MapOptions(), block_size=512, client=client)
+    finally:
+        cluster.close()

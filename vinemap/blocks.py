@@ -262,6 +262,8 @@ def map_blocks(source, model, traversability, opts, blocks: list[Block], step: i
 
 
 def _dask_blocks(client, source, model, traversability, opts, blocks, step, n_jobs, finished):
+    import asyncio
+
     from distributed import as_completed
 
     from .io.model import model_bytes
@@ -295,7 +297,7 @@ def _dask_blocks(client, source, model, traversability, opts, blocks, step, n_jo
                 res = fut.result()
             except VinemapError:
                 raise
-            except Exception as exc:
+            except (Exception, asyncio.CancelledError) as exc:  # CancelledError: a BaseException
                 raise _task_error(exc) from None
             fut.release()
             while pending and futures.count() < in_flight():
@@ -307,8 +309,17 @@ def _dask_blocks(client, source, model, traversability, opts, blocks, step, n_jo
             fut.cancel()
 
 
-def _task_error(exc: Exception) -> VinemapError:
+def _task_error(exc: BaseException) -> VinemapError:
+    import asyncio
+    import concurrent.futures
+
     name = type(exc).__name__
+    if isinstance(exc, (asyncio.CancelledError, concurrent.futures.CancelledError)):
+        # dask's FutureCancelledError: the cluster dropped the task (a worker killed, the scheduler lost)
+        reason = str(getattr(exc, "reason", "") or "unknown")
+        reason = reason if len(reason) <= 80 else reason[:77] + "..."
+        return VinemapError(f"the dask cluster cancelled a block's task (reason: {reason}): a worker or the "
+                            f"scheduler was lost; check the cluster and run the build again")
     if name == "KilledWorker":
         return VinemapError(f"a dask worker died while building a block (out of memory? try a smaller "
                             f"--block-size): {exc}")
