@@ -528,3 +528,43 @@ def test_a_cancelled_block_task_is_one_line_not_a_traceback(monkeypatch):
                 build_map(source, load_model(None, n_classes=2), MapOptions(), block_size=512, client=client)
     finally:
         cluster.close()
+
+
+def test_dask_child_loggers_are_quiet_while_vinemap_uses_the_cluster(monkeypatch):
+    """Issue 23: with -q, a build whose scheduler was killed still printed dask's own 'distributed.client -
+    ERROR - Failed to reconnect to scheduler after 20.00 seconds' (dask's configuration gives its child loggers
+    levels of their own). Every distributed/tornado/asyncio logger is quiet inside dask_client, and restored."""
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    import logging
+
+    import distributed
+
+    from vinemap import blocks
+
+    class FakeCluster:
+        def __init__(self, **kw):
+            pass
+
+        def close(self):
+            pass
+
+    class FakeClient:
+        def __init__(self, *a, **k):
+            pass
+
+        def run(self, *a, **k):
+            return {}
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(distributed, "LocalCluster", FakeCluster)
+    monkeypatch.setattr(distributed, "Client", FakeClient)
+    child = logging.getLogger("distributed.client")
+    monkeypatch.setattr(child, "level", logging.WARNING)  # as dask's logging configuration sets it
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] in ("distributed", "tornado")]
+    before = {n: logging.getLogger(n).level for n in names}
+    with blocks.dask_client(workers=1):
+        loud = [n for n in names if logging.getLogger(n).getEffectiveLevel() <= logging.CRITICAL]
+        assert loud == []
+    assert {n: logging.getLogger(n).level for n in names} == before

@@ -511,7 +511,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
     cluster = None
     quiet = {}
     if not log.isEnabledFor(logging.DEBUG):  # dask's own tracebacks (a lost scheduler) only at -vv
-        for name in ("distributed", "tornado", "asyncio"):
+        # dask's configuration gives its child loggers levels of their own (distributed.client logged
+        # "ERROR - Failed to reconnect to scheduler" under -q): quiet every one of them, not only the parents
+        roots = ("distributed", "tornado", "asyncio")
+        names = set(roots) | {n for n in logging.root.manager.loggerDict if n.split(".")[0] in roots}
+        for name in sorted(names):
             quiet[name] = logging.getLogger(name).level
             logging.getLogger(name).setLevel(logging.CRITICAL + 10)
     try:
