@@ -324,6 +324,7 @@ BAD_MAPS = [
      r"image: .*sparse.pgm is 200000000 bytes long, more than its declared 2x1 pixels need"),
     ("image-sparse-png", {"image": "sparse.png"},
      r"image: .*sparse.png is 200000000 bytes long, more than its declared 2x2 pixels need"),
+    ("image-16bit-pgm", {"image": "deep.pgm"}, r"image: .*deep.pgm has maxval 65535; only 8-bit images"),
     ("image-sparse-unknown", {"image": "sparse.bin"},
      r"image: .*sparse.bin is 3000000000 bytes long, more than an image of the limit of 400000000 pixels"),
 ]
@@ -349,6 +350,10 @@ def map_folder(tmp_path):
     _write_png(folder / "deep.png", np.zeros((2, 2), np.uint16))
     (folder / "palette.png").write_bytes(_palette_png())
     (tmp_path / "outside.pgm").write_bytes(pgm_bytes([[0]]))
+    # a 16-bit PGM of 50 MB: 2 bytes a pixel, not "longer than its declared size needs"
+    head16 = b"P5\n5000 5000\n65535\n"
+    (folder / "deep.pgm").write_bytes(head16)
+    os.truncate(folder / "deep.pgm", len(head16) + 2 * 5000 * 5000)  # its zero samples: sparse
     for name, head, size in (("sparse.pgm", pgm_bytes([[0, 254]]), 200_000_000),
                              ("sparse.png", None, 200_000_000), ("sparse.bin", b"\x00" * 16, 3_000_000_000)):
         if head is None:

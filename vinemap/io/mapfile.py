@@ -730,6 +730,8 @@ def _read_image_bytes(where: str, image_path: Path) -> bytes:
             declared = _check_declared_size(where, image_path, head)
             pixels = declared[0] * declared[1] if declared else _max_pixels()
             per_pixel = _BYTES_PER_PIXEL.get(pnm[0], 12) if pnm else _OTHER_BYTES_PER_PIXEL
+            if pnm and pnm[1] > 255:  # 16-bit samples (refused next, in their own words)
+                per_pixel *= 2
             budget = per_pixel * pixels + _IMAGE_SLACK_BYTES
             if size > budget:
                 what = (f"more than its declared {declared[0]}x{declared[1]} pixels need" if declared
