@@ -117,14 +117,35 @@ def test_stale_temporaries_of_a_killed_run_are_removed(tmp_path):
 
 
 def test_a_second_writer_waits_for_the_lock_then_gives_up(tmp_path):
+    """Another thread (or process) holding the folder's lock makes a writer wait, then give up; the thread that
+    holds it takes it again freely (a sheet build holds it for all its sheets)."""
+    import threading
+
     from vinemap.io.atomic import LOCK_NAME, folder_lock
 
-    with folder_lock(tmp_path):
+    held, release = threading.Event(), threading.Event()
+
+    def holder():
+        with folder_lock(tmp_path):
+            held.set()
+            release.wait(10)
+
+    t = threading.Thread(target=holder)
+    t.start()
+    try:
+        assert held.wait(10)
         assert (tmp_path / LOCK_NAME).exists()
         with pytest.raises(VinemapError, match="another vinemap process has been writing into this folder"):
             write_files_atomically([(tmp_path / "a.yaml", b"y")], lock_timeout=0.2)
         assert not (tmp_path / "a.yaml").exists()
+    finally:
+        release.set()
+        t.join()
     assert not (tmp_path / LOCK_NAME).exists()  # released and removed
+    with folder_lock(tmp_path):  # re-entrant within a thread
+        write_files_atomically([(tmp_path / "b.yaml", b"y")], lock_timeout=0.2)
+        assert (tmp_path / LOCK_NAME).exists()  # the outer hold still has it
+    assert not (tmp_path / LOCK_NAME).exists()
     write_files_atomically([(tmp_path / "a.yaml", b"y")], lock_timeout=0.2)
     assert (tmp_path / "a.yaml").read_bytes() == b"y"
 
@@ -492,3 +513,130 @@ def test_cleanup_removes_only_this_maps_own_generations(tmp_path):
 
         mine = set(map_folder_names(tmp_path / "field.yaml"))
         assert names == set(other) | mine  # and of map "field", only its current generation
+
+
+def test_overwrite_keeps_another_map_named_like_a_generation(tmp_path):
+    """Issue 23: `--overwrite` of map "m" deleted the YAML of another map named "m.TAG" (TAG: m's own current
+    generation), orphaning that map's files. Only m's own generation files go; the other map stays whole."""
+    folder = tmp_path / "maps"
+    atomic.write_map_set(folder, "m", _set(b"old"), _yaml)
+    tag = atomic.generation_tag(_set(b"old"))
+    other = f"m.{tag}"
+    atomic.write_map_set(folder, other, _set(b"oth"), _yaml)
+    atomic.write_map_set(folder, f"{other}_vineyard", _set(b"vin"), _yaml)
+    import yaml
+
+    def others():
+        out = {}
+        for n in (other, f"{other}_vineyard"):
+            doc = yaml.safe_load((folder / f"{n}.yaml").read_text())
+            for f in [f"{n}.yaml", doc["image"], *doc["files"].values()]:
+                out[f] = (folder / f).read_bytes()
+        return out
+
+    before = others()
+    atomic.write_map_set(folder, "m", _set(b"new"), _yaml, overwrite=True)
+    assert _which_map(folder)[0] == "new"
+    assert others() == before
+
+
+@pytest.mark.parametrize("writer", ["map_set", "files"])
+def test_failed_write_leaves_no_empty_folder(tmp_path, monkeypatch, writer):
+    """Issue 23: a failed build (disk full, a name too long) left the output folder it created behind, empty.
+    The folders a failed write created are removed again; a folder that existed before stays."""
+    (tmp_path / "kept").mkdir()
+
+    def full(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(atomic.os, "fsync", full)
+    for out in (tmp_path / "a" / "b" / "c", tmp_path / "kept"):
+        with pytest.raises(VinemapError, match="No space left on device"):
+            if writer == "map_set":
+                atomic.write_map_set(out, "m", _set(b"new"), _yaml)
+            else:
+                write_files_atomically([(out / "a.pgm", b"x"), (out / "a.yaml", b"y")])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept"]
+    assert list((tmp_path / "kept").iterdir()) == []
+
+
+def test_ctrl_c_as_the_yaml_is_renamed_reports_the_committed_map(tmp_path, monkeypatch):
+    """Issue 23: Ctrl-C just as the YAML was renamed (held, then raised after the commit) reported
+    "interrupted" and exit 130 for a map that was whole. The map is reported, with a warning, exit 0."""
+    import signal
+
+    import numpy as np
+    from click.testing import CliRunner
+    from PIL import Image
+
+    from conftest import SAMPLE, map_folder_names
+    from vinemap.cli import main
+
+    t = tmp_path / "t.png"
+    Image.fromarray(np.array(Image.open(SAMPLE))[:64, :64]).save(t)
+    out = tmp_path / "out"
+    real = os.replace
+
+    def replace(a, b):
+        real(a, b)
+        if str(b).endswith(".yaml"):
+            os.kill(os.getpid(), signal.SIGINT)  # held by the renames' deferral
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(out), "--resolution", "0.25", "--origin", "0", "0",
+                                  "--crs", "EPSG:25830"])
+    assert r.exit_code == 0, r.output
+    assert "interrupted after the map was written" in r.output and str(out / "t.yaml") in r.output
+    assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / "t.yaml")
+    assert not atomic.take_interrupt()
+    # Ctrl-C as the first of the map's files is renamed: held until the YAML is in place too, so the same
+    calls = []
+
+    def replace_early(a, b):
+        calls.append(b)
+        if str(b).endswith(".pgm"):
+            os.kill(os.getpid(), signal.SIGINT)
+        real(a, b)
+
+    monkeypatch.setattr(atomic.os, "replace", replace_early)
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(out), "--resolution", "0.25", "--origin", "0", "0",
+                                  "--crs", "EPSG:25830", "--overwrite", "--vineyard-only"])
+    assert r.exit_code == 0 and "interrupted after the map was written" in r.output, r.output
+    assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / "t.yaml")
+    # Ctrl-C before the renames (as the pending record is written): interrupted, the old map stays
+    before = (out / "t.yaml").read_bytes()
+    calls.clear()
+
+    def replace_pending(a, b):
+        if str(b).endswith("vinemap-pending"):
+            os.kill(os.getpid(), signal.SIGINT)
+        real(a, b)
+
+    monkeypatch.setattr(atomic.os, "replace", replace_pending)
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(out), "--resolution", "0.25", "--origin", "0", "0",
+                                  "--crs", "EPSG:25830", "--overwrite"])
+    assert r.exit_code == 130 and "Error: interrupted" in r.output, r.output
+    assert (out / "t.yaml").read_bytes() == before
+    assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / "t.yaml")
+
+
+@pytest.mark.parametrize("name", ["it's", 'say "vines"', "two\nlines", "colon: and # hash"])
+def test_superseded_generations_of_a_name_with_a_quote_or_newline_are_removed(tmp_path, name):
+    """Issue 23: a map whose name holds a quote or a newline (which its YAML quotes or escapes) never had its
+    superseded generations removed: the YAML's image: was read with a regular expression. It is parsed now."""
+    import numpy as np
+    from click.testing import CliRunner
+    from PIL import Image
+
+    from conftest import SAMPLE, map_folder_names
+    from vinemap.cli import main
+
+    t = tmp_path / "t.png"
+    Image.fromarray(np.array(Image.open(SAMPLE))[:64, :64]).save(t)
+    out = tmp_path / "out"
+    base = ["build", str(t), "-o", str(out), "--name", name, "--resolution", "0.25", "--origin", "0", "0",
+            "--crs", "EPSG:25830"]
+    for extra in ([], ["--overwrite", "--vineyard-only"], ["--overwrite"]):
+        r = CliRunner().invoke(main, base + extra)
+        assert r.exit_code == 0, r.output
+        assert sorted(p.name for p in out.iterdir()) == map_folder_names(out / f"{name}.yaml")

@@ -92,6 +92,32 @@ def test_plan_both_planners_and_overlay(map_yaml, tmp_path):
     assert png.read_bytes() == first  # deterministic
 
 
+def test_plan_both_writes_the_astar_path_when_rrtconnect_fails(map_yaml, tmp_path, monkeypatch):
+    """Issue 23: with --planner both, an RRTConnect failure wrote nothing although A* had found a path. The A*
+    path (CSV and overlay) is written, and the failure is the one-line error (exit 1)."""
+    import vinemap._cli_plan as cli_plan
+    from vinemap.errors import NoPathError
+
+    real = cli_plan.plan_path
+
+    def rrt_fails(*a, planner, **k):
+        if planner == "rrtconnect":
+            raise NoPathError("no solution within the 1 s time budget")
+        return real(*a, planner=planner, **k)
+
+    monkeypatch.setattr(cli_plan, "plan_path", rrt_fails)
+    out, png = tmp_path / "p.csv", tmp_path / "p.png"
+    r = run("plan", map_yaml, "--start", 100.5, 200.5, "--goal", 103.5, 202.5, "--planner", "both", "-o", out,
+            "--overlay", png)
+    assert r.exit_code == 1, r.output
+    assert "astar: length" in r.output and str(tmp_path / "p_astar.csv") in r.output
+    err = [ln for ln in r.output.splitlines() if ln.startswith("Error:")]
+    assert err == ["Error: rrtconnect: no solution within the 1 s time budget (the astar path is written)"]
+    assert (tmp_path / "p_astar.csv").is_file() and png.is_file()
+    assert not (tmp_path / "p_rrtconnect.csv").exists()
+    np.testing.assert_allclose(read_csv(tmp_path / "p_astar.csv")[[0, -1]], [(100.55, 200.55), (103.55, 202.55)])
+
+
 def test_plan_overlay_on_source_image(tmp_path):
     photo = np.zeros((60, 80, 3), np.uint8)
     photo[..., 1] = 120
@@ -394,6 +420,27 @@ def test_outputs_that_are_inputs_are_refused(tmp_path, which):
     assert target.read_bytes() == before
 
 
+@pytest.mark.parametrize("which", ["rows", "tagged_rows", "sidecar", "lock", "pending"])
+def test_outputs_that_are_the_maps_own_files_are_refused(tmp_path, which):
+    """Issue 23: `plan --overwrite -o` replaced the map's rows file (named under the YAML's files:) or the
+    folder's lock file. Every file of the map's generation and vinemap's bookkeeping files are refused."""
+    grid = np.zeros((8, 8), np.int8)
+    (tmp_path / "rows.geojson").write_text('{"type": "FeatureCollection", "features": []}')
+    meta = MapMetadata("i.pgm", 0.5, (0.0, 0.0, 0.0), extras={"files": {"rows_geojson": "rows.geojson"}})
+    yaml_path, pgm_path = write_map(grid, meta, tmp_path / "i")
+    stem = pgm_path.name[:-len(".pgm")]
+    (tmp_path / f"{stem}_rows.geojson").write_text("{}")
+    target = {"rows": tmp_path / "rows.geojson", "tagged_rows": tmp_path / f"{stem}_rows.geojson",
+              "sidecar": tmp_path / f"{stem}.wld", "lock": tmp_path / ".vinemap.lock",
+              "pending": tmp_path / ".i.vinemap-pending"}[which]
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    r = CliRunner().invoke(main, ["plan", str(yaml_path), "--pixels", "--start", "1", "1", "--goal", "6", "6",
+                                  "-o", str(target), "--overwrite"])
+    assert r.exit_code == 2, r.output
+    assert "write the output elsewhere" in r.output and "Traceback" not in r.output
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
 def _two_rooms(tmp_path):
     """Two free rooms split by a wall; 0.5 m cells, origin (0, 0): room A x < 5 m, room B x > 5.5 m."""
     grid = np.zeros((20, 22), np.int8)
@@ -555,3 +602,25 @@ def test_crs_coordinates_on_a_local_frame_map_are_named(tmp_path):
         "(build --local-frame): map x, y = CRS x, y - datum (419745.5, 4623815.75); give (0.75, 0.5)")
     r = CliRunner().invoke(main, ["info", str(yaml_path)])
     assert "datum:       (419745.5, 4623815.75) in EPSG:25830: a local frame" in r.output
+
+
+@pytest.mark.parametrize("argv", [
+    ["plan", "{y}", "--start", "1e308", "1e308", "--goal", "101", "201"],
+    ["plan", "{y}", "--start", "-1e308", "1e308", "--goal", "101", "201"],
+    ["plan", "{y}", "--start", "100.5", "200.5", "--goal", "1e300", "201"],
+    ["plan", "{y}", "--pixels", "--start", "1e308", "1", "--goal", "2", "2"],
+    ["check", "{y}", "--pairs", "0", "--waypoints", "{w}"],
+])
+def test_huge_coordinates_give_a_short_message_and_no_numpy_warning(map_yaml, tmp_path, argv):
+    """Issue 23: a start at 1e308 m gave numpy's 'invalid value encountered in cast' and a 309-digit echo."""
+    import warnings
+
+    w = tmp_path / "w.csv"
+    w.write_text("x,y\n1e308,1e308\n101,201\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        r = run(*[a.format(y=map_yaml, w=w) for a in argv])
+    assert r.exit_code == 1, r.output
+    assert not isinstance(r.exception, Exception) or isinstance(r.exception, SystemExit), r.exception
+    assert "outside the map" in r.output and "e+30" in r.output
+    assert max(len(line) for line in r.output.splitlines()) < 200, r.output

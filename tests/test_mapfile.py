@@ -2,6 +2,7 @@
 
 import dataclasses
 import hashlib
+import os
 import re
 import struct
 import tempfile
@@ -318,6 +319,14 @@ BAD_MAPS = [
     ("resolution-400-digits", {"resolution": 10 ** 400}, r"resolution: must be a finite number, got 1000.*\(401 characters\)"),
     ("origin-400-digits", {"origin": [10 ** 400, 0.0, 0.0]}, r"origin: x should be a finite number, got 1000.*\(401 characters\)"),
     ("image-nul", {"image": "m\x00.pgm"}, "image: contains a NUL character"),
+    # issue 23: a sparse file (a few bytes on disk, hundreds of MB long) was read whole before any check
+    ("image-sparse-pgm", {"image": "sparse.pgm"},
+     r"image: .*sparse.pgm is 200000000 bytes long, more than its declared 2x1 pixels need"),
+    ("image-sparse-png", {"image": "sparse.png"},
+     r"image: .*sparse.png is 200000000 bytes long, more than its declared 2x2 pixels need"),
+    ("image-16bit-pgm", {"image": "deep.pgm"}, r"image: .*deep.pgm has maxval 65535; only 8-bit images"),
+    ("image-sparse-unknown", {"image": "sparse.bin"},
+     r"image: .*sparse.bin is 3000000000 bytes long, more than an image of the limit of 400000000 pixels"),
 ]
 
 
@@ -341,6 +350,17 @@ def map_folder(tmp_path):
     _write_png(folder / "deep.png", np.zeros((2, 2), np.uint16))
     (folder / "palette.png").write_bytes(_palette_png())
     (tmp_path / "outside.pgm").write_bytes(pgm_bytes([[0]]))
+    # a 16-bit PGM of 50 MB: 2 bytes a pixel, not "longer than its declared size needs"
+    head16 = b"P5\n5000 5000\n65535\n"
+    (folder / "deep.pgm").write_bytes(head16)
+    os.truncate(folder / "deep.pgm", len(head16) + 2 * 5000 * 5000)  # its zero samples: sparse
+    for name, head, size in (("sparse.pgm", pgm_bytes([[0, 254]]), 200_000_000),
+                             ("sparse.png", None, 200_000_000), ("sparse.bin", b"\x00" * 16, 3_000_000_000)):
+        if head is None:
+            _write_png(folder / name, np.zeros((2, 2), np.uint8))
+        else:
+            (folder / name).write_bytes(head)
+        os.truncate(folder / name, size)  # sparse: nothing more on disk
     return folder
 
 
@@ -649,3 +669,29 @@ def test_map_image_pixel_limit_is_checked_before_decoding(tmp_path, monkeypatch)
         read_map(tmp_path / "m.yaml")
     monkeypatch.setenv("VINEMAP_MAX_PIXELS", "120000")
     assert read_map(tmp_path / "m.yaml").grid.shape == (300, 400)
+
+
+def test_a_map_replaced_while_it_is_read_is_read_from_its_new_yaml(tmp_path, monkeypatch):
+    """Issue 23: a reader racing `build --overwrite` (read_map: info, check, plan) could open the old YAML and
+    find its image already removed (3 of 2,575 reads). A YAML replaced meanwhile is read again."""
+    import vinemap.io.mapfile as mapfile
+
+    old_grid, new_grid = np.zeros((4, 5), np.int8), np.full((4, 5), 100, np.int8)
+    yaml_path, old_pgm = write_map(old_grid, MapMetadata("m.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "m")
+    real = mapfile._load_pixels
+    raced = []
+
+    def load_after_a_writer(where, image_path):
+        if not raced:  # between this reader's YAML and its image, a writer replaces the map
+            raced.append(write_map(new_grid, MapMetadata("m.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "m",
+                                   overwrite=True))
+            assert not old_pgm.exists()
+        return real(where, image_path)
+
+    monkeypatch.setattr(mapfile, "_load_pixels", load_after_a_writer)
+    m = read_map(yaml_path)
+    assert raced and (m.grid == new_grid).all()
+    old_pgm_missing = tmp_path / "gone.yaml"  # a YAML that names a missing image still says so
+    old_pgm_missing.write_text(yaml_path.read_text().replace(raced[0][1].name, "nope.pgm"))
+    with pytest.raises(MapFormatError, match="image: file not found"):
+        read_map(old_pgm_missing)

@@ -311,6 +311,8 @@ def test_block_and_cluster_options_fail_in_one_line(tmp_path, args, code, messag
     ("silent", "something listens there but it is not a dask scheduler (no handshake within 0.5 s)"),
     ("http", "something listens there but it is not a dask scheduler (no handshake within 0.5 s)"),
     ("ssh", "that is an SSH server, not a dask scheduler"),
+    # issue 23: a server that greets with text had its first 8 bytes read as a frame length (6.78 EiB)
+    ("smtp", "something listens there but it is not a dask scheduler (it greets with b'220 mail.example')"),
 ])
 def test_scheduler_that_does_not_speak_dask_fails_at_once(tmp_path, monkeypatch, server, message):
     """A --scheduler address where something accepts TCP but is no dask scheduler (a silent listener, an HTTP
@@ -335,6 +337,8 @@ def test_scheduler_that_does_not_speak_dask_fails_at_once(tmp_path, monkeypatch,
             held.append(conn)
             if server == "ssh":  # an SSH server greets first
                 conn.sendall(b"SSH-2.0-OpenSSH_9.2\r\n")
+            if server == "smtp":  # so does a mail server, with text
+                conn.sendall(b"220 mail.example ESMTP ready\r\n")
             if server == "http":  # answers whatever it is sent, as an HTTP server does to a bad request
                 conn.settimeout(5)
                 try:
@@ -490,3 +494,77 @@ def test_a_mosaic_keeps_few_tiles_open(sheets, monkeypatch):
             assert len(m._open) == 1
             np.testing.assert_array_equal(got[0], img)
             np.testing.assert_array_equal(got[1], ok)
+
+
+def test_a_cancelled_block_task_is_one_line_not_a_traceback(monkeypatch):
+    """Issue 23: a block task the cluster dropped (a killed worker, a lost scheduler) was reported as "a dask
+    task failed: FutureCancelledError: vinemap-block-0-... cancelled for reason: unknown." It now says what
+    happened and what to do."""
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    import warnings
+
+    from distributed import Client, LocalCluster
+
+    from vinemap.errors import VinemapError
+    from vinemap.io.image import open_raster
+    from vinemap.io.model import load_model
+    from vinemap.pipeline import MapOptions, build_map
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None)
+    try:
+        with Client(cluster) as client:
+            real = client.submit
+
+            def submit_then_cancel(*a, **k):
+                fut = real(*a, **k)
+                fut.cancel()
+                return fut
+
+            monkeypatch.setattr(client, "submit", submit_then_cancel)
+            source = open_raster(SAMPLE)
+            with pytest.raises(VinemapError, match=r"the dask cluster cancelled a block's task \(reason: "):
+                build_map(source, load_model(None, n_classes=2), MapOptions(), block_size=512, client=client)
+    finally:
+        cluster.close()
+
+
+def test_dask_child_loggers_are_quiet_while_vinemap_uses_the_cluster(monkeypatch):
+    """Issue 23: with -q, a build whose scheduler was killed still printed dask's own 'distributed.client -
+    ERROR - Failed to reconnect to scheduler after 20.00 seconds' (dask's configuration gives its child loggers
+    levels of their own). Every distributed/tornado/asyncio logger is quiet inside dask_client, and restored."""
+    pytest.importorskip("distributed", reason="the [dask] extra (in [test]) is not installed")
+    import logging
+
+    import distributed
+
+    from vinemap import blocks
+
+    class FakeCluster:
+        def __init__(self, **kw):
+            pass
+
+        def close(self):
+            pass
+
+    class FakeClient:
+        def __init__(self, *a, **k):
+            pass
+
+        def run(self, *a, **k):
+            return {}
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(distributed, "LocalCluster", FakeCluster)
+    monkeypatch.setattr(distributed, "Client", FakeClient)
+    child = logging.getLogger("distributed.client")
+    monkeypatch.setattr(child, "level", logging.WARNING)  # as dask's logging configuration sets it
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] in ("distributed", "tornado")]
+    before = {n: logging.getLogger(n).level for n in names}
+    with blocks.dask_client(workers=1):
+        loud = [n for n in names if logging.getLogger(n).getEffectiveLevel() <= logging.CRITICAL]
+        assert loud == []
+    assert {n: logging.getLogger(n).level for n in names} == before

@@ -306,6 +306,68 @@ def fifo_rows(tmp):
     return p
 
 
+def zero_pixel_world_file(tmp):
+    """A PNG whose world file gives a pixel size of 0 (was reported as a "tile of 1x1 px")."""
+    p = rgb(tmp, (64, 64))
+    p.with_suffix(".pgw").write_text("0\n0\n0\n-0\n419595.5\n4623566.5\n")
+    return p
+
+
+def zero_pixel_tif(tmp):
+    import rasterio
+    from affine import Affine
+
+    p = tmp / "zero.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=64, height=64, count=3, dtype="uint8", crs="EPSG:25830",
+                       transform=Affine(0.0, 0.0, 1000.0, 0.0, 0.0, 2000.0)) as ds:
+        ds.write(_sample_bands(64))
+    return p
+
+
+def one_px(tmp):
+    return rgb(tmp, (1, 1))
+
+
+def two_px(tmp):
+    return rgb(tmp, (2, 2))
+
+
+def _corridor_rows(tmp, x0_text, name="rows.geojson"):
+    p = tmp / name
+    p.write_text('{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {"kind": '
+                 '"corridor"}, "geometry": {"type": "LineString", "coordinates": [[' + x0_text + ', 2], [3, 4]]}}]}')
+    return p
+
+
+def rows_400_digits(tmp):
+    return _corridor_rows(tmp, "1" * 400)
+
+
+def rows_5000_digits(tmp):
+    return _corridor_rows(tmp, "1" * 5000)
+
+
+def rows_too_many_corridors(tmp):
+    import json
+
+    feat = {"type": "Feature", "properties": {"kind": "corridor"},
+            "geometry": {"type": "LineString", "coordinates": [[1, 2], [3, 4]]}}
+    p = tmp / "rows.geojson"
+    p.write_text('{"type": "FeatureCollection", "features": [' + ",".join([json.dumps(feat)] * 100_001) + "]}")
+    return p
+
+
+def vrt_missing_source(tmp):
+    """A VRT whose one source is gone (GDAL opens it; reading its pixels fails)."""
+    from vinemap.io.image import mosaic_vrt
+
+    src = _tif_at(tmp, "gone.tif", 1000.0, 2000.0)
+    p = tmp / "m.vrt"
+    p.write_text(mosaic_vrt([src.resolve()]))
+    src.unlink()
+    return p
+
+
 OUT = "{out}"
 
 # case id, files to make (name -> maker), argv (with {name} placeholders), exit status, message
@@ -407,6 +469,43 @@ CASES = [
      "t.png: this is a PNG image, not a model file"),
     ("rows-file-is-a-fifo", {"y": a_map, "r": fifo_rows}, ["check", "{y}", "--rows", "{r}"], 1,
      "rows.geojson: not a regular file"),
+    # issue 23: misleading messages
+    ("zero-pixel-size-world-file", {"t": zero_pixel_world_file}, ["build", "{t}", "-o", OUT], 1,
+     "t.pgw: world file gives a pixel size of 0 x -0"),
+    ("zero-pixel-size-world-file-segment", {"t": zero_pixel_world_file}, ["segment", "{t}", "-o", OUT], 1,
+     "t.pgw: world file gives a pixel size of 0 x -0"),
+    ("zero-pixel-size-geotiff", {"t": zero_pixel_tif}, ["build", "{t}", "-o", OUT], 1,
+     "zero.tif: its georeference gives a pixel size of 0 x 0"),
+    ("one-pixel-tile", {"t": one_px}, ["build", "{t}", "-o", OUT], 1,
+     "t.png: tile of 1x1 px (at the model's 0.25 m/px) is smaller than the 48x48 px descriptor window"),
+    ("two-pixel-tile", {"t": two_px}, ["build", "{t}", "-o", OUT, "--rows"], 1,
+     "t.png: tile of 2x2 px (at the model's 0.25 m/px) is smaller than the 48x48 px descriptor window"),
+    ("rows-400-digit-coordinate", {"y": a_map, "r": rows_400_digits}, ["check", "{y}", "--rows", "{r}"], 1,
+     "rows.geojson: features[0]: a corridor needs a LineString of at least two finite points"),
+    ("rows-5000-digit-coordinate", {"y": a_map, "r": rows_5000_digits}, ["check", "{y}", "--rows", "{r}"], 1,
+     "rows.geojson: not valid JSON (a number with too many digits)"),
+    ("vrt-missing-source", {"v": vrt_missing_source}, ["build", "{v}", "-o", OUT], 1,
+     "gone.tif is missing: no such file"),
+    ("rows-too-many-corridors", {"y": a_map, "r": rows_too_many_corridors}, ["check", "{y}", "--rows", "{r}"], 1,
+     "rows.geojson: more than 100000 corridors"),
+    ("sheet-size-one", {"t": rgb}, ["build", "{t}", "-o", OUT, "--sheet-size", "1"], 2,
+     "--sheet-size == 1 would cut the 64 x 64 cell map into 4096 sheets, more than 256; give --sheet-size 4 or more"),
+    ("workers-48", {"t": rgb}, ["build", "{t}", "-o", OUT, "--workers", "100000"], 2,
+     "'--workers': 100000 is not in the range 1.."),
+    ("jobs-300-digits", {"t": rgb}, ["build", "{t}", "-o", OUT, "--jobs", "9" * 300], 2,
+     "'-j' / '--jobs': 99999999999999999999...(300 characters) is not in the range 1.."),
+    ("sheet-size-300-digits", {"t": rgb}, ["build", "{t}", "-o", OUT, "--sheet-size", "9" * 300], 2,
+     "'--sheet-size': 99999999999999999999...(300 characters) is not in the range 1..32767"),
+    ("block-size-300-digits", {"t": rgb}, ["build", "{t}", "-o", OUT, "--block-size", "-" + "9" * 300], 2,
+     "'--block-size': -9999999999999999999...(301 characters) is not in the range 512..32768"),
+    ("window-300-digits", {}, ["train", f"{SAMPLE}:{MASK}", "-o", OUT + "/m.npz", "--window", "9" * 300], 2,
+     "'--window': 99999999999999999999...(300 characters) is not in the range 8..512"),
+    ("pairs-unbounded", {"y": a_map}, ["check", "{y}", "--pairs", "10001"], 2,
+     "'--pairs': 10001 is not in the range 0..10000"),
+    ("seed-5000-digits", {"y": a_map}, ["check", "{y}", "--seed", "9" * 5000], 2,
+     "'--seed': 99999999999999999999...(5000 characters) is not a whole number"),
+    ("scheduler-unclosed-ipv6", {"t": rgb}, ["build", "{t}", "-o", OUT, "--scheduler", "tcp://[::1"], 2,
+     "--scheduler tcp://[::1: not an address (expected tcp://HOST:PORT)"),
     ("unknown-class-policy", {"t": rgb},
      ["build", "{t}", "-o", OUT, "--model", "vineyard-4class", "--occupied-classes", "vines"], 2,
      "unknown classes ['vines']"),
@@ -428,6 +527,7 @@ def test_bad_input(tmp_path, case, makers, argv, status, message):
     assert message in err_lines[0]
     after = {p for p in tmp_path.rglob("*")}
     assert {p for p in after - before if p.is_file()} == set(), "no output may be written"
+    assert after - before == set(), "no (empty) output folder may be left behind"
 
 
 def test_existing_outputs_are_kept_without_overwrite(tmp_path):
@@ -443,9 +543,10 @@ def test_existing_outputs_are_kept_without_overwrite(tmp_path):
 
 def test_real_process_exit_status_and_one_line(tmp_path):
     """Outside CliRunner: the installed command prints one line on stderr and exits 1."""
+    # run from tmp_path: from the repository root the default -o maps is refused first (the shipped maps/)
     r = subprocess.run([sys.executable, "-m", "vinemap", "segment", str(tmp_path / "nope.png")],
-                       capture_output=True, text=True)
-    assert r.returncode == 1
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 1, r.stderr
     assert r.stderr.strip().splitlines() == [f"Error: {tmp_path / 'nope.png'}: no such file"]
     assert r.stdout == ""
 
@@ -526,3 +627,41 @@ def test_ctrl_c_while_the_command_line_loads_is_one_line(how):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 130, r.stderr
     assert r.stderr == "Error: interrupted\n" and r.stdout == ""
+
+
+@pytest.mark.parametrize("value", ["inf", "1e400", "-inf", "nan", "9" * 300])
+def test_bad_max_pixels_is_one_warning_not_a_traceback(tmp_path, value):
+    """Issue 23: VINEMAP_MAX_PIXELS=inf (or 1e400) gave a traceback on every command, --help included; a bad
+    value's warning was printed twice (at import and again at each map read), and a 300-digit value echoed."""
+    import os
+
+    env = dict(os.environ, VINEMAP_MAX_PIXELS=value)
+    y = a_map(tmp_path)
+    for argv in (["--help"], ["info", str(y)]):
+        r = subprocess.run([sys.executable, "-m", "vinemap", *argv], capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
+        assert "Traceback" not in r.stderr
+        if value == "9" * 300:  # a finite (huge) limit: no warning
+            assert "VINEMAP_MAX_PIXELS" not in r.stderr
+            continue
+        warned = [ln for ln in r.stderr.splitlines() if "VINEMAP_MAX_PIXELS" in ln]
+        assert len(warned) == 1 and "not a finite positive number" in warned[0], r.stderr
+        assert len(warned[0]) < 200
+
+
+def test_failed_build_leaves_no_empty_output_folder(tmp_path, monkeypatch):
+    """Issue 23: a build that failed while writing (here: disk full) left its new output folder behind."""
+    import os
+
+    from vinemap.io import atomic
+
+    t = rgb(tmp_path, (64, 64))
+
+    def full(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(atomic.os, "fsync", full)
+    r = CliRunner().invoke(main, ["build", str(t), "-o", str(tmp_path / "out" / "new")])
+    assert r.exit_code == 1 and "No space left on device" in r.output, r.output
+    assert "Traceback" not in r.output
+    assert sorted(os.listdir(tmp_path)) == ["t.png"]

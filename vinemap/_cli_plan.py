@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ._cli_common import echo_path, finite_float
+from ._cli_common import BoundedInt, echo_path, finite_float
 from .errors import MapFormatError, NavigabilityError, NoPathError, OutputExistsError, VinemapError
 from .plan import OMPL_PLANNERS, PLANNERS, _m, check_navigability, plan as plan_path
 
@@ -24,7 +24,7 @@ def _common_options(fn):
     fn = click.option("--time", "time_limit", type=float, default=1.0, show_default=True,
                       callback=finite_float("--time", min_value=0, min_inclusive=False, max_value=86400),
                       help="OMPL planning time budget per run (s, at most 86400).")(fn)
-    fn = click.option("--seed", type=int, default=0, show_default=True,
+    fn = click.option("--seed", type=BoundedInt(), default=0, show_default=True,
                       help="Random seed (OMPL, and the check's start/goal draws).")(fn)
     fn = click.option("--unknown", type=click.Choice(["obstacle", "free"]), default="obstacle",
                       show_default=True, help="Treat unknown cells as obstacles or as free space.")(fn)
@@ -207,6 +207,38 @@ def _source_image_path(occ) -> Path:
     return path
 
 
+def _map_files(occ, map_yaml: Path) -> dict:
+    """The files that make up a map besides its YAML and image, by what they are: every file its YAML names
+    under ``files:`` (the rows GeoJSON, the pictures, the mosaic VRT)."""
+    files = occ.metadata.extras.get("files")
+    out = {}
+    if isinstance(files, dict):
+        for kind, name in files.items():
+            if isinstance(name, str) and name:
+                out[f"the map's {kind} file"] = map_yaml.parent / name
+    return out
+
+
+def _refuse_map_folder_files(outputs, map_yaml: Path, image: str) -> None:
+    """Outputs that would replace vinemap's own files (a folder's lock, a map's pending record) or a file of
+    the map's generation (``NAME.TAG*`` beside a tagged ``NAME.TAG.pgm``, its sidecars included) are usage
+    errors, even with --overwrite."""
+    import os
+    import re
+
+    from .io.atomic import LOCK_NAME, TAG_DIGITS
+
+    m = re.fullmatch(rf"(.+\.[0-9a-f]{{{TAG_DIGITS}}})\.pgm", Path(image).name)
+    folder = os.path.realpath(map_yaml.parent / Path(image).parent)
+    for out in outputs:
+        name = Path(out).name
+        if name == LOCK_NAME or ".vinemap-pending" in name:
+            raise click.BadParameter(f"{out} is vinemap's own bookkeeping file; write the output elsewhere.")
+        if m and os.path.realpath(Path(out).parent) == folder and name.startswith(m.group(1)):
+            raise click.BadParameter(f"{out} is a file of the map {map_yaml} (its generation "
+                                     f"{m.group(1)}); write the output elsewhere.")
+
+
 def _refuse_inputs_as_outputs(outputs, inputs: dict) -> None:
     """An output path that is one of the command's inputs is a usage error (even with --overwrite)."""
     import os
@@ -298,6 +330,8 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
     before it is reported.  Exit status 0 when a path is found, 1 when none
     is (the message says why: start or goal outside the map or in an
     obstacle, goal unreachable, no OMPL solution in time), 2 for bad usage.
+    With --planner both, the paths found are written even when the other
+    planner finds none (exit status 1, naming it).
 
     \b
     $ vinemap plan maps/sample.yaml --start 2.5 3.0 --goal 40.0 12.5
@@ -326,7 +360,8 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
     meta = occ.metadata
     source = _source_image_path(occ) if overlay_image is not None else None
     _refuse_inputs_as_outputs(outputs, {"the map YAML": map_yaml, "the map image": map_yaml.parent / meta.image,
-                                        "the source image": source})
+                                        "the source image": source, **_map_files(occ, map_yaml)})
+    _refuse_map_folder_files(outputs, map_yaml, meta.image)
     if not pixels:
         _refuse_lonlat(occ, {"--start": start, "--goal": goal})
 
@@ -352,7 +387,7 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
         states = "" if r.n_states is None else f"{r.n_states} states, "
         click.echo(f"{r.planner}: length {r.length_m:.3f} m, time {r.time_s:.3f} s, {states}"
                    f"{len(r.path_xy)} way points")
-    if errors:
+    if errors and not results:
         raise NoPathError("; ".join(errors))
 
     files = [(csv_paths[r.planner], _path_geojson(r, meta) if csv_paths[r.planner].suffix.lower() == ".geojson"
@@ -382,6 +417,9 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
 
         for p in write_files_atomically(files, overwrite=overwrite):
             echo_path(p)
+    if errors:  # with --planner both: the paths found are written above; the planner that failed says so
+        raise NoPathError("; ".join(errors) + f" (the {', '.join(r.planner for r in results)} path is written)"
+                          if files else "; ".join(errors))
 
 
 # --------------------------------------------------------------------------- check
@@ -391,9 +429,9 @@ _FROM_YAML = Path("@the-map-yaml-s-row-file")
 
 @click.command("check")
 @click.argument("map_yaml", metavar="MAP.yaml", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--pairs", type=click.IntRange(min=0), default=None,
+@click.option("--pairs", type=BoundedInt(0, 10000), default=None,
               help="Random start/goal pairs in the largest free component (and as many across components). "
-                   "Default: 10, or 0 with --rows (the corridors are the check there).")
+                   "Default: 10, or 0 with --rows (the corridors are the check there); at most 10000.")
 @click.option("--planner", "planners", type=click.Choice(OMPL_PLANNERS), multiple=True,
               help="OMPL planner(s) checked against A* (repeatable; default rrtconnect).")
 @click.option("--length-factor", type=float, default=1.5, show_default=True,

@@ -262,6 +262,8 @@ def map_blocks(source, model, traversability, opts, blocks: list[Block], step: i
 
 
 def _dask_blocks(client, source, model, traversability, opts, blocks, step, n_jobs, finished):
+    import asyncio
+
     from distributed import as_completed
 
     from .io.model import model_bytes
@@ -295,7 +297,7 @@ def _dask_blocks(client, source, model, traversability, opts, blocks, step, n_jo
                 res = fut.result()
             except VinemapError:
                 raise
-            except Exception as exc:
+            except (Exception, asyncio.CancelledError) as exc:  # CancelledError: a BaseException
                 raise _task_error(exc) from None
             fut.release()
             while pending and futures.count() < in_flight():
@@ -307,8 +309,17 @@ def _dask_blocks(client, source, model, traversability, opts, blocks, step, n_jo
             fut.cancel()
 
 
-def _task_error(exc: Exception) -> VinemapError:
+def _task_error(exc: BaseException) -> VinemapError:
+    import asyncio
+    import concurrent.futures
+
     name = type(exc).__name__
+    if isinstance(exc, (asyncio.CancelledError, concurrent.futures.CancelledError)):
+        # dask's FutureCancelledError: the cluster dropped the task (a worker killed, the scheduler lost)
+        reason = str(getattr(exc, "reason", "") or "unknown")
+        reason = reason if len(reason) <= 80 else reason[:77] + "..."
+        return VinemapError(f"the dask cluster cancelled a block's task (reason: {reason}): a worker or the "
+                            f"scheduler was lost; check the cluster and run the build again")
     if name == "KilledWorker":
         return VinemapError(f"a dask worker died while building a block (out of memory? try a smaller "
                             f"--block-size): {exc}")
@@ -421,37 +432,53 @@ def _probe(address: str) -> None:
     import socket
     from urllib.parse import urlsplit
 
-    u = urlsplit(address if "://" in address else f"tcp://{address}")
+    shown = address if len(address) <= 80 else f"{address[:60]}...({len(address)} characters)"
+    try:
+        u = urlsplit(address if "://" in address else f"tcp://{address}")
+    except ValueError:  # "tcp://[::1": an unclosed IPv6 bracket
+        raise UsageError(f"--scheduler {shown}: not an address (expected tcp://HOST:PORT)") from None
     if u.scheme not in ("tcp", "tls"):
-        raise UsageError(f"--scheduler {address}: vinemap connects to tcp:// or tls:// scheduler addresses")
+        raise UsageError(f"--scheduler {shown}: vinemap connects to tcp:// or tls:// scheduler addresses")
     try:
         host, port = u.hostname, u.port
     except ValueError:
-        raise UsageError(f"--scheduler {address}: not an address (expected tcp://HOST:PORT)") from None
+        raise UsageError(f"--scheduler {shown}: not an address (expected tcp://HOST:PORT)") from None
     if not host or not port:
-        raise UsageError(f"--scheduler {address}: not an address (expected tcp://HOST:PORT)")
+        raise UsageError(f"--scheduler {shown}: not an address (expected tcp://HOST:PORT)")
     try:
         sock = socket.create_connection((host, port), timeout=10)
     except OSError as exc:
-        raise VinemapError(f"--scheduler {address}: cannot reach the dask scheduler "
+        raise VinemapError(f"--scheduler {shown}: cannot reach the dask scheduler "
                            f"({exc.strerror or exc})") from None
     if u.scheme != "tcp":
         sock.close()
         return
     # a dask scheduler writes its handshake as soon as it accepts; a silent listener, an HTTP server or
     # another service writes nothing (dask would then wait for it for minutes)
+    first = b""
     try:
         sock.settimeout(HANDSHAKE_TIMEOUT)
-        first = sock.recv(16)
+        while len(first) < 8:  # the handshake's first 8 bytes: the length of its frames
+            chunk = sock.recv(16 - len(first))
+            if not chunk:
+                break
+            first += chunk
     except OSError:
-        first = None
+        pass
     finally:
         sock.close()
     if not first:
-        raise VinemapError(f"--scheduler {address}: something listens there but it is not a dask scheduler "
+        raise VinemapError(f"--scheduler {shown}: something listens there but it is not a dask scheduler "
                            f"(no handshake within {HANDSHAKE_TIMEOUT:g} s)")
     if first.startswith(b"SSH-"):
-        raise VinemapError(f"--scheduler {address}: that is an SSH server, not a dask scheduler")
+        raise VinemapError(f"--scheduler {shown}: that is an SSH server, not a dask scheduler")
+    import struct
+
+    # a server that greets with text (SMTP, FTP, a database) would have its first 8 bytes read by dask as a
+    # frame length: 'Unable to allocate 6.78 EiB'. A dask handshake is a few hundred bytes.
+    if len(first) < 8 or not 0 < struct.unpack("<Q", first[:8])[0] < (1 << 24):
+        raise VinemapError(f"--scheduler {shown}: something listens there but it is not a dask scheduler "
+                           f"(it greets with {first[:24]!r})")
 
 
 @contextlib.contextmanager
@@ -484,7 +511,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
     cluster = None
     quiet = {}
     if not log.isEnabledFor(logging.DEBUG):  # dask's own tracebacks (a lost scheduler) only at -vv
-        for name in ("distributed", "tornado", "asyncio"):
+        # dask's configuration gives its child loggers levels of their own (distributed.client logged
+        # "ERROR - Failed to reconnect to scheduler" under -q): quiet every one of them, not only the parents
+        roots = ("distributed", "tornado", "asyncio")
+        names = set(roots) | {n for n in logging.root.manager.loggerDict if n.split(".")[0] in roots}
+        for name in sorted(names):
             quiet[name] = logging.getLogger(name).level
             logging.getLogger(name).setLevel(logging.CRITICAL + 10)
     try:

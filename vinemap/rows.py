@@ -1099,6 +1099,7 @@ def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float
                                                                ltype=cv2.CV_32S)
     main = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) if n_lab > 1 else -1
     out = []
+    searched: dict = {}  # the same ends and limit: one search (a file may repeat a corridor many times)
     for c in corridors:
         xy = np.asarray(c["xy"], float)
         length_m = float(np.hypot(*np.diff(xy, axis=0).T).sum())
@@ -1117,7 +1118,10 @@ def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float
         elif not free[rr[0], cc[0]] or not free[rr[1], cc[1]]:
             entry.update(passable=False, path_m=None, reason="an end is blocked (within the robot radius of an obstacle)")
         else:
-            ok, plen = passable(free, (int(rr[0]), int(cc[0])), (int(rr[1]), int(cc[1])), length_m / res, length_factor)
+            key = (int(rr[0]), int(cc[0]), int(rr[1]), int(cc[1]), length_m)
+            if key not in searched:
+                searched[key] = passable(free, key[:2], key[2:4], length_m / res, length_factor)
+            ok, plen = searched[key]
             entry.update(passable=ok, path_m=None if plen is None else round(plen * res, 2))
             if not ok:
                 entry["reason"] = ("no path" if plen is None
@@ -1128,7 +1132,12 @@ def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float
 
 # --------------------------------------------------------------------------- scoring against hand-drawn rows
 def _number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # a 400-digit integer: no coordinate
+        return False
 
 
 def read_rows_truth(path) -> dict:
@@ -1151,6 +1160,8 @@ def read_rows_truth(path) -> dict:
         raise VinemapError(f"{path}: cannot read the rows truth file ({exc.__class__.__name__})") from None
     except (json.JSONDecodeError, RecursionError) as exc:
         raise VinemapError(f"{path}: not valid JSON ({getattr(exc, 'msg', exc)})") from None
+    except ValueError:  # an integer of more than 4300 digits (Python's int-from-text limit)
+        raise VinemapError(f"{path}: not valid JSON (a number with too many digits)") from None
     parcels = doc.get("parcels") if isinstance(doc, dict) else None
     if not isinstance(parcels, list):
         raise VinemapError(f"{path}: expected an object with a 'parcels' list")
@@ -1171,7 +1182,8 @@ def read_rows_truth(path) -> dict:
             raise VinemapError(f"{where}: 'inside' must be an [x, y] pixel")
         sp = p.get("spacing_m")
         if sp is not None and not (_number(sp) and sp > 0):
-            raise VinemapError(f"{where}: 'spacing_m' == {sp!r}, must be a number > 0 (or absent)")
+            shown = repr(sp) if len(repr(sp)) <= 40 else f"{repr(sp)[:20]}...({len(repr(sp))} characters)"
+            raise VinemapError(f"{where}: 'spacing_m' == {shown}, must be a number > 0 (or absent)")
     return doc
 
 

@@ -4,7 +4,8 @@ Each file is first written (and fsynced) to a temporary name in its target
 folder, then all are renamed into place in the order given (put the map YAML
 last).  A failure, Ctrl-C or SIGTERM while the temporaries are written removes
 them and leaves the old files untouched; SIGINT and SIGTERM are held while the
-renames run.  A SIGKILL or a power cut between two renames could still leave
+renames run (a Ctrl-C held while a map's YAML was renamed is not raised: that
+map is committed; see :func:`take_interrupt`).  A SIGKILL or a power cut between two renames could still leave
 a mix, as each rename is atomic on its own, so maps are written with
 :func:`write_map_set`: their files have generation-tagged names and the YAML
 that names them is renamed last, the one commit point.  Writers into one folder take turns: an exclusive lock on the folder's
@@ -27,16 +28,33 @@ from pathlib import Path
 
 from ..errors import OutputExistsError, VinemapError
 
-__all__ = ["write_files_atomically", "write_map_set", "generation_tag", "check_writable_dir"]
+__all__ = ["write_files_atomically", "write_map_set", "remove_map_set", "generation_tag", "check_writable_dir"]
+
+
+#: a Ctrl-C held while a map set's YAML was renamed into place: the map was committed, so the writer returned
+#: normally; :func:`take_interrupt` tells (and forgets) it
+_INTERRUPTED_AFTER_COMMIT = []
+
+
+def take_interrupt() -> bool:
+    """Whether a Ctrl-C (SIGINT) arrived while a map's files were renamed and the map was committed anyway;
+    cleared by the call.  A command with more to do than that map raises KeyboardInterrupt then; one whose
+    map was its last step reports the map (it is whole) and says it was interrupted after it."""
+    held = bool(_INTERRUPTED_AFTER_COMMIT)
+    _INTERRUPTED_AFTER_COMMIT.clear()
+    return held
 
 
 @contextlib.contextmanager
-def _signals_deferred():
+def _signals_deferred(state: dict | None = None):
     """Hold SIGINT/SIGTERM while the renames run, so Ctrl-C cannot split a set of files.
 
     Python runs signal handlers in the main thread whichever thread the signal
     reaches (OpenCV, BLAS and numba keep worker threads), so a recording handler
-    defers the signal for the whole process; it is raised again afterwards.
+    defers the signal for the whole process; it is raised again afterwards,
+    except a SIGINT once ``state["committed"]`` is set (a map's YAML is in
+    place): that one is noted for :func:`take_interrupt` instead, so a
+    committed map is not reported as interrupted.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -61,6 +79,9 @@ def _signals_deferred():
         for sig, h in old.items():
             signal.signal(sig, h)
         for sig in dict.fromkeys(received):
+            if sig == signal.SIGINT and state is not None and state.get("committed"):
+                _INTERRUPTED_AFTER_COMMIT.append(sig)
+                continue
             signal.raise_signal(sig)
 
 
@@ -90,11 +111,24 @@ def _sigterm_raises():
 
 
 LOCK_NAME = ".vinemap.lock"
+#: (real folder, thread) -> how many times that thread holds the folder's lock: a thread that holds it (a
+#: sheet build, for all its sheets and its index) takes it again without waiting for itself
+_HELD: dict = {}
 
 
 @contextlib.contextmanager
 def folder_lock(folder: Path, timeout: float = 120.0):
-    """Hold an exclusive lock on ``folder/.vinemap.lock``; wait up to ``timeout`` s for another writer."""
+    """Hold an exclusive lock on ``folder/.vinemap.lock``; wait up to ``timeout`` s for another writer.
+
+    Re-entrant within a thread: a nested hold of the same folder's lock is free."""
+    key = (os.path.realpath(folder), threading.get_ident())
+    if key in _HELD:
+        _HELD[key] += 1
+        try:
+            yield
+        finally:
+            _HELD[key] -= 1
+        return
     try:
         import fcntl
     except ImportError:  # no flock (Windows): writers are not serialised
@@ -128,9 +162,11 @@ def folder_lock(folder: Path, timeout: float = 120.0):
         if same:
             break
         os.close(fd)
+    _HELD[key] = 1
     try:
         yield
     finally:
+        del _HELD[key]
         try:
             os.unlink(path)  # no lock file is left behind
         except OSError:
@@ -178,6 +214,26 @@ def check_writable_dir(folder: str | os.PathLike, *, create: bool = True) -> Pat
     return folder
 
 
+def _missing_folders(folder: Path) -> list[Path]:
+    """``folder`` and those of its parents that do not exist yet, deepest first."""
+    missing = []
+    f = Path(os.path.abspath(folder))
+    while not os.path.lexists(f) and f != f.parent:
+        missing.append(f)
+        f = f.parent
+    return missing
+
+
+def _remove_empty_folders(folders: list[Path]) -> None:
+    """Remove, deepest first, the folders a failed write created, if they are still empty (rmdir refuses
+    a folder that holds anything: another writer's files stay)."""
+    for f in folders:
+        try:
+            os.rmdir(f)
+        except OSError:
+            return
+
+
 def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, overwrite: bool = False,
                            lock_timeout: float = 120.0, remove: tuple = ()) -> list[Path]:
     """Write ``(path, data)`` pairs so that readers see old files or new ones, never a mix.
@@ -206,8 +262,18 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
             if t.exists():
                 raise OutputExistsError(f"{t}: output exists; pass --overwrite to replace it")
     folders = sorted({Path(os.path.realpath(t.parent)) for t in targets})
-    for folder in folders:
-        check_writable_dir(folder)
+    made = [m for folder in folders for m in _missing_folders(folder)]
+    try:
+        for folder in folders:
+            check_writable_dir(folder)
+        _write_files_locked(files, targets, folders, overwrite, lock_timeout, remove)
+    except BaseException:  # a failed write leaves no empty folder behind
+        _remove_empty_folders(sorted(set(made), key=lambda f: -len(f.parts)))
+        raise
+    return targets
+
+
+def _write_files_locked(files, targets, folders, overwrite, lock_timeout, remove) -> None:
     try:
         with contextlib.ExitStack() as locks:
             for folder in folders:  # sorted: two writers lock shared folders in the same order
@@ -223,7 +289,6 @@ def write_files_atomically(files: list[tuple[str | os.PathLike, bytes]], *, over
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         os.kill(os.getpid(), signal.SIGTERM)
         raise
-    return targets
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -252,6 +317,7 @@ def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path
     created: list[Path] = []
     target = targets[0]
     committed = False
+    state: dict = {}
     try:
         with _sigterm_raises():
             for target, data in zip(targets, datas):
@@ -262,7 +328,7 @@ def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path
                     fh.flush()
                     os.fsync(fh.fileno())
                 os.chmod(tmp, 0o644)
-        with _signals_deferred():
+        with _signals_deferred(state if commit else None):
             for i, (tmp, target) in enumerate(zip(temps, targets)):
                 if commit and i == len(targets) - 1:
                     _fsync_dir(target.parent)
@@ -270,7 +336,7 @@ def _write_and_rename(targets: list[Path], datas: list[bytes], remove: list[Path
                 os.replace(tmp, target)
                 if not existed:
                     created.append(target)
-            committed = True
+            committed = state["committed"] = True
             if commit:
                 _fsync_dir(targets[-1].parent)
             for old in remove:
@@ -305,8 +371,14 @@ TAG_DIGITS = 8
 def _generation_pattern(name: str):
     import re
 
-    # NAME.TAG.pgm, NAME.TAG.wld, NAME.TAG_vineyard.png, NAME.TAG_vineyard.pgw, NAME.TAG_mosaic.vrt, ...
-    return re.compile(rf"{re.escape(name)}\.[0-9a-f]{{{TAG_DIGITS}}}(?:_[a-z][a-z_]*)?(?:\.[a-z]{{3,7}})+")
+    # NAME.TAG.pgm, NAME.TAG.wld, NAME.TAG_vineyard.png, NAME.TAG_vineyard.pgw, NAME.TAG_mosaic.vrt, ...: only
+    # the extensions a map's files have, never a YAML (NAME.TAG.yaml is another map, named "NAME.TAG")
+    return re.compile(rf"{re.escape(name)}\.[0-9a-f]{{{TAG_DIGITS}}}(?:_[a-z][a-z_]*)?"
+                      rf"(?:\.(?:{'|'.join(_GENERATION_EXTENSIONS)}))+")
+
+
+#: the extensions of a map's tagged files (pictures, grids, vectors, GIS sidecars), never ``yaml``
+_GENERATION_EXTENSIONS = ("pgm", "png", "pgw", "wld", "prj", "aux", "xml", "geojson", "vrt", "tif")
 
 
 def generation_tag(parts: list[tuple[str, bytes]]) -> str:
@@ -320,27 +392,46 @@ def generation_tag(parts: list[tuple[str, bytes]]) -> str:
     return h.hexdigest()[:TAG_DIGITS]
 
 
-def _yaml_image(yaml_path: Path) -> str | None:
-    """The ``image:`` value of an existing map YAML (read as text, bounded), or None."""
-    import re
-
+def _read_yaml(yaml_path: Path) -> dict | None:
+    """An existing map YAML or sheet index, parsed (bounded, shape-checked as read_map does), or None."""
     try:
         if not yaml_path.is_file() or yaml_path.stat().st_size > (1 << 20):
             return None
-        text = yaml_path.read_text(encoding="utf-8", errors="replace")
+        text = yaml_path.read_bytes()
     except OSError:
         return None
-    m = re.search(r"^image:\s*['\"]?([^'\"\n]+?)['\"]?\s*$", text, re.M)
-    return m.group(1) if m else None
+    import yaml
+
+    from ..errors import MapFormatError
+    from .mapfile import _check_yaml_shape
+
+    try:
+        _check_yaml_shape(str(yaml_path), text)
+        doc = yaml.safe_load(text)
+    except (MapFormatError, yaml.YAMLError, RecursionError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _yaml_image(yaml_path: Path) -> str | None:
+    """The ``image:`` value of an existing map YAML, or None."""
+    doc = _read_yaml(yaml_path)
+    image = doc.get("image") if doc else None
+    return image if isinstance(image, str) else None
 
 
 def _tags_named(yaml_path: Path, name: str) -> set[str]:
-    """The generation tag of the map a YAML names, if it is one of vinemap's (``NAME.TAG.pgm``)."""
-    import re
-
-    image = _yaml_image(yaml_path)
-    m = re.fullmatch(rf"{re.escape(name)}\.([0-9a-f]{{{TAG_DIGITS}}})\.pgm", image or "")
-    return {m.group(1)} if m else set()
+    """The generation tags of the files a YAML names (``image:`` and ``files:``) that are vinemap's files of
+    map ``name`` (``NAME.TAG.pgm``, ``NAME.TAG_vineyard.png``, ...): a sheet index names no image, only
+    pictures; a name may hold a quote or a newline, which the YAML escapes."""
+    doc = _read_yaml(yaml_path)
+    if not doc:
+        return set()
+    files = doc.get("files")
+    named = [doc.get("image")] + (list(files.values()) if isinstance(files, dict) else [])
+    pattern = _generation_pattern(name)
+    return {v[len(name) + 1:len(name) + 1 + TAG_DIGITS] for v in named
+            if isinstance(v, str) and pattern.fullmatch(v)}
 
 
 def _pending_tags(pending: Path) -> set[str]:
@@ -411,7 +502,18 @@ def write_map_set(folder: str | os.PathLike, name: str, parts: list[tuple[str, b
             raise OutputExistsError(f"{yaml_path}: output exists; pass --overwrite to replace it")
 
     refuse_existing()
-    check_writable_dir(folder)
+    made = _missing_folders(folder)
+    try:
+        check_writable_dir(folder)
+        return _write_map_set_locked(folder, name, parts, names, tag, yaml_path, yaml_bytes, refuse_existing,
+                                     lock_timeout, overwrite, legacy)
+    except BaseException:  # a failed write leaves no empty folder behind
+        _remove_empty_folders(made)
+        raise
+
+
+def _write_map_set_locked(folder, name, parts, names, tag, yaml_path, yaml_bytes, refuse_existing, lock_timeout,
+                          overwrite, legacy) -> list[Path]:
     real = Path(os.path.realpath(folder))
     targets = [folder / n for n in names.values()] + [yaml_path]
     try:
@@ -457,3 +559,36 @@ def write_map_set(folder: str | os.PathLike, name: str, parts: list[tuple[str, b
         os.kill(os.getpid(), signal.SIGTERM)
         raise
     return targets
+
+
+def remove_map_set(folder: str | os.PathLike, name: str, *, lock_timeout: float = 120.0) -> list[Path]:
+    """Remove map ``name`` of ``folder`` that vinemap wrote: its YAML first (so no reader finds a YAML whose
+    files are gone), then the files of its own generations (those its YAML names, and those of runs that did
+    not finish) and its pending record.  Files that merely look tagged, and other maps, stay.  Used when a map
+    is rebuilt in another form (a single map as sheets, a sheet layout with fewer sheets).
+
+    Returns the paths removed."""
+    folder = Path(folder)
+    yaml_path = folder / f"{name}.yaml"
+    removed: list[Path] = []
+    if not folder.is_dir():
+        return removed
+    with folder_lock(Path(os.path.realpath(folder)), lock_timeout):
+        pending = folder / f".{name}.vinemap-pending"
+        own = _tags_named(yaml_path, name) | _pending_tags(pending)
+        if not own:  # not one of vinemap's maps (or already gone): nothing is touched
+            return removed
+        pattern = _generation_pattern(name)
+        files = [p for p in folder.iterdir()
+                 if pattern.fullmatch(p.name) and p.name[len(name) + 1:len(name) + 1 + TAG_DIGITS] in own]
+        with _signals_deferred():
+            for p in [yaml_path, *sorted(files), pending]:
+                try:
+                    p.unlink()
+                    removed.append(p)
+                except FileNotFoundError:
+                    pass
+                except OSError:
+                    pass  # a file that cannot go is left, as a superseded generation's is
+            _fsync_dir(folder)
+    return removed

@@ -35,17 +35,25 @@ from ..errors import ImageReadError, MaskError
 __all__ = ["Tile", "GeoTiffRaster", "MosaicRaster", "read_tile", "open_raster", "read_mask", "MAX_PIXELS",
            "encode_png", "read_world_file", "read_prj_file", "mosaic_inputs", "mosaic_vrt"]
 
+_MAX_PIXELS_WARNED: set = set()
+
+
 def _max_pixels() -> int:
+    """VINEMAP_MAX_PIXELS as a whole number of pixels (default 400000000); a value that is not a finite
+    positive number (``inf``, ``1e400``, ``nan``, ``abc``, ``-5``) is warned about, once, and the default used."""
     value = os.environ.get("VINEMAP_MAX_PIXELS", "400000000")
     try:
         n = int(float(value))
-    except ValueError:
+    except (ValueError, OverflowError):  # not a number, nan, inf, 1e400
         n = 0
     if n <= 0:
-        import logging
+        if value not in _MAX_PIXELS_WARNED:  # once per value, not at every read of a map
+            import logging
 
-        logging.getLogger("vinemap").warning("VINEMAP_MAX_PIXELS=%r is not a positive number; using 400000000",
-                                             value)
+            _MAX_PIXELS_WARNED.add(value)
+            shown = value if len(value) <= 40 else value[:20] + "..." + value[-8:]
+            logging.getLogger("vinemap").warning(
+                "VINEMAP_MAX_PIXELS=%r is not a finite positive number of pixels; using 400000000", shown)
         n = 400_000_000
     return n
 
@@ -134,6 +142,10 @@ class GeoTiffRaster:
         ds = self._ds
         t = ds.transform
         self.transform = (t.a, t.b, t.c, t.d, t.e, t.f) if not t.is_identity else None
+        if self.transform is not None and (t.a == 0 or t.e == 0) and t.b == 0 and t.d == 0:
+            self.close()
+            raise ImageReadError(f"{path}: its georeference gives a pixel size of {t.a:g} x {t.e:g}; fix its "
+                                 f"transform (gdal_edit.py -tr) or its world file")
         self.crs = ds.crs.to_string() if ds.crs else None
         self.height, self.width = ds.height, ds.width
 
@@ -159,6 +171,9 @@ class GeoTiffRaster:
             data = self._ds.read(indexes=[1, 2, 3], window=window)
             mask = self._ds.dataset_mask(window=window) > 0
         except Exception as exc:  # truncated tiles fail only when their blocks are read
+            problem = _vrt_source_problem(self.path, self._src)
+            if problem:
+                raise ImageReadError(problem) from None
             raise ImageReadError(f"{self.path}: corrupt or truncated GeoTIFF (rows {r0}-{r1}, columns {c0}-{c1}: "
                                  f"{type(exc).__name__})") from None
         return np.ascontiguousarray(np.moveaxis(data, 0, -1)), mask
@@ -199,6 +214,22 @@ def _warped(ds, target: str, path: Path):
     has_mask = ds.nodata is not None or ColorInterp.alpha in ds.colorinterp
     return WarpedVRT(ds, crs=target, transform=t, width=w, height=h, resampling=Resampling.bilinear,
                      add_alpha=not has_mask)
+
+
+def _vrt_source_problem(path, ds) -> str | None:
+    """What is wrong with a VRT whose pixels cannot be read: a source file that is missing or unreadable
+    (GDAL opens a VRT without its sources and fails only when pixels are read); None for other rasters."""
+    if getattr(ds, "driver", None) != "VRT":
+        return None
+    sources = [f for f in (getattr(ds, "files", None) or [])[1:] if isinstance(f, str)]
+    missing = [f for f in sources if not os.path.exists(f)]
+    if missing:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        return f"{path}: its source {missing[0]}{more} is missing: no such file"
+    unreadable = [f for f in sources if not os.access(f, os.R_OK)]
+    if unreadable:
+        return f"{path}: its source {unreadable[0]} cannot be read (permission denied)"
+    return f"{path}: a source of this VRT cannot be read (corrupt or truncated)"
 
 
 def _open_geotiff(path: Path, rasterio):
@@ -255,6 +286,9 @@ def read_world_file(path: Path) -> tuple[float, ...] | None:
                 if len(vals) != 6 or not all(map(math.isfinite, vals)):
                     raise ImageReadError(f"{cand}: world file must hold 6 finite numbers, got {len(vals)}")
                 a, d, b, e, cx, cy = vals
+                if (a == 0 or e == 0) and b == 0 and d == 0:
+                    raise ImageReadError(f"{cand}: world file gives a pixel size of {a:g} x {e:g}; fix it, or "
+                                         f"remove it and pass --resolution and --origin")
                 # world file gives the centre of the upper-left pixel
                 return (a, b, cx - a / 2 - b / 2, d, e, cy - d / 2 - e / 2)
     return None

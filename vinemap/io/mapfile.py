@@ -676,9 +676,10 @@ def _pnm_header(data: bytes) -> tuple[str, int] | None:
     return magic, maxval
 
 
-def _check_declared_size(where: str, image_path: Path, data: bytes) -> None:
+def _check_declared_size(where: str, image_path: Path, data: bytes) -> tuple[int, int] | None:
     """Refuse an image whose header declares more pixels than the tile reader's limit, before decoding it
-    (a 279 KB PNG can declare 16000 x 16000)."""
+    (a 279 KB PNG can declare 16000 x 16000).  *data* may be the file's head only.  Returns the declared
+    (width, height), or None when Pillow cannot read the header."""
     import io
 
     from PIL import Image
@@ -691,13 +692,63 @@ def _check_declared_size(where: str, image_path: Path, data: bytes) -> None:
         with Image.open(io.BytesIO(data)) as im:
             w, h = im.size
     except Exception:  # not something Pillow knows: the decoder says so next
-        return
+        return None
     finally:
         Image.MAX_IMAGE_PIXELS = bomb
     limit = _max_pixels()
     if w * h > limit:
         raise MapFormatError(f"{where}: image: {image_path} declares {w}x{h} pixels, over the limit of {limit} "
                              f"(VINEMAP_MAX_PIXELS)")
+    return w, h
+
+
+#: the head of a map image read first: its header is checked before the rest is read
+_IMAGE_HEAD_BYTES = 1 << 20
+#: bytes an image file may hold per declared pixel, by PNM magic (ASCII: "255 " per sample); others (PNG, at
+#: worst a little over its raw RGBA; BMP; JPEG) 5; and slack for headers, comments and metadata chunks
+_BYTES_PER_PIXEL = {"P1": 2, "P2": 4, "P3": 12, "P4": 1, "P5": 1, "P6": 3}
+_OTHER_BYTES_PER_PIXEL, _IMAGE_SLACK_BYTES = 5, 16 << 20
+
+
+class _ImageMissing(MapFormatError):
+    """The image a map YAML names is not there (perhaps replaced by a writer since the YAML was read)."""
+
+
+def _read_image_bytes(where: str, image_path: Path) -> bytes:
+    """The map image's bytes, after its header and its size on disk are checked against the pixel limit: a
+    sparse file (4 KB on disk, 6 GB long) or a header declaring a huge size is refused before it is read."""
+    from .image import _max_pixels
+
+    try:
+        with open(image_path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            head = fh.read(_IMAGE_HEAD_BYTES)
+            try:
+                pnm = _pnm_header(head)
+            except ValueError:
+                pnm = None  # a truncated header: reported once the whole file is read
+            declared = _check_declared_size(where, image_path, head)
+            pixels = declared[0] * declared[1] if declared else _max_pixels()
+            per_pixel = _BYTES_PER_PIXEL.get(pnm[0], 12) if pnm else _OTHER_BYTES_PER_PIXEL
+            if pnm and pnm[1] > 255:  # 16-bit samples (refused next, in their own words)
+                per_pixel *= 2
+            budget = per_pixel * pixels + _IMAGE_SLACK_BYTES
+            if size > budget:
+                what = (f"more than its declared {declared[0]}x{declared[1]} pixels need" if declared
+                        else f"more than an image of the limit of {_max_pixels()} pixels (VINEMAP_MAX_PIXELS) needs")
+                raise MapFormatError(f"{where}: image: {image_path} is {size} bytes long, {what}; "
+                                     f"not a map image (a sparse or padded file?)")
+            if len(head) < _IMAGE_HEAD_BYTES:
+                return head
+            rest = fh.read(budget + 1 - len(head))  # bounded even if the file grows meanwhile
+    except FileNotFoundError:  # gone since it was found (a writer replacing the map)
+        raise _ImageMissing(f"{where}: image: file not found: {image_path}") from None
+    except OSError as exc:
+        raise MapFormatError(f"{where}: image: cannot read {image_path} ({exc.strerror or exc})") from None
+    data = head + rest
+    if len(data) > budget:
+        raise MapFormatError(f"{where}: image: {image_path} grew while it was read; not a map image")
+    return data
 
 
 def _decode_image(data: bytes) -> np.ndarray | None:
@@ -719,13 +770,10 @@ def _decode_image(data: bytes) -> np.ndarray | None:
 def _load_pixels(where: str, image_path: Path) -> np.ndarray:
     """The image as an (H, W) or (H, W, C) uint8 array, as the loaders see it."""
     if not image_path.exists():
-        raise MapFormatError(f"{where}: image: file not found: {image_path}")
+        raise _ImageMissing(f"{where}: image: file not found: {image_path}")
     if not image_path.is_file():
         raise MapFormatError(f"{where}: image: not a file: {image_path}")
-    try:
-        data = image_path.read_bytes()
-    except OSError as exc:
-        raise MapFormatError(f"{where}: image: cannot read {image_path} ({exc.strerror or exc})") from None
+    data = _read_image_bytes(where, image_path)
     try:
         pnm = _pnm_header(data)
     except ValueError:
@@ -883,7 +931,9 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
     """Read a ``map_server`` map (YAML + image) into an :class:`OccupancyMap`.
 
     Any ``map_server`` map is read, not only vinemap's, with the semantics of
-    the ROS 1 ``map_server`` and nav2 humble loaders.
+    the ROS 1 ``map_server`` and nav2 humble loaders.  A map replaced while
+    it is read (``build --overwrite`` removes the old image right after the
+    new YAML is in place) is read again from its new YAML.
 
     Parameters
     ----------
@@ -940,6 +990,28 @@ def read_map(yaml_path: str | os.PathLike, *, allow_outside: bool = False) -> Oc
       in ``metadata.extras``.
     """
     yaml_path = Path(yaml_path)
+    for attempt in range(3):
+        before = _identity(yaml_path)
+        try:
+            return _read_map_once(yaml_path, allow_outside)
+        except _ImageMissing:
+            # a writer (vinemap build --overwrite) replaced the YAML and removed the image it named since
+            # this read opened the YAML: read the new YAML; a YAML that did not change names a missing image
+            if attempt == 2 or before is None or _identity(yaml_path) in (None, before):
+                raise
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _identity(path: Path):
+    """What changes when a file is replaced (a new inode) or rewritten, or None when it is not there."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_mtime_ns, st.st_size
+
+
+def _read_map_once(yaml_path: Path, allow_outside: bool) -> "OccupancyMap":
     where = str(yaml_path)
     try:
         st = yaml_path.stat()

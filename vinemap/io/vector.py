@@ -133,13 +133,18 @@ def encode_geojson(fc: dict) -> bytes:
     return text.encode("utf-8")
 
 
-def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024) -> list[dict]:
+#: most corridors a rows file may hold (a 16384-cell map of vineyard at 0.25 m has tens of thousands)
+MAX_CORRIDORS = 100_000
+
+
+def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024, max_corridors: int = MAX_CORRIDORS) -> list[dict]:
     """The ``kind == "corridor"`` LineStrings of a row GeoJSON: [{'parcel', 'index', 'xy': (K, 2)}].
 
     Raises
     ------
     MapFormatError
-        The file is unreadable, not GeoJSON, or a corridor geometry is bad.
+        The file is unreadable, not GeoJSON, holds more than ``max_corridors``
+        corridors, or a corridor geometry is bad.
     """
     from pathlib import Path
 
@@ -157,6 +162,10 @@ def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024) -> list[dict]:
         raise MapFormatError(f"{path}: cannot read ({exc.__class__.__name__})") from None
     except (json.JSONDecodeError, RecursionError) as exc:
         raise MapFormatError(f"{path}: not valid JSON ({getattr(exc, 'msg', exc)})") from None
+    except MapFormatError:
+        raise
+    except ValueError:  # an integer of more than 4300 digits (Python's int-from-text limit)
+        raise MapFormatError(f"{path}: not valid JSON (a number with too many digits)") from None
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection" or not isinstance(doc.get("features"), list):
         raise MapFormatError(f"{path}: not a GeoJSON FeatureCollection")
     out = []
@@ -164,11 +173,14 @@ def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024) -> list[dict]:
         props = f.get("properties") if isinstance(f, dict) else None
         if not isinstance(props, dict) or props.get("kind") != "corridor":
             continue
+        if len(out) >= max_corridors:
+            raise MapFormatError(f"{path}: more than {max_corridors} corridors, more than vinemap checks in one "
+                                 f"run; split the file")
         geom = f.get("geometry")
         coords = geom.get("coordinates") if isinstance(geom, dict) and geom.get("type") == "LineString" else None
         try:
             xy = np.asarray(coords, float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: a 400-digit integer coordinate
             xy = np.zeros((0,))
         if (xy.ndim != 2 or xy.shape[1] < 2 or len(xy) < 2 or not np.all(np.isfinite(xy[:, :2]))
                 or np.abs(xy[:, :2]).max() > 1e9):
