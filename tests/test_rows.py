@@ -374,7 +374,7 @@ def test_build_rows_writes_the_files(sample_rows):
 
     files = map_files(sample_rows / "sample_tile.yaml")
     assert sorted(files) == sorted(["image", "vineyard", "classes", "overlay", "occupancy", "rows", "rows_geojson",
-                                    "obstacles"])
+                                    "route_geojson", "obstacles"])
     from conftest import map_folder_names
 
     assert sorted(p.name for p in sample_rows.iterdir()) == map_folder_names(sample_rows / "sample_tile.yaml")

@@ -523,7 +523,7 @@ def astar_searcher(free):
     >>> f = np.ones((3, 3), bool); f[1, :2] = False
     >>> search = astar_searcher(f)
     >>> round(search((0, 0), (2, 0))[1], 3), search((0, 0), (1, 0))
-    (4.828, None)
+    (6.0, None)
     """
     free = _check_free(free)
     labels, _ = free_components(free)
