@@ -35,7 +35,7 @@ __all__ = ["RouteGraph", "route_graph", "route_feature_collection", "check_route
 #: the graph's frame for maps whose frame is the raster's CRS: the map frame shifted to the map's corner
 ROUTE_FRAME = "vinemap_route"
 #: metres around the corridor ends where the fronts that find neighbouring ends grow
-FRONT_REACH_M = 20.0
+FRONT_REACH_M = 80.0
 
 
 @dataclass(frozen=True)
@@ -244,7 +244,7 @@ def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, o
     for i in range(n):  # and each end's nearest others in a straight line
         for j in np.argsort(d[i], kind="stable")[:neighbours]:
             if np.isfinite(d[i, j]):
-                link(i, int(j))
+                link(i, int(j), detour=False)
     # join the pieces still apart, closest ends first, until no piece can reach another: only ends in one
     # free area of the inflated map can be joined, and those always can
     if n:
