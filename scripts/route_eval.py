@@ -27,8 +27,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VINEMAP_DATA", ROOT.parent / "shared" / "data" / "pnoa"))
-LOADER = Path(os.environ.get("VINEMAP_NAV2_LOADER",
-                             ROOT.parent / "shared" / "tools" / "nav2-route-loader" / "nav2_route_graphload"))
+#: nav2's route graph loader: $VINEMAP_NAV2_LOADER, else beside the data ($VINEMAP_DATA is shared/data/pnoa)
+LOADER = Path(os.environ.get("VINEMAP_NAV2_LOADER") or (
+    Path(os.environ["VINEMAP_DATA"]).resolve().parents[1] if os.environ.get("VINEMAP_DATA") else ROOT.parent / "shared")
+    / "tools" / "nav2-route-loader" / "nav2_route_graphload")
 
 
 def _dijkstra(adj, s):

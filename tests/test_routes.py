@@ -14,8 +14,10 @@ from vinemap.plan import astar_searcher, free_space, xy_to_cell
 from vinemap.routes import ROUTE_FRAME, check_route, route_feature_collection, route_graph
 
 RES = 0.25
-LOADER = Path(os.environ.get("VINEMAP_NAV2_LOADER",
-                             ROOT.parent / "shared" / "tools" / "nav2-route-loader" / "nav2_route_graphload"))
+#: nav2's route graph loader: $VINEMAP_NAV2_LOADER, else beside the data ($VINEMAP_DATA is shared/data/pnoa)
+LOADER = Path(os.environ.get("VINEMAP_NAV2_LOADER") or (
+    Path(os.environ["VINEMAP_DATA"]).resolve().parents[1] if os.environ.get("VINEMAP_DATA") else ROOT.parent / "shared")
+    / "tools" / "nav2-route-loader" / "nav2_route_graphload")
 
 
 def _block(n_rows=10, spacing_px=12, top=20, bottom=180, width_px=4, H=200, W=160):
