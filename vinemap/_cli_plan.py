@@ -631,22 +631,12 @@ MAX_ROUTE_BYTES = 256 * 1024 * 1024
 def _check_route(occ, route_path: Path, rows_path, corridors, robot_radius: float, unknown: str) -> dict:
     """vinemap.routes.check_route on the route graph at ``route_path``, with the row file's corridors when
     --rows gave them or the YAML names a row file."""
-    import json
-
     from .io.mapfile import map_files
+    from .io.vector import read_geojson
     from .routes import check_route
 
     files = map_files(occ)
-    try:
-        if not route_path.is_file():
-            raise MapFormatError(f"{route_path}: no such file (expected the route graph build --rows writes)")
-        if route_path.stat().st_size > MAX_ROUTE_BYTES:
-            raise MapFormatError(f"{route_path}: over the {MAX_ROUTE_BYTES}-byte limit for a route graph")
-        doc = json.loads(route_path.read_bytes())
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapFormatError(f"{route_path}: cannot read ({exc.__class__.__name__})") from None
-    except (json.JSONDecodeError, RecursionError) as exc:
-        raise MapFormatError(f"{route_path}: not valid JSON ({getattr(exc, 'msg', exc)})") from None
+    route_path, doc = read_geojson(route_path, what="route graph", max_bytes=MAX_ROUTE_BYTES)
     if corridors is None and files.get("rows_geojson") is not None and files["rows_geojson"].is_file():
         from .io.vector import read_corridors
 

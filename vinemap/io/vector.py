@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import MapFormatError
 
-__all__ = ["crs_urn", "rows_feature_collection", "encode_geojson", "read_corridors"]
+__all__ = ["crs_urn", "rows_feature_collection", "encode_geojson", "read_corridors", "read_geojson"]
 
 log = logging.getLogger("vinemap")
 
@@ -137,26 +137,27 @@ def encode_geojson(fc: dict) -> bytes:
 MAX_CORRIDORS = 100_000
 
 
-def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024, max_corridors: int = MAX_CORRIDORS) -> list[dict]:
-    """The ``kind == "corridor"`` LineStrings of a row GeoJSON: [{'parcel', 'index', 'xy': (K, 2)}].
+def read_geojson(path, *, what: str, max_bytes: int = 256 * 1024 * 1024):
+    """``(Path, document)`` of a GeoJSON file that ``vinemap build`` writes (``what`` names it in errors:
+    "rows GeoJSON", "route graph"), read whole after checking that it is a regular file under ``max_bytes``.
 
     Raises
     ------
     MapFormatError
-        The file is unreadable, not GeoJSON, holds more than ``max_corridors``
-        corridors, or a corridor geometry is bad.
+        Not a regular file, missing, too large, unreadable or not valid JSON.
     """
     from pathlib import Path
 
     path = Path(path)
     try:
         if path.exists() and not path.is_file():
-            raise MapFormatError(f"{path}: not a regular file (a folder, device, FIFO or socket), so not a rows "
-                                 f"GeoJSON file")
+            raise MapFormatError(f"{path}: not a regular file (a folder, device, FIFO or socket), so not a {what} "
+                                 f"file")
         if not path.is_file():
-            raise MapFormatError(f"{path}: no such file (expected the rows GeoJSON that build --rows writes)")
+            raise MapFormatError(f"{path}: no such file (expected the {what} that build --rows writes)")
         if path.stat().st_size > max_bytes:
-            raise MapFormatError(f"{path}: {path.stat().st_size} bytes, over the {max_bytes}-byte limit for a rows file")
+            raise MapFormatError(f"{path}: {path.stat().st_size} bytes, over the {max_bytes}-byte limit for a "
+                                 f"{what} file")
         doc = json.loads(path.read_bytes())
     except (OSError, UnicodeDecodeError) as exc:
         raise MapFormatError(f"{path}: cannot read ({exc.__class__.__name__})") from None
@@ -166,6 +167,19 @@ def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024, max_corridors: i
         raise
     except ValueError:  # an integer of more than 4300 digits (Python's int-from-text limit)
         raise MapFormatError(f"{path}: not valid JSON (a number with too many digits)") from None
+    return path, doc
+
+
+def read_corridors(path, *, max_bytes: int = 256 * 1024 * 1024, max_corridors: int = MAX_CORRIDORS) -> list[dict]:
+    """The ``kind == "corridor"`` LineStrings of a row GeoJSON: [{'parcel', 'index', 'xy': (K, 2)}].
+
+    Raises
+    ------
+    MapFormatError
+        The file is unreadable, not GeoJSON, holds more than ``max_corridors``
+        corridors, or a corridor geometry is bad.
+    """
+    path, doc = read_geojson(path, what="rows GeoJSON", max_bytes=max_bytes)
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection" or not isinstance(doc.get("features"), list):
         raise MapFormatError(f"{path}: not a GeoJSON FeatureCollection")
     out = []
