@@ -14,7 +14,6 @@ corridor ends the ratio of the graph's shortest route to the grid A* distance on
 from __future__ import annotations
 
 import argparse
-import heapq
 import json
 import os
 import subprocess
@@ -33,24 +32,11 @@ LOADER = Path(os.environ.get("VINEMAP_NAV2_LOADER") or (
     / "tools" / "nav2-route-loader" / "nav2_route_graphload")
 
 
-def _dijkstra(adj, s):
-    dist, h = {s: 0.0}, [(0.0, s)]
-    while h:
-        d0, u = heapq.heappop(h)
-        if d0 > dist[u]:
-            continue
-        for v, c in adj.get(u, []):
-            if d0 + c < dist.get(v, np.inf):
-                dist[v] = d0 + c
-                heapq.heappush(h, (d0 + c, v))
-    return dist
-
-
 def main() -> int:
     from vinemap.io.mapfile import map_files, read_map
     from vinemap.io.vector import read_corridors
     from vinemap.plan import astar_searcher, free_space, xy_to_cell
-    from vinemap.routes import check_route
+    from vinemap.routes import check_route, shortest_routes
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path)
@@ -82,11 +68,8 @@ def main() -> int:
             off = np.array(meta["frame_origin"])
             nodes = {f["properties"]["id"]: np.array(f["geometry"]["coordinates"]) + off
                      for f in doc["features"] if f["geometry"]["type"] == "Point"}
-            adj = {}
-            for f in doc["features"]:
-                if f["geometry"]["type"] != "Point":
-                    p = f["properties"]
-                    adj.setdefault(p["startid"], []).append((p["endid"], p["cost"]))
+            edges = [(f["properties"]["startid"], f["properties"]["endid"], f["properties"]["cost"])
+                     for f in doc["features"] if f["geometry"]["type"] != "Point"]
             free = free_space(m.grid, robot_radius=meta["robot_radius_m"], resolution=m.metadata.resolution)
             search = astar_searcher(free)
             rng = np.random.default_rng(0)
@@ -98,7 +81,7 @@ def main() -> int:
                 rr, cc = xy_to_cell(p[:, 0], p[:, 1], resolution=m.metadata.resolution, origin=m.metadata.origin,
                                     shape=m.grid.shape)
                 found = search((rr[0], cc[0]), (rr[1], cc[1]))
-                dist = _dijkstra(adj, int(i)).get(int(j))
+                dist = shortest_routes(edges, int(i)).get(int(j))
                 if found is None or dist is None:
                     unreachable += found is not None  # the map joins them, the graph does not
                     continue

@@ -1,6 +1,5 @@
 """Route graphs (vinemap.routes): known answers on a generated block of rows, nav2's real loader, check_route."""
 
-import heapq
 import json
 import os
 import subprocess
@@ -11,7 +10,7 @@ import pytest
 
 from conftest import ROOT
 from vinemap.plan import astar_searcher, free_space, xy_to_cell
-from vinemap.routes import ROUTE_FRAME, check_route, route_feature_collection, route_graph
+from vinemap.routes import ROUTE_FRAME, check_route, route_feature_collection, route_graph, shortest_routes
 
 RES = 0.25
 #: nav2's route graph loader: $VINEMAP_NAV2_LOADER, else beside the data ($VINEMAP_DATA is shared/data/pnoa)
@@ -37,19 +36,7 @@ def _block(n_rows=10, spacing_px=12, top=20, bottom=180, width_px=4, H=200, W=16
 
 
 def _shortest(edges, start):
-    adj = {}
-    for e in edges:
-        adj.setdefault(e["start"], []).append((e["end"], e["cost"]))
-    dist, heap = {start: 0.0}, [(0.0, start)]
-    while heap:
-        d0, u = heapq.heappop(heap)
-        if d0 > dist[u]:
-            continue
-        for v, c in adj.get(u, []):
-            if d0 + c < dist.get(v, np.inf):
-                dist[v] = d0 + c
-                heapq.heappush(heap, (d0 + c, v))
-    return dist
+    return shortest_routes([(e["start"], e["end"], e["cost"]) for e in edges], start)
 
 
 def test_block_of_rows_gives_the_known_graph():

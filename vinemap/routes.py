@@ -30,7 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["RouteGraph", "route_graph", "route_feature_collection", "check_route", "ROUTE_FRAME"]
+__all__ = ["RouteGraph", "route_graph", "route_feature_collection", "check_route", "shortest_routes",
+           "ROUTE_FRAME"]
 
 #: the graph's frame for maps whose frame is the raster's CRS: the map frame shifted to the map's corner
 ROUTE_FRAME = "vinemap_route"
@@ -146,7 +147,7 @@ def _front_neighbours(free: np.ndarray, cells: np.ndarray, reach_px: float) -> l
 
 
 def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, origin, robot_radius: float = 0.3,
-                neighbours: int = 4, link_factor: float = 2.5, corridor_factor: float = 1.15,
+                neighbours: int = 4, corridor_factor: float = 1.15,
                 corridor_tolerance: float = 0.3, unknown: str = "obstacle") -> RouteGraph:
     """The route graph of a row map's corridors (see the module docstring).
 
@@ -163,9 +164,6 @@ def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, o
         Metres; every edge is drivable by a disc of this radius.
     neighbours : int
         Links tried from each corridor end to its nearest other ends.
-    link_factor : float
-        A link is kept when its A* path is at most this many times the straight distance (longer ways go
-        through other links).
     corridor_factor : float
         A corridor is driven end to end when A* does so within this factor of the mid-line's length.
     corridor_tolerance : float
@@ -213,10 +211,10 @@ def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, o
         d[np.arange(0, n, 2), np.arange(1, n, 2)] = d[np.arange(1, n, 2), np.arange(0, n, 2)] = np.inf
     tried: set = set()
 
-    def link(i, j, detour=True) -> bool:
-        """Plan a link between nodes i and j; add it each way when drivable (and, with ``detour``, when its
-        path is not a long detour from the straight line)."""
-        key = (min(i, j), max(i, j), detour)  # a link refused as a detour may still join two pieces
+    def link(i, j) -> bool:
+        """Plan a link between nodes i and j; add it each way when A* finds one (however it winds: a long
+        way round is still the way the map allows)."""
+        key = (min(i, j), max(i, j))
         if key in tried:
             return False
         tried.add(key)
@@ -224,8 +222,6 @@ def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, o
         if found is None:
             return False
         path, plen = found
-        if detour and plen * res > link_factor * max(d[i, j], 2 * res) + 2 * robot_radius:
-            return False
         simple = _simplified(free, path)
         x, y = cell_to_xy(simple[:, 0], simple[:, 1], resolution=res, origin=origin, shape=grid.shape)
         # from each end to its cell's centre (inside that free cell), then the path's corners
@@ -240,11 +236,11 @@ def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, o
         return True
 
     for i, j in _front_neighbours(free, cells, FRONT_REACH_M / res):  # ends whose free-space regions touch
-        link(i, j, detour=False)
+        link(i, j)
     for i in range(n):  # and each end's nearest others in a straight line
         for j in np.argsort(d[i], kind="stable")[:neighbours]:
             if np.isfinite(d[i, j]):
-                link(i, int(j), detour=False)
+                link(i, int(j))
     # join the pieces still apart, closest ends first, until no piece can reach another: only ends in one
     # free area of the inflated map can be joined, and those always can
     if n:
@@ -264,7 +260,7 @@ def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, o
             i, j = divmod(int(flat), n)
             if not np.isfinite(apart[i, j]) or i > j:
                 continue
-            if link(i, j, detour=False):  # around whatever parts them
+            if link(i, j):  # around whatever parts them
                 joined = True
                 break
         if not joined:
@@ -275,6 +271,32 @@ def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, o
     for k, e in enumerate(edges):
         e["id"] = n + k + 1
     return RouteGraph(nodes, edges, skipped, tuple(sorted(comps.values(), reverse=True)), float(robot_radius))
+
+
+def shortest_routes(edges, start) -> dict:
+    """Length of the shortest route from node ``start`` to every node it reaches (Dijkstra), over directed
+    ``edges`` given as ``(start, end, cost)`` triples: ``{node: metres}``.
+
+    Examples
+    --------
+    >>> shortest_routes([(1, 2, 3.0), (2, 3, 1.5), (1, 3, 5.0), (3, 1, 9.0)], 1)
+    {1: 0.0, 2: 3.0, 3: 4.5}
+    """
+    import heapq
+
+    adj: dict = {}
+    for s, e, c in edges:
+        adj.setdefault(s, []).append((e, float(c)))
+    dist, heap = {start: 0.0}, [(0.0, start)]
+    while heap:
+        d0, u = heapq.heappop(heap)
+        if d0 > dist[u]:
+            continue
+        for v, c in adj.get(u, []):
+            if d0 + c < dist.get(v, math.inf):
+                dist[v] = d0 + c
+                heapq.heappush(heap, (d0 + c, v))
+    return dict(sorted(dist.items()))
 
 
 def _coords(xy, offset, digits=3):
