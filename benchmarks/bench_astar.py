@@ -42,7 +42,7 @@ def main() -> int:
     ap.add_argument("--queries", type=int, default=10)
     a = ap.parse_args()
     from vinemap.io.mapfile import read_map
-    from vinemap.plan import _GridGraph, free_components, free_space
+    from vinemap.planning.search import GridGraph as _GridGraph, free_components, free_space
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -593,7 +593,7 @@ def test_check_reports_failures():
 
 
 def test_check_flags_a_planner_that_finds_no_path(monkeypatch):
-    import vinemap.plan as plan_module
+    import vinemap.planning.check as plan_module  # where the check looks ompl_path up
 
     def failing(*args, **kwargs):
         raise NoPathError("stub planner gave up")
@@ -606,6 +606,7 @@ def test_check_flags_a_planner_that_finds_no_path(monkeypatch):
 
 def test_check_flags_an_overlong_ompl_path(monkeypatch):
     import vinemap.plan as plan_module
+    import vinemap.planning.check as check_module  # where the check looks ompl_path up
 
     real = plan_module.ompl_path
 
@@ -614,7 +615,7 @@ def test_check_flags_an_overlong_ompl_path(monkeypatch):
         return path, plan_module.OmplStats(stats.planner, 10 * stats.length_cells + 10, stats.time_s,
                                            stats.n_states, stats.status)
 
-    monkeypatch.setattr(plan_module, "ompl_path", detour)
+    monkeypatch.setattr(check_module, "ompl_path", detour)
     report = check_navigability(np.zeros((10, 10), np.int8), resolution=0.1, origin=(0, 0), pairs=1, attempts=3)
     assert not report.ok
     assert "(best of 3 run(s) of 1 s) is longer than 1.5 x the A* path" in report.failures[0]
@@ -637,7 +638,7 @@ def test_check_rejects_bad_options(kwargs, match):
 # --------------------------------------------------------------------------- the compiled A* kernel
 def test_compiled_astar_matches_the_python_search_exactly():
     """Same cells expanded, same path, on random grids of every density (the plain search is the reference)."""
-    from vinemap.plan import _GridGraph
+    from vinemap.planning.search import GridGraph as _GridGraph
 
     rng = np.random.default_rng(7)
     queries = 0

@@ -253,7 +253,7 @@ def test_bad_options(kwargs, message):
 def test_corridor_check_searches_a_repeated_corridor_once(monkeypatch):
     """Issue 23: `check --rows` with a million corridors ran for half an hour; a file that repeats a corridor
     (the same ends and length) now costs one search, and every copy gets its result."""
-    import vinemap.rows as rows_mod
+    import vinemap.planning.corridors as rows_mod  # corridor_check's home (vinemap.rows re-exports it)
 
     grid = np.zeros((200, 300), np.int8)
     grid[90, 20:280] = OCCUPIED

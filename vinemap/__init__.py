@@ -45,8 +45,8 @@ _API = {
 }
 
 #: submodules reachable as attributes (``vinemap.plan.plan``), imported on first use
-_SUBMODULES = ("blocks", "classifier", "descriptors", "evaluate", "io", "model", "occupancy", "photometric", "pipeline",
-               "plan", "render", "rows", "segment", "testing", "training", "traversability")
+_SUBMODULES = ("blocks", "classifier", "descriptors", "evaluate", "grid", "io", "model", "occupancy", "photometric",
+               "pipeline", "plan", "planning", "render", "rows", "segment", "testing", "training", "traversability")
 
 __all__ = sorted(_API) + ["__version__"]
 

@@ -9,7 +9,11 @@ import numpy as np
 
 from ._cli_common import BoundedInt, echo_path, finite_float
 from .errors import MapFormatError, NavigabilityError, NoPathError, OutputExistsError, VinemapError
-from .plan import OMPL_PLANNERS, PLANNERS, _m, check_navigability, plan as plan_path
+from .grid import cell_to_xy, metres_text as _m
+from .planning.check import check_navigability
+from .planning.ompl import OMPL_PLANNERS
+from .planning.plan import PLANNERS, plan as plan_path
+from .planning.search import free_space
 
 __all__ = ["plan", "check", "COMMANDS"]
 
@@ -115,8 +119,6 @@ def _no_go_picture(grid: np.ndarray, free: np.ndarray, unknown: str) -> tuple[np
 
 def _cells_to_px(to_px, meta, shape):
     """(rows, cols) of cell centres -> (K, 2) source-image pixel positions (pixel centres at .5)."""
-    from .plan import cell_to_xy
-
     def cell_px(rows, cols):
         x, y = cell_to_xy(rows, cols, resolution=meta.resolution, origin=meta.origin, shape=shape)
         return to_px(np.column_stack([x, y]))
@@ -253,8 +255,6 @@ def _refuse_inputs_as_outputs(outputs, inputs: dict) -> None:
 
 def _refuse_lonlat(occ, points: dict) -> None:
     """A point outside a projected map that reads as longitude/latitude gets a message that says so."""
-    from .plan import _m
-
     xmin, ymin, xmax, ymax = occ.bounds
     dx, dy = _datum(occ.metadata)
     for name, (x, y) in points.items():
@@ -364,8 +364,6 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
     _refuse_map_folder_files(outputs, map_yaml, meta.image)
     if not pixels:
         _refuse_lonlat(occ, {"--start": start, "--goal": goal})
-
-    from .plan import free_space
 
     free = free_space(occ.grid, robot_radius=robot_radius, resolution=meta.resolution, unknown=unknown)
     import logging
@@ -516,108 +514,37 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, route_path, min_p
             raise MapFormatError(f"{map_yaml}: the YAML names no route graph (files: route_geojson); build the map "
                                  f"with --rows or pass --route ROUTE.geojson")
     if rows_path is not None:
-        from .io.vector import read_corridors
-
-        corridors = read_corridors(rows_path)
-        dx, dy = _datum(meta)  # the row file is in the CRS; a --local-frame map is shifted by its datum
-        for cor in corridors:
-            cor["xy"] = cor["xy"] - [dx, dy]
+        corridors = _read_corridors(rows_path, meta)
     stops = _read_waypoints(waypoints) if waypoints is not None else None
+    route_doc, route_corridors, sources = None, None, {"map": str(map_yaml)}
+    if route_path is not None:
+        route_path, route_doc, route_corridors = _read_route(occ, route_path, corridors)
+        sources["route"] = str(route_path)
+    if stops is not None:
+        sources["waypoints"] = str(waypoints)
+    if corridors is not None:
+        sources["rows"] = str(rows_path)
     from ._cli_common import progress_bar
 
     import logging
 
-    logging.getLogger("vinemap").info("checking %d pair(s) with %s and a %g m robot", pairs,
-                                      ", ".join(("astar",) + (tuple(dict.fromkeys(planners)) or ("rrtconnect",))),
+    planners = ("astar",) + (tuple(dict.fromkeys(planners)) or ("rrtconnect",))
+    logging.getLogger("vinemap").info("checking %d pair(s) with %s and a %g m robot", pairs, ", ".join(planners),
                                       robot_radius)
     with progress_bar("checking pairs") as progress:
         report = check_navigability(occ.grid, resolution=meta.resolution, origin=meta.origin,
                                     robot_radius=robot_radius, pairs=pairs, seed=seed, unknown=unknown,
-                                    length_factor=length_factor,
-                                    planners=("astar",) + (tuple(dict.fromkeys(planners)) or ("rrtconnect",)),
-                                    time_limit=time_limit, progress=progress)
-    out = [] if as_json else None
-
-    def say(line):
-        if out is None:
-            click.echo(line)
-
-    say(f"map: {map_yaml}")
-    say(report.summary().rsplit("\n", 1)[0])  # the overall result line comes last, after every check
-    failures = list(report.failures)
-    sizes = report.component_sizes
-    largest_share = float(sizes[0] / sizes.sum()) if len(sizes) else 0.0
-    if largest_share < min_largest_share:
-        failures.append(f"the largest free component holds {largest_share:.1%} of the free space, under "
-                        f"--min-largest-share {min_largest_share:.0%}")
-    stop_report = None
-    if stops is not None:
-        stop_report = _check_waypoints(occ, stops, robot_radius=robot_radius, unknown=unknown)
-        n_ok = sum(s["ok"] for s in stop_report)
-        say(f"waypoints ({waypoints}): {n_ok}/{len(stop_report)} free and reachable from waypoint 1")
-        for s in stop_report:
-            if not s["ok"]:
-                say(f"  waypoint {s['index']} ({_m(s['x'])}, {_m(s['y'])}) m: {s['reason']}")
-        if n_ok < len(stop_report):
-            failures.append(f"{len(stop_report) - n_ok} of {len(stop_report)} waypoints are blocked or not "
-                            f"reachable from waypoint 1")
-    results = None
-    if corridors is not None:
-        from .rows import corridor_check
-
-        results = corridor_check(occ.grid, corridors, resolution=meta.resolution, origin=meta.origin,
-                                 robot_radius=robot_radius, length_factor=corridor_factor, unknown=unknown)
-        n_ok = sum(r["passable"] for r in results)
-        n_in = sum(r["entered"] for r in results)
-        share = n_ok / len(results) if results else 0.0
-        share_in = n_in / len(results) if results else 0.0
-        say(f"corridors ({rows_path}): {n_ok}/{len(results)} passable ({share:.1%}), {n_in}/{len(results)} "
-            f"entered ({share_in:.1%}: both ends in the largest free area) for a {robot_radius:g} m robot, "
-            f"path <= {corridor_factor:g} x mid-line")
-        for r in [r for r in results if not r["passable"]][:10]:
-            say(f"  parcel {r['parcel']} corridor {r['index']} ({r['length_m']:.1f} m): {r['reason']}")
-        for r in [r for r in results if r["passable"] and not r["entered"]][:10]:
-            say(f"  parcel {r['parcel']} corridor {r['index']} ({r['length_m']:.1f} m): passable, but "
-                f"{r['entry_reason']}")
-        if not results:
-            failures.append(f"{rows_path} holds no corridors")
-        elif share < min_passable:
-            failures.append(f"{n_ok}/{len(results)} corridors passable ({share:.1%}), under --min-passable "
-                            f"{min_passable:.0%}")
-        if results and share_in < min_passable:
-            failures.append(f"{n_in}/{len(results)} corridors entered ({share_in:.1%}: both ends reachable from "
-                            f"the largest free area), under --min-passable {min_passable:.0%}")
-    route_report = None
-    if route_path is not None:
-        route_report = _check_route(occ, route_path, rows_path, corridors, robot_radius, unknown)
-        say(f"route graph ({route_report['path']}): {route_report['nodes']} nodes, {route_report['edges']} edges, "
-            f"{len(route_report['pieces'])} piece(s); {len(route_report['blocked_edges'])} edge(s) not free for a "
-            f"{robot_radius:g} m robot" + ("" if route_report["off_corridor"] is None else
-                                           f", {len(route_report['off_corridor'])} corridor edge(s) off their "
-                                           f"mid-line"))
-        failures += [f"route graph: {f}" for f in route_report["failures"]]
-    say("result: " + ("OK" if not failures else f"FAILED ({len(failures)} problem(s))"))
+                                    length_factor=length_factor, planners=planners, time_limit=time_limit,
+                                    progress=progress, waypoints=stops, corridors=corridors, route=route_doc,
+                                    route_corridors=route_corridors, min_largest_share=min_largest_share,
+                                    min_passable=min_passable, corridor_factor=corridor_factor, sources=sources)
     if as_json:
         import json
 
-        h, w = report.shape
-        doc = {
-            "map": str(map_yaml), "ok": not failures, "failures": failures,
-            "width": w, "height": h, "resolution": report.resolution, "robot_radius": report.robot_radius,
-            "unknown": report.unknown,
-            "shares": {"free": report.free_share, "occupied": report.occupied_share, "unknown": report.unknown_share,
-                       "free_after_inflation": report.inflated_free_share},
-            "components": {"count": int(len(sizes)), "largest_cells": int(sizes[0]) if len(sizes) else 0,
-                           "largest_share": largest_share, "sizes": [int(s) for s in sizes[:20]]},
-            "pairs": [{"kind": p.kind, "start_cell": list(p.start_cell), "goal_cell": list(p.goal_cell),
-                       "length_m": p.length_m, "time_s": p.time_s, "ok": p.ok} for p in report.pairs],
-            "waypoints": stop_report,
-            "route": route_report,
-            "corridors": None if results is None else {
-                "passable": sum(r["passable"] for r in results), "entered": sum(r["entered"] for r in results),
-                "count": len(results), "results": results},
-        }
-        click.echo(json.dumps(doc, indent=1, allow_nan=False))
+        click.echo(json.dumps(report.to_dict(), indent=1, allow_nan=False))
+    else:
+        click.echo(report.summary())
+    failures = report.failures
     if failures:
         more = len(failures) - 1
         raise NavigabilityError(f"{map_yaml}: not navigable: {failures[0]}"
@@ -628,27 +555,29 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, route_path, min_p
 MAX_ROUTE_BYTES = 256 * 1024 * 1024
 
 
-def _check_route(occ, route_path: Path, rows_path, corridors, robot_radius: float, unknown: str) -> dict:
-    """vinemap.routes.check_route on the route graph at ``route_path``, with the row file's corridors when
-    --rows gave them or the YAML names a row file."""
+def _read_route(occ, route_path: Path, corridors):
+    """The route graph at ``route_path``: ``(path, GeoJSON document, corridors its corridor edges follow)``;
+    the corridors are those --rows gave, else the row file the YAML names (None without one)."""
     from .io.mapfile import map_files
     from .io.vector import read_geojson
-    from .routes import check_route
 
     files = map_files(occ)
     route_path, doc = read_geojson(route_path, what="route graph", max_bytes=MAX_ROUTE_BYTES)
     if corridors is None and files.get("rows_geojson") is not None and files["rows_geojson"].is_file():
-        from .io.vector import read_corridors
+        corridors = _read_corridors(files["rows_geojson"], occ.metadata)
+    return route_path, doc, corridors
 
-        corridors = read_corridors(files["rows_geojson"])
-        dx, dy = _datum(occ.metadata)
-        for cor in corridors:
-            cor["xy"] = cor["xy"] - [dx, dy]
-    report = check_route(occ.grid, doc, resolution=occ.metadata.resolution, origin=occ.metadata.origin,
-                         robot_radius=robot_radius, corridors=corridors, unknown=unknown)
-    if corridors is None:
-        report["off_corridor"] = None
-    return dict(report, path=str(route_path))
+
+def _read_corridors(rows_path: Path, meta) -> list[dict]:
+    """The row file's corridors, shifted into the map frame (the file is in the CRS; a --local-frame map is
+    shifted by its datum)."""
+    from .io.vector import read_corridors
+
+    corridors = read_corridors(rows_path)
+    dx, dy = _datum(meta)
+    for cor in corridors:
+        cor["xy"] = cor["xy"] - [dx, dy]
+    return corridors
 
 
 #: bounds of a waypoints file (each waypoint costs a flood of its component)
@@ -694,34 +623,6 @@ def _read_waypoints(path: Path) -> np.ndarray:
     if not pts:
         raise UsageError(f"{path}: no waypoints (expected lines of 'x,y' in map-frame metres)")
     return np.asarray(pts, float)
-
-
-def _check_waypoints(occ, stops: np.ndarray, *, robot_radius: float, unknown: str) -> list[dict]:
-    """Each waypoint: inside the map, free for the robot, and in the same free component as waypoint 1."""
-    from .plan import free_components, free_space, xy_to_cell
-
-    meta = occ.metadata
-    free = free_space(occ.grid, robot_radius=robot_radius, resolution=meta.resolution, unknown=unknown)
-    labels, _ = free_components(free)
-    h, w = free.shape
-    rr, cc = xy_to_cell(stops[:, 0], stops[:, 1], resolution=meta.resolution, origin=meta.origin, shape=free.shape)
-    out, first = [], None
-    for i, (x, y, r, c) in enumerate(zip(stops[:, 0], stops[:, 1], rr, cc), start=1):
-        entry = {"index": i, "x": float(x), "y": float(y), "row": int(r), "col": int(c), "ok": False}
-        if not (0 <= r < h and 0 <= c < w):
-            entry["reason"] = "outside the map"
-        elif not free[r, c]:
-            entry["reason"] = f"blocked (an obstacle{'' if unknown == 'free' else ' or unknown cell'} within " \
-                              f"the robot radius {robot_radius:g} m)"
-        else:
-            label = int(labels[r, c])
-            if first is None:
-                first = label
-            entry["ok"] = label == first
-            if not entry["ok"]:
-                entry["reason"] = "not reachable from waypoint 1 (another connected component of free space)"
-        out.append(entry)
-    return out
 
 
 COMMANDS = [plan, check]

@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from .errors import UsageError
+from .grid import FREE, OCCUPIED, UNKNOWN, check_grid
 
 __all__ = [
     "UNKNOWN",
@@ -33,12 +34,6 @@ __all__ = [
     "remove_specks",
     "downsample_occupancy",
 ]
-
-UNKNOWN = -1
-FREE = 0
-OCCUPIED = 100
-
-_CELL_VALUES = (UNKNOWN, FREE, OCCUPIED)
 
 
 # --------------------------------------------------------------------------- checks
@@ -80,26 +75,6 @@ def _check_valid(valid, shape: tuple[int, ...]) -> np.ndarray | None:
     if valid.shape != shape:
         raise UsageError(f"valid: shape {valid.shape} does not match the map shape {shape}.")
     return valid
-
-
-def _check_grid(grid) -> np.ndarray:
-    grid = _check_2d("grid", grid)
-    if grid.dtype == np.bool_ or not np.issubdtype(grid.dtype, np.integer):
-        raise UsageError(f"grid: should be an integer occupancy grid, got dtype {grid.dtype}.")
-    step = max(1, (1 << 24) // max(1, grid.shape[1]))  # rows per check: a bounded mask, whatever the grid
-    for r in range(0, grid.shape[0], step):
-        part = grid[r:r + step]
-        if part.dtype == np.int8:  # a 256-entry lookup is much faster than np.isin
-            allowed = np.zeros(256, dtype=bool)
-            allowed[np.array(_CELL_VALUES, dtype=np.int8).view(np.uint8)] = True
-            bad = ~allowed[part.view(np.uint8)]
-        else:
-            bad = ~((part == UNKNOWN) | (part == FREE) | (part == OCCUPIED))
-        if bad.any():
-            raise UsageError(
-                f"grid: cell values must be -1, 0 or 100, found {part[bad].flat[0]}."
-            )
-    return grid.astype(np.int8, copy=False)
 
 
 def _check_count(name: str, value, *, min_value: int) -> int:
@@ -357,7 +332,7 @@ def remove_specks(grid, min_cells: int, *, out: np.ndarray | None = None) -> np.
            [100, 100, 100],
            [100, 100, 100]], dtype=int8)
     """
-    checked = _check_grid(grid)
+    checked = check_grid(grid, allow_empty=True)
     min_cells = _check_count("min_cells", min_cells, min_value=0)
     if out is None:
         out = checked.copy()
@@ -365,20 +340,7 @@ def remove_specks(grid, min_cells: int, *, out: np.ndarray | None = None) -> np.
         out[...] = checked
     if min_cells <= 1 or out.size == 0:
         return out
-    H, W = out.shape
-    block = SPECK_BLOCK
-    if max(H, W) <= block or min_cells > block // 4:
-        windows = [((0, H, 0, W), (slice(None), slice(None)), (slice(0, H), slice(0, W)))]
-    else:
-        h = min_cells  # a component reaching the window's cut edge from the block has > min_cells cells
-        windows = []
-        for a in range(0, H, block):
-            b = min(H, a + block)
-            for c in range(0, W, block):
-                d = min(W, c + block)
-                r0, r1, c0, c1 = max(0, a - h), min(H, b + h), max(0, c - h), min(W, d + h)
-                windows.append(((r0, r1, c0, c1), (slice(a - r0, b - r0), slice(c - c0, d - c0)),
-                                (slice(a, b), slice(c, d))))
+    windows = _speck_windows(out.shape, min_cells)
     # every block's pass 1 before any pass 2: the holes are judged after the specks are gone
     for (r0, r1, c0, c1), core, dst in windows:  # 1. occupied specks -> free
         win = out[r0:r1, c0:c1]
@@ -405,6 +367,24 @@ def remove_specks(grid, min_cells: int, *, out: np.ndarray | None = None) -> np.
             view = out[dst]
             view[fill[labels[core]]] = OCCUPIED
     return out
+
+
+def _speck_windows(shape: tuple[int, int], min_cells: int) -> list:
+    """``remove_specks``' windows: ((r0, r1, c0, c1) window, its core inside it, the core in the grid)."""
+    H, W = shape
+    block = SPECK_BLOCK
+    if max(H, W) <= block or min_cells > block // 4:
+        return [((0, H, 0, W), (slice(None), slice(None)), (slice(0, H), slice(0, W)))]
+    h = min_cells  # a component reaching the window's cut edge from the block has > min_cells cells
+    windows = []
+    for a in range(0, H, block):
+        b = min(H, a + block)
+        for c in range(0, W, block):
+            d = min(W, c + block)
+            r0, r1, c0, c1 = max(0, a - h), min(H, b + h), max(0, c - h), min(W, d + h)
+            windows.append(((r0, r1, c0, c1), (slice(a - r0, b - r0), slice(c - c0, d - c0)),
+                            (slice(a, b), slice(c, d))))
+    return windows
 
 
 def downsample_occupancy(grid, factor: int) -> np.ndarray:
@@ -457,7 +437,7 @@ def downsample_occupancy(grid, factor: int) -> np.ndarray:
     array([[  0, 100,   0],
            [  0,  -1,   0]], dtype=int8)
     """
-    grid = _check_grid(grid)
+    grid = check_grid(grid, allow_empty=True)
     factor = _check_count("factor", factor, min_value=1)
     if factor == 1:
         return grid.copy()

@@ -2,9 +2,9 @@
 
 A vineyard robot drives the inter-rows and turns in the headlands.  The graph
 has a node at each end of every corridor that a robot of the given radius can
-drive end to end (the corridor check of :func:`vinemap.rows.corridor_check`),
+drive end to end (the corridor check of :func:`vinemap.planning.corridors.corridor_check`),
 an edge each way along every such corridor's mid-line, and *links*: edges
-each way between corridor ends that the grid A* (:func:`vinemap.plan.astar_path`)
+each way between corridor ends that the grid A* (:func:`vinemap.planning.search.astar_path`)
 joins on the map inflated by the robot radius: each end with its nearest
 others (headland turns within a parcel, tracks between parcels), then the
 closest reachable ends of the pieces that are still apart, until every piece
@@ -29,6 +29,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .grid import cell_to_xy, xy_to_cell
+from .planning.corridors import corridor_check
+from .planning.search import astar_searcher, free_components, free_space, segment_is_free
 
 __all__ = ["RouteGraph", "route_graph", "route_feature_collection", "check_route", "shortest_routes",
            "ROUTE_FRAME"]
@@ -76,8 +80,6 @@ def _simplified(free, cells: np.ndarray) -> np.ndarray:
     """A* cells thinned to the corners of a polyline that stays on free cells (else every cell)."""
     import cv2
 
-    from .plan import segment_is_free
-
     if len(cells) <= 2:
         return cells
     pts = cv2.approxPolyDP(cells[:, ::-1].astype(np.int32).reshape(-1, 1, 2), 0.5, False)[:, 0, ::-1]
@@ -91,8 +93,6 @@ def _drivable_line(free, xy: np.ndarray, res: float, origin, shape, tolerance: f
     A* path that keeps within ``tolerance`` metres of the mid-line (the mid-line passes within the robot
     radius of a vine somewhere), thinned, its ends the mid-line's; None when there is none."""
     import cv2
-
-    from .plan import astar_searcher, cell_to_xy, segment_is_free
 
     H, W = shape
     rc = np.stack([H - (xy[:, 1] - origin[1]) / res - 0.5, (xy[:, 0] - origin[0]) / res - 0.5], axis=1)
@@ -146,6 +146,59 @@ def _front_neighbours(free: np.ndarray, cells: np.ndarray, reach_px: float) -> l
     return sorted((ok[a], ok[b]) for a, b in pairs)
 
 
+def _corridor_edges(free, corridors, checks, res: float, origin, shape, tolerance: float):
+    """The nodes (both ends) and edges (each way) of every corridor the robot drives, and the corridors
+    left out with the reason: ``(nodes, edges, skipped)``."""
+    nodes, edges, skipped = [], [], []
+    for c, chk in zip(corridors, checks):
+        if not chk["passable"]:
+            skipped.append({"parcel": c.get("parcel"), "corridor": c.get("index"), "reason": chk["reason"]})
+            continue
+        xy = np.asarray(c["xy"], float)
+        line = _drivable_line(free, xy, res, origin, shape, tolerance)
+        if line is None:
+            skipped.append({"parcel": c.get("parcel"), "corridor": c.get("index"),
+                            "reason": f"no way for the robot within {tolerance:g} m of its mid-line"})
+            continue
+        for end, p in enumerate((xy[0], xy[-1])):
+            nodes.append({"id": len(nodes) + 1, "xy": p, "parcel": c.get("parcel"), "corridor": c.get("index"),
+                          "end": end})
+        a, b = nodes[-2]["id"], nodes[-1]["id"]
+        length = float(np.hypot(*np.diff(line, axis=0).T).sum())
+        for s, e, line in ((a, b, line), (b, a, line[::-1])):
+            edges.append({"start": s, "end": e, "kind": "corridor", "cost": length, "xy": line,
+                          "parcels": [c.get("parcel")], "corridor": c.get("index")})
+    return nodes, edges, skipped
+
+
+def _join_pieces(free, parent: list, cells: np.ndarray, d: np.ndarray, link) -> None:
+    """Join the pieces of the graph still apart, closest ends first (``link(i, j)`` plans one), until no
+    piece can reach another: only ends in one free area of the inflated map can be joined, and those
+    always can."""
+    n = len(cells)
+    area, _ = free_components(free)  # as A* moves: 8-connected, no corner cutting
+    H, W = free.shape
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < H) & (cells[:, 1] >= 0) & (cells[:, 1] < W)
+    node_area = np.where(inside, area[np.clip(cells[:, 0], 0, H - 1), np.clip(cells[:, 1], 0, W - 1)], 0)
+    node_area = np.where(node_area > 0, node_area, -1 - np.arange(n))  # a blocked end joins nothing
+    while True:
+        roots = np.array([_find(parent, i) for i in range(n)])
+        if len(set(roots.tolist())) == 1:
+            break
+        apart = d.copy()
+        apart[(roots[:, None] == roots[None, :]) | (node_area[:, None] != node_area[None, :])] = np.inf
+        joined = False
+        for flat in np.argsort(apart, axis=None, kind="stable")[:200]:  # the closest pairs across pieces
+            i, j = divmod(int(flat), n)
+            if not np.isfinite(apart[i, j]) or i > j:
+                continue
+            if link(i, j):  # around whatever parts them
+                joined = True
+                break
+        if not joined:
+            break
+
+
 def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, origin, robot_radius: float = 0.3,
                 neighbours: int = 4, corridor_factor: float = 1.15,
                 corridor_tolerance: float = 0.3, unknown: str = "obstacle") -> RouteGraph:
@@ -170,34 +223,13 @@ def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, o
         Metres: a corridor edge follows the mid-line, or where the robot cannot, an A* path that keeps this
         close to it (else the corridor is left out, with the reason).
     """
-    from .plan import astar_searcher, cell_to_xy, free_components, free_space, xy_to_cell
-    from .rows import corridor_check
-
     res = float(resolution)
     grid = np.asarray(grid)
-    checks = corridor_check(grid, corridors, resolution=res, origin=origin, robot_radius=robot_radius,
-                            length_factor=corridor_factor, unknown=unknown)
     free = free_space(grid, robot_radius=robot_radius, resolution=res, unknown=unknown)
+    checks = corridor_check(grid, corridors, resolution=res, origin=origin, robot_radius=robot_radius,
+                            length_factor=corridor_factor, unknown=unknown, free=free)
     search = astar_searcher(free)
-    nodes, edges, skipped = [], [], []
-    for c, chk in zip(corridors, checks):
-        if not chk["passable"]:
-            skipped.append({"parcel": c.get("parcel"), "corridor": c.get("index"), "reason": chk["reason"]})
-            continue
-        xy = np.asarray(c["xy"], float)
-        line = _drivable_line(free, xy, res, origin, grid.shape, corridor_tolerance)
-        if line is None:
-            skipped.append({"parcel": c.get("parcel"), "corridor": c.get("index"),
-                            "reason": f"no way for the robot within {corridor_tolerance:g} m of its mid-line"})
-            continue
-        for end, p in enumerate((xy[0], xy[-1])):
-            nodes.append({"id": len(nodes) + 1, "xy": p, "parcel": c.get("parcel"), "corridor": c.get("index"),
-                          "end": end})
-        a, b = nodes[-2]["id"], nodes[-1]["id"]
-        length = float(np.hypot(*np.diff(line, axis=0).T).sum())
-        for s, e, line in ((a, b, line), (b, a, line[::-1])):
-            edges.append({"start": s, "end": e, "kind": "corridor", "cost": length, "xy": line,
-                          "parcels": [c.get("parcel")], "corridor": c.get("index")})
+    nodes, edges, skipped = _corridor_edges(free, corridors, checks, res, origin, grid.shape, corridor_tolerance)
     n = len(nodes)
     parent = list(range(n))
     for i in range(0, n, 2):
@@ -241,30 +273,8 @@ def route_graph(grid: np.ndarray, corridors: list[dict], *, resolution: float, o
         for j in np.argsort(d[i], kind="stable")[:neighbours]:
             if np.isfinite(d[i, j]):
                 link(i, int(j))
-    # join the pieces still apart, closest ends first, until no piece can reach another: only ends in one
-    # free area of the inflated map can be joined, and those always can
-    if n:
-        area, _ = free_components(free)  # as A* moves: 8-connected, no corner cutting
-        H, W = free.shape
-        inside = (cells[:, 0] >= 0) & (cells[:, 0] < H) & (cells[:, 1] >= 0) & (cells[:, 1] < W)
-        node_area = np.where(inside, area[np.clip(cells[:, 0], 0, H - 1), np.clip(cells[:, 1], 0, W - 1)], 0)
-        node_area = np.where(node_area > 0, node_area, -1 - np.arange(n))  # a blocked end joins nothing
-    while n:
-        roots = np.array([_find(parent, i) for i in range(n)])
-        if len(set(roots.tolist())) == 1:
-            break
-        apart = d.copy()
-        apart[(roots[:, None] == roots[None, :]) | (node_area[:, None] != node_area[None, :])] = np.inf
-        joined = False
-        for flat in np.argsort(apart, axis=None, kind="stable")[:200]:  # the closest pairs across pieces
-            i, j = divmod(int(flat), n)
-            if not np.isfinite(apart[i, j]) or i > j:
-                continue
-            if link(i, j):  # around whatever parts them
-                joined = True
-                break
-        if not joined:
-            break
+    if n:  # join the pieces still apart, closest ends first
+        _join_pieces(free, parent, cells, d, link)
     comps = {}
     for i in range(n):
         comps[_find(parent, i)] = comps.get(_find(parent, i), 0) + 1
@@ -349,31 +359,9 @@ def _point_to_polyline(p: np.ndarray, line: np.ndarray) -> np.ndarray:
     return np.hypot(*(p[:, None, :] - q).transpose(2, 0, 1)).min(axis=1)
 
 
-def check_route(grid: np.ndarray, doc: dict, *, resolution: float, origin, robot_radius: float = 0.35,
-                corridors: list[dict] | None = None, tolerance: float = 0.3, unknown: str = "obstacle") -> dict:
-    """Check a route graph (a GeoJSON document as :func:`route_feature_collection` writes it) against a map.
-
-    * the document is one nav2's loader takes (``../shared/reference/nav2-route-graph.md``): every feature
-      has a geometry type; nodes have unsigned 32-bit ids and string frames; edges unsigned ids, a
-      ``startid`` and ``endid`` that name nodes, and a numeric ``cost``; ids are unique across both;
-    * every edge's geometry (and every node) is free for a disc robot of ``robot_radius`` on ``grid``;
-    * the graph is one piece wherever the map connects its nodes: no two pieces have nodes in the same
-      connected free area of the inflated map;
-    * with ``corridors`` (map frame, as :func:`route_graph` takes them), every ``corridor`` edge lies within
-      ``tolerance`` metres of its corridor's mid-line, and that mid-line within ``tolerance`` of the edge.
-
-    Coordinates are read in the document's frame and shifted by its ``vinemap.frame_origin`` (0, 0 if
-    absent) into the map frame.  Returns a dict: ``nodes``, ``edges``, ``pieces`` (node counts, largest first),
-    ``blocked_edges`` and ``off_corridor`` (edge ids), ``failures`` (one line each; empty when it holds).
-    """
-    from .plan import free_components, free_space, segment_is_free, xy_to_cell
-
-    failures: list[str] = []
-    feats = doc.get("features") if isinstance(doc, dict) else None
-    if not isinstance(feats, list):
-        return {"nodes": 0, "edges": 0, "pieces": [], "blocked_edges": [], "off_corridor": [],
-                "failures": ["not a GeoJSON FeatureCollection (no features array)"]}
-    meta = doc.get("vinemap") if isinstance(doc.get("vinemap"), dict) else {}
+def _read_graph(feats: list, meta: dict, failures: list) -> tuple[dict, list]:
+    """The nodes ``{id: xy}`` and edges ``[(id, start, end, xy, metadata)]`` of a route graph's features,
+    shifted into the map frame; every problem nav2's loader would have is added to ``failures``."""
     off = meta.get("frame_origin", [0.0, 0.0])
     try:
         off = np.asarray(off, float).reshape(2)
@@ -418,28 +406,13 @@ def check_route(grid: np.ndarray, doc: dict, *, resolution: float, origin, robot
                               else {}))
         except (TypeError, ValueError, KeyError, IndexError):
             failures.append(f"feature {k} (id {fid}): bad coordinates")
-    for fid, s, e, _, _ in edges:
-        if s not in nodes or e not in nodes:
-            failures.append(f"edge {fid}: startid {s} or endid {e} names no node (nav2's loader refuses the graph)")
-    if not nodes or not edges:
-        failures.append("the graph needs at least one node and one edge")
-    res = float(resolution)
-    free = free_space(grid, robot_radius=robot_radius, resolution=res, unknown=unknown)
+    return nodes, edges
+
+
+def _pieces(free, nodes: dict, edges: list, res: float, origin, robot_radius: float, failures: list) -> dict:
+    """The graph's connected pieces ``{root: [node ids]}``; a node off the free cells, or two pieces in one
+    free area of the map, is added to ``failures``."""
     H, W = free.shape
-    ox, oy = float(origin[0]), float(origin[1])
-
-    def cont(xy):  # map frame -> continuous (row, col) cell coordinates
-        return np.stack([H - (xy[:, 1] - oy) / res - 0.5, (xy[:, 0] - ox) / res - 0.5], axis=1)
-
-    blocked = []
-    for fid, s, e, xy, _ in edges:
-        rc = cont(xy)
-        if len(rc) == 1:
-            rc = np.concatenate([rc, rc])
-        if not all(segment_is_free(free, tuple(a), tuple(b)) for a, b in zip(rc[:-1], rc[1:])):
-            blocked.append(fid)
-    if blocked:
-        failures.append(f"{len(blocked)} edge(s) not free for a {robot_radius:g} m robot, e.g. edge {blocked[0]}")
     ids_n = sorted(nodes)
     index = {n: i for i, n in enumerate(ids_n)}
     parent = list(range(len(ids_n)))
@@ -467,6 +440,61 @@ def check_route(grid: np.ndarray, doc: dict, *, resolution: float, origin, robot
         if split:
             failures.append(f"the graph is in {len(pieces)} pieces, {max(len(area_pieces[a]) for a in split)} of "
                             f"them in one free area of the map: the map connects what the graph does not")
+    return pieces
+
+
+def check_route(grid: np.ndarray, doc: dict, *, resolution: float, origin, robot_radius: float = 0.35,
+                corridors: list[dict] | None = None, tolerance: float = 0.3, unknown: str = "obstacle",
+                free=None) -> dict:
+    """Check a route graph (a GeoJSON document as :func:`route_feature_collection` writes it) against a map.
+
+    * the document is one nav2's loader takes (``../shared/reference/nav2-route-graph.md``): every feature
+      has a geometry type; nodes have unsigned 32-bit ids and string frames; edges unsigned ids, a
+      ``startid`` and ``endid`` that name nodes, and a numeric ``cost``; ids are unique across both;
+    * every edge's geometry (and every node) is free for a disc robot of ``robot_radius`` on ``grid``;
+    * the graph is one piece wherever the map connects its nodes: no two pieces have nodes in the same
+      connected free area of the inflated map;
+    * with ``corridors`` (map frame, as :func:`route_graph` takes them), every ``corridor`` edge lies within
+      ``tolerance`` metres of its corridor's mid-line, and that mid-line within ``tolerance`` of the edge.
+
+    Coordinates are read in the document's frame and shifted by its ``vinemap.frame_origin`` (0, 0 if
+    absent) into the map frame.  ``free`` is the inflated map when the caller has it already
+    (:func:`~vinemap.planning.search.free_space` of the same grid, radius and ``unknown``, as
+    :func:`vinemap.planning.check.check_navigability` passes it).  Returns a dict: ``nodes``, ``edges``,
+    ``pieces`` (node counts, largest first), ``blocked_edges`` and ``off_corridor`` (edge ids), ``failures``
+    (one line each; empty when it holds).
+    """
+    failures: list[str] = []
+    feats = doc.get("features") if isinstance(doc, dict) else None
+    if not isinstance(feats, list):
+        return {"nodes": 0, "edges": 0, "pieces": [], "blocked_edges": [], "off_corridor": [],
+                "failures": ["not a GeoJSON FeatureCollection (no features array)"]}
+    meta = doc.get("vinemap") if isinstance(doc.get("vinemap"), dict) else {}
+    nodes, edges = _read_graph(feats, meta, failures)
+    for fid, s, e, _, _ in edges:
+        if s not in nodes or e not in nodes:
+            failures.append(f"edge {fid}: startid {s} or endid {e} names no node (nav2's loader refuses the graph)")
+    if not nodes or not edges:
+        failures.append("the graph needs at least one node and one edge")
+    res = float(resolution)
+    if free is None:
+        free = free_space(grid, robot_radius=robot_radius, resolution=res, unknown=unknown)
+    H, W = free.shape
+    ox, oy = float(origin[0]), float(origin[1])
+
+    def cont(xy):  # map frame -> continuous (row, col) cell coordinates
+        return np.stack([H - (xy[:, 1] - oy) / res - 0.5, (xy[:, 0] - ox) / res - 0.5], axis=1)
+
+    blocked = []
+    for fid, s, e, xy, _ in edges:
+        rc = cont(xy)
+        if len(rc) == 1:
+            rc = np.concatenate([rc, rc])
+        if not all(segment_is_free(free, tuple(a), tuple(b)) for a, b in zip(rc[:-1], rc[1:])):
+            blocked.append(fid)
+    if blocked:
+        failures.append(f"{len(blocked)} edge(s) not free for a {robot_radius:g} m robot, e.g. edge {blocked[0]}")
+    pieces = _pieces(free, nodes, edges, res, origin, robot_radius, failures)
     off_corridor = []
     if corridors is not None:
         by_key: dict = {}  # a parcel's corridor index may name several pieces (split where the rows break)

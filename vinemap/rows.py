@@ -66,14 +66,14 @@ import numpy as np
 from scipy import fft as sfft
 
 from .errors import UsageError
+from .grid import FREE, OCCUPIED, UNKNOWN
+from .planning.corridors import corridor_check, passable  # noqa: F401 - corridor_check: its old home
+from .planning.search import free_space
 
 log = logging.getLogger("vinemap")
 
 __all__ = ["RowOptions", "Parcel", "RowLine", "RowResult", "detect_rows", "periodic_windows", "azimuth_deg",
            "corridor_check", "passable", "read_rows_truth", "score_rows"]
-
-FREE, OCCUPIED, UNKNOWN = 0, 100, -1
-
 
 @dataclass(frozen=True)
 class RowOptions:
@@ -1046,90 +1046,6 @@ def _trim_corridors(lines: list[RowLine], grid: np.ndarray, res: float, clearanc
     return out
 
 
-# --------------------------------------------------------------------------- corridor passability
-def passable(free: np.ndarray, start: tuple[int, int], goal: tuple[int, int], length_cells: float,
-             length_factor: float) -> tuple[bool, float | None]:
-    """Whether grid A* on ``free`` joins two cells with a path at most ``length_factor * length_cells`` long.
-
-    The search runs on the bounding box of the ellipse with foci at the two
-    cells in which every such path lies, so the answer is exact and fast.
-    Returns (passable, path length in cells or None).
-    """
-    from .errors import NoPathError
-    from .plan import astar_path
-
-    H, W = free.shape
-    limit = length_factor * length_cells
-    (r0, c0), (r1, c1) = start, goal
-    if not (0 <= r0 < H and 0 <= c0 < W and 0 <= r1 < H and 0 <= c1 < W):
-        return False, None
-    m = int(math.ceil(limit / 2)) + 2
-    R0, C0 = max(0, min(r0, r1) - m), max(0, min(c0, c1) - m)
-    R1, C1 = min(H, max(r0, r1) + m + 1), min(W, max(c0, c1) + m + 1)
-    try:
-        _, length = astar_path(free[R0:R1, C0:C1], (r0 - R0, c0 - C0), (r1 - R0, c1 - C0))
-    except NoPathError:
-        return False, None
-    return length <= limit + 1e-9, float(length)
-
-
-def corridor_check(grid: np.ndarray, corridors: list[dict], *, resolution: float, origin,
-                   robot_radius: float = 0.3, length_factor: float = 1.15, unknown: str = "obstacle") -> list[dict]:
-    """Plan along every corridor, entry to exit, with a disc robot (``vinemap check --rows``).
-
-    ``corridors`` are dicts with ``xy`` ((K, 2) map-frame points) and
-    optional ``parcel``/``index``.  A corridor is passable when grid A* on
-    the map inflated by ``robot_radius`` goes from its first point to its
-    last with a path at most ``length_factor`` times the mid-line's length.
-    A corridor is entered when both its ends lie in the largest connected
-    free area of the inflated map (8-connected, as A* moves): a robot
-    driving on the map's main free space can get into it from either end.
-    Returns one dict per corridor: parcel, index, length_m, passable,
-    entered, path_m and, when not passable, the reason (``entry_reason``
-    when not entered).
-    """
-    import cv2
-
-    from .plan import free_space, xy_to_cell
-
-    res = float(resolution)
-    free = free_space(grid, robot_radius=robot_radius, resolution=res, unknown=unknown)
-    H, W = free.shape
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(free.astype(np.uint8), connectivity=8,
-                                                               ltype=cv2.CV_32S)
-    main = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) if n_lab > 1 else -1
-    out = []
-    searched: dict = {}  # the same ends and limit: one search (a file may repeat a corridor many times)
-    for c in corridors:
-        xy = np.asarray(c["xy"], float)
-        length_m = float(np.hypot(*np.diff(xy, axis=0).T).sum())
-        rr, cc = xy_to_cell(xy[[0, -1], 0], xy[[0, -1], 1], resolution=res, origin=origin, shape=free.shape)
-        entry = {"parcel": c.get("parcel"), "index": c.get("index"), "length_m": round(length_m, 2)}
-        inside = [(0 <= r < H and 0 <= q < W) for r, q in zip(rr, cc)]
-        ends_main = [bool(ok and labels[r, q] == main) for ok, r, q in zip(inside, rr, cc)]
-        entry["entered"] = all(ends_main)
-        if not entry["entered"]:
-            entry["entry_reason"] = ("an end lies outside the map" if not all(inside) else
-                                     "neither end is" if not any(ends_main) else "one end is")
-            if all(inside):
-                entry["entry_reason"] += " reachable from the map's largest free area"
-        if not all(inside):
-            entry.update(passable=False, path_m=None, reason="an end lies outside the map")
-        elif not free[rr[0], cc[0]] or not free[rr[1], cc[1]]:
-            entry.update(passable=False, path_m=None, reason="an end is blocked (within the robot radius of an obstacle)")
-        else:
-            key = (int(rr[0]), int(cc[0]), int(rr[1]), int(cc[1]), length_m)
-            if key not in searched:
-                searched[key] = passable(free, key[:2], key[2:4], length_m / res, length_factor)
-            ok, plen = searched[key]
-            entry.update(passable=ok, path_m=None if plen is None else round(plen * res, 2))
-            if not ok:
-                entry["reason"] = ("no path" if plen is None
-                                   else f"path {plen * res:.1f} m > {length_factor:g} x {length_m:.1f} m")
-        out.append(entry)
-    return out
-
-
 # --------------------------------------------------------------------------- scoring against hand-drawn rows
 def _number(v) -> bool:
     if not isinstance(v, (int, float)) or isinstance(v, bool):
@@ -1242,8 +1158,6 @@ def score_rows(result: RowResult, truth: dict, *, resolution: float, robot_radiu
     share of labelled vineyard parcels of at least ``min_parcel_area`` m²
     that lies in a block with a measured pattern (rows or grid).
     """
-    from .plan import free_space
-
     res = float(resolution)
     grid = result.grid if grid is None else np.asarray(grid)
     if grid.shape != result.grid.shape:

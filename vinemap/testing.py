@@ -21,6 +21,11 @@ def assert_navigable(map_path: str | os.PathLike, pairs: int = 10, robot_radius:
     :func:`vinemap.plan.check_navigability`: A* and OMPL must find validated
     paths of similar length between *pairs* random points of the largest
     free-space component and must find none between different components.
+    Its further checks run too when asked for: ``waypoints=`` (map-frame
+    points that must be free and mutually reachable), ``corridors=`` (row
+    corridors that must be passable, with ``min_passable`` and
+    ``corridor_factor``), ``route=`` (a route graph document) and
+    ``min_largest_share=``, all on the map inflated once.
 
     Parameters
     ----------
@@ -36,7 +41,8 @@ def assert_navigable(map_path: str | os.PathLike, pairs: int = 10, robot_radius:
         How to treat unknown cells.
     **options
         Further keyword arguments of :func:`~vinemap.plan.check_navigability`
-        (``length_factor``, ``planners``, ``time_limit``, ...).
+        (``length_factor``, ``planners``, ``time_limit``, ``waypoints``,
+        ``corridors``, ...).
 
     Returns
     -------
@@ -52,7 +58,7 @@ def assert_navigable(map_path: str | os.PathLike, pairs: int = 10, robot_radius:
         The map cannot be read.
     """
     from .io.mapfile import read_map
-    from .plan import check_navigability
+    from .planning.check import check_navigability
 
     occ = read_map(map_path)
     meta = occ.metadata

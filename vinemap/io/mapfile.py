@@ -32,6 +32,7 @@ import yaml
 
 from ..errors import MapFormatError
 from ..errors import finite as _finite  # False for a 400-digit YAML number
+from ..grid import cell_to_xy, check_grid, xy_to_cell
 from .atomic import write_map_set
 
 __all__ = [
@@ -360,8 +361,6 @@ class OccupancyMap:
         x, y : float or array of float
             ``x = ox + (col + 0.5) * res``, ``y = oy + (H - row - 0.5) * res``.
         """
-        from ..plan import cell_to_xy  # the one place the row flip is written
-
         x, y = cell_to_xy(row, col, resolution=self.metadata.resolution, origin=self.metadata.origin,
                           shape=self.shape)
         if x.ndim == 0 and y.ndim == 0:
@@ -388,8 +387,6 @@ class OccupancyMap:
         MapFormatError
             A coordinate is not finite.
         """
-        from ..plan import xy_to_cell
-
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         if not (np.isfinite(x).all() and np.isfinite(y).all()):
@@ -424,28 +421,6 @@ def _format_float(value: float) -> str:
     return np.format_float_positional(float(value) + 0.0, unique=True, trim="0")
 
 
-def _check_trinary_grid(grid) -> np.ndarray:
-    grid = np.asarray(grid)
-    if grid.ndim != 2:
-        raise MapFormatError(f"grid: should be a 2-D (H, W) array, got shape {grid.shape}")
-    if grid.dtype == np.bool_ or not np.issubdtype(grid.dtype, np.integer):
-        raise MapFormatError(f"grid: should be an integer occupancy grid, got dtype {grid.dtype}")
-    if grid.shape[0] == 0 or grid.shape[1] == 0:
-        raise MapFormatError(f"grid: should have at least one row and column, got shape {grid.shape}")
-    step = max(1, (1 << 24) // grid.shape[1])  # rows per check: a bounded mask, whatever the grid
-    for r in range(0, grid.shape[0], step):
-        part = grid[r:r + step]
-        if part.dtype == np.int8:  # a 256-entry lookup is much faster than np.isin
-            allowed = np.zeros(256, dtype=bool)
-            allowed[[0, 100, 255]] = True  # 255 is the byte of int8 -1
-            bad = ~allowed[part.view(np.uint8)]
-        else:
-            bad = ~((part == 0) | (part == 100) | (part == -1))
-        if bad.any():
-            raise MapFormatError(f"grid: cell values must be -1, 0 or 100, found {part[bad].flat[0]}")
-    return grid.astype(np.int8, copy=False)
-
-
 def encode_pgm(grid, *, creator: str = "vinemap") -> bytes:
     """Encode a trinary grid as a binary PGM exactly as ``map_saver`` does.
 
@@ -473,7 +448,7 @@ def encode_pgm(grid, *, creator: str = "vinemap") -> bytes:
     >>> encode_pgm([[0, 100, -1]])
     b'P5\\n# CREATOR: vinemap\\n3 1\\n255\\n\\xfe\\x00\\xcd'
     """
-    return _encode_pgm(_check_trinary_grid(grid), creator)
+    return _encode_pgm(check_grid(grid, error=MapFormatError), creator)
 
 
 def _encode_pgm(grid: np.ndarray, creator: str) -> bytes:
@@ -609,7 +584,7 @@ def write_map(
     untagged ``stem.pgm`` of earlier versions) is removed after it.
     Identical input gives byte-identical files under the same names.
     """
-    grid = _check_trinary_grid(grid)
+    grid = check_grid(grid, error=MapFormatError)
     if not isinstance(metadata, MapMetadata):
         raise MapFormatError(f"metadata: should be a MapMetadata, got {type(metadata).__name__}")
     height, width = grid.shape
