@@ -63,7 +63,7 @@ def _sheet_index(path: Path):
     """The parsed sheet index (``build`` of a map larger than --sheet-size), or None for any other file."""
     import yaml
 
-    from .io.mapfile import MAX_YAML_BYTES, _check_yaml_shape
+    from .io.mapfile import MAX_YAML_BYTES, check_yaml_shape
 
     try:
         if not path.is_file() or path.stat().st_size > MAX_YAML_BYTES:
@@ -73,7 +73,7 @@ def _sheet_index(path: Path):
         return None
     if b"vinemap_sheets:" not in text:
         return None
-    _check_yaml_shape(str(path), text)
+    check_yaml_shape(str(path), text)
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError:

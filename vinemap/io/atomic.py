@@ -403,10 +403,10 @@ def _read_yaml(yaml_path: Path) -> dict | None:
     import yaml
 
     from ..errors import MapFormatError
-    from .mapfile import _check_yaml_shape
+    from .mapfile import check_yaml_shape
 
     try:
-        _check_yaml_shape(str(yaml_path), text)
+        check_yaml_shape(str(yaml_path), text)
         doc = yaml.safe_load(text)
     except (MapFormatError, yaml.YAMLError, RecursionError, ValueError):
         return None

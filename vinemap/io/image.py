@@ -38,7 +38,7 @@ __all__ = ["Tile", "GeoTiffRaster", "MosaicRaster", "read_tile", "open_raster", 
 _MAX_PIXELS_WARNED: set = set()
 
 
-def _max_pixels() -> int:
+def max_pixels() -> int:
     """VINEMAP_MAX_PIXELS as a whole number of pixels (default 400000000); a value that is not a finite
     positive number (``inf``, ``1e400``, ``nan``, ``abc``, ``-5``) is warned about, once, and the default used."""
     value = os.environ.get("VINEMAP_MAX_PIXELS", "400000000")
@@ -59,7 +59,7 @@ def _max_pixels() -> int:
 
 
 #: largest raster accepted (pixels); 400 MP is a 20000 x 20000 orthophoto
-MAX_PIXELS = _max_pixels()
+MAX_PIXELS = max_pixels()
 MASK_LABELS = (0, 1, 2, 3, 4, 255)
 _TIFF = {".tif", ".tiff", ".gtiff"}
 

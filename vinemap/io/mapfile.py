@@ -659,7 +659,7 @@ def _check_declared_size(where: str, image_path: Path, data: bytes) -> tuple[int
 
     from PIL import Image
 
-    from .image import _max_pixels
+    from .image import max_pixels
 
     bomb = Image.MAX_IMAGE_PIXELS
     Image.MAX_IMAGE_PIXELS = None  # only the header is read here; the limit is vinemap's own
@@ -670,7 +670,7 @@ def _check_declared_size(where: str, image_path: Path, data: bytes) -> tuple[int
         return None
     finally:
         Image.MAX_IMAGE_PIXELS = bomb
-    limit = _max_pixels()
+    limit = max_pixels()
     if w * h > limit:
         raise MapFormatError(f"{where}: image: {image_path} declares {w}x{h} pixels, over the limit of {limit} "
                              f"(VINEMAP_MAX_PIXELS)")
@@ -692,7 +692,7 @@ class _ImageMissing(MapFormatError):
 def _read_image_bytes(where: str, image_path: Path) -> bytes:
     """The map image's bytes, after its header and its size on disk are checked against the pixel limit: a
     sparse file (4 KB on disk, 6 GB long) or a header declaring a huge size is refused before it is read."""
-    from .image import _max_pixels
+    from .image import max_pixels
 
     try:
         with open(image_path, "rb") as fh:
@@ -703,14 +703,14 @@ def _read_image_bytes(where: str, image_path: Path) -> bytes:
             except ValueError:
                 pnm = None  # a truncated header: reported once the whole file is read
             declared = _check_declared_size(where, image_path, head)
-            pixels = declared[0] * declared[1] if declared else _max_pixels()
+            pixels = declared[0] * declared[1] if declared else max_pixels()
             per_pixel = _BYTES_PER_PIXEL.get(pnm[0], 12) if pnm else _OTHER_BYTES_PER_PIXEL
             if pnm and pnm[1] > 255:  # 16-bit samples (refused next, in their own words)
                 per_pixel *= 2
             budget = per_pixel * pixels + _IMAGE_SLACK_BYTES
             if size > budget:
                 what = (f"more than its declared {declared[0]}x{declared[1]} pixels need" if declared
-                        else f"more than an image of the limit of {_max_pixels()} pixels (VINEMAP_MAX_PIXELS) needs")
+                        else f"more than an image of the limit of {max_pixels()} pixels (VINEMAP_MAX_PIXELS) needs")
                 raise MapFormatError(f"{where}: image: {image_path} is {size} bytes long, {what}; "
                                      f"not a map image (a sparse or padded file?)")
             if len(head) < _IMAGE_HEAD_BYTES:
@@ -852,7 +852,7 @@ MAX_YAML_ALIASES, MAX_YAML_DEPTH = 16, 32
 MAX_YAML_NODES = 10_000
 
 
-def _check_yaml_shape(where: str, text: bytes) -> None:
+def check_yaml_shape(where: str, text: bytes) -> None:
     """Refuse YAML whose aliases or nesting could blow up when it is constructed (before constructing it)."""
     aliases = 0
     open_anchors: list = []  # the anchor (or None) of every collection still open
@@ -1008,7 +1008,7 @@ def _read_map_once(yaml_path: Path, allow_outside: bool) -> "OccupancyMap":
     if kind:
         raise MapFormatError(f"{where}: this is {kind}, not a map YAML file; pass the map's NAME.yaml "
                              f"(vinemap build writes it beside NAME.pgm)")
-    _check_yaml_shape(where, text)
+    check_yaml_shape(where, text)
     try:
         doc = yaml.safe_load(text)
     except RecursionError:
