@@ -297,6 +297,56 @@ def _csv_bytes(path_xy: np.ndarray) -> bytes:
     return ("\n".join(lines) + "\n").encode("ascii")
 
 
+def _plan_outputs(names, output, overlay, overlay_image, overwrite: bool):
+    """The files `vinemap plan` writes, ``(all outputs, {planner: path file})``; refuses repeated names, and
+    existing files without --overwrite."""
+    outputs: list[Path] = []
+    csv_paths = {}
+    if output is not None:
+        if len(names) == 1:
+            csv_paths[names[0]] = output
+        else:
+            stem, suffix = output.stem, output.suffix or ".csv"
+            csv_paths = {n: output.with_name(f"{stem}_{n}{suffix}") for n in names}
+        outputs += csv_paths.values()
+    outputs += [p for p in (overlay, overlay_image) if p is not None]
+    if len(set(outputs)) != len(outputs):
+        raise click.BadParameter("output files must be distinct (-o, --overlay, --overlay-image).")
+    if not overwrite:
+        for p in outputs:
+            if p.exists():
+                raise OutputExistsError(f"{p}: output exists; pass --overwrite to replace it")
+    return outputs, csv_paths
+
+
+def _overlay_files(occ, free, paths: dict, overlay, overlay_image, source, robot_radius: float,
+                   unknown: str) -> list:
+    """``(path, PNG bytes)`` of --overlay (the paths on the map) and --overlay-image (on its source image)."""
+    if overlay is None and overlay_image is None:
+        return []
+    from .io.image import encode_png
+    from .render import INFLATED_COLOUR
+
+    meta = occ.metadata
+    files = []
+    if overlay is not None:
+        base, legend = _no_go_picture(occ.grid, free, unknown)
+        pic = _overlay_picture(base, paths, _map_to_px(occ.grid.shape, meta.resolution, meta.origin),
+                               legend=legend)
+        files.append((overlay, encode_png(pic)))
+    if overlay_image is not None:
+        from .io.image import read_tile
+
+        image = read_tile(source).image
+        to_px = _source_to_px(meta, occ.grid.shape, image.shape)
+        pic = _overlay_picture(_tint_no_go(image, free, _cells_to_px(to_px, meta, occ.grid.shape)), paths,
+                               to_px, min_size=0,
+                               legend=[(f"no-go for a {robot_radius:g} m robot (obstacles, inflated)",
+                                        INFLATED_COLOUR)])
+        files.append((overlay_image, encode_png(pic)))
+    return files
+
+
 # --------------------------------------------------------------------------- plan
 @click.command("plan")
 @click.argument("map_yaml", metavar="MAP.yaml", type=click.Path(dir_okay=False, path_type=Path))
@@ -340,22 +390,7 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
     $ vinemap plan maps/sample.yaml --start 2.5 3.0 --goal 40.0 12.5 --planner rrtstar --time 2 --seed 7
     """
     names = ("astar", "rrtconnect") if planner == "both" else (planner,)
-    outputs: list[Path] = []
-    csv_paths = {}
-    if output is not None:
-        if len(names) == 1:
-            csv_paths[names[0]] = output
-        else:
-            stem, suffix = output.stem, output.suffix or ".csv"
-            csv_paths = {n: output.with_name(f"{stem}_{n}{suffix}") for n in names}
-        outputs += csv_paths.values()
-    outputs += [p for p in (overlay, overlay_image) if p is not None]
-    if len(set(outputs)) != len(outputs):
-        raise click.BadParameter("output files must be distinct (-o, --overlay, --overlay-image).")
-    if not overwrite:
-        for p in outputs:
-            if p.exists():
-                raise OutputExistsError(f"{p}: output exists; pass --overwrite to replace it")
+    outputs, csv_paths = _plan_outputs(names, output, overlay, overlay_image, overwrite)
     occ = _read(map_yaml, allow_outside)
     meta = occ.metadata
     source = _source_image_path(occ) if overlay_image is not None else None
@@ -391,25 +426,7 @@ def plan(map_yaml, start, goal, pixels, planner, allow_outside, robot_radius, un
     files = [(csv_paths[r.planner], _path_geojson(r, meta) if csv_paths[r.planner].suffix.lower() == ".geojson"
               else _csv_bytes(r.path_xy)) for r in results if r.planner in csv_paths]
     paths = {r.planner: r.path_xy for r in results}
-    if overlay is not None or overlay_image is not None:
-        from .io.image import encode_png
-        from .render import INFLATED_COLOUR
-
-        if overlay is not None:
-            base, legend = _no_go_picture(occ.grid, free, unknown)
-            pic = _overlay_picture(base, paths, _map_to_px(occ.grid.shape, meta.resolution, meta.origin),
-                                   legend=legend)
-            files.append((overlay, encode_png(pic)))
-        if overlay_image is not None:
-            from .io.image import read_tile
-
-            image = read_tile(source).image
-            to_px = _source_to_px(meta, occ.grid.shape, image.shape)
-            pic = _overlay_picture(_tint_no_go(image, free, _cells_to_px(to_px, meta, occ.grid.shape)), paths,
-                                   to_px, min_size=0,
-                                   legend=[(f"no-go for a {robot_radius:g} m robot (obstacles, inflated)",
-                                            INFLATED_COLOUR)])
-            files.append((overlay_image, encode_png(pic)))
+    files += _overlay_files(occ, free, paths, overlay, overlay_image, source, robot_radius, unknown)
     if files:
         from .io.atomic import write_files_atomically
 
@@ -487,43 +504,19 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, route_path, min_p
     $ vinemap check maps/sample.yaml --waypoints stops.csv --min-largest-share 0.9 --json
     """
     if rows_path is None:
-        from click.core import ParameterSource
-
-        ctx = click.get_current_context()
-        given = [f"--{n.replace('_', '-')}" for n in ("min_passable", "corridor_factor")
-                 if ctx.get_parameter_source(n) == ParameterSource.COMMANDLINE]
-        if given:
-            raise click.BadParameter(f"{' and '.join(given)} need(s) --rows.", param_hint=given[0])
+        _refuse_corridor_options_without_rows()
     if pairs is None:
         pairs = 0 if rows_path is not None else 10
     occ = _read(map_yaml, allow_outside)
     meta = occ.metadata
-    corridors = None
-    if rows_path == _FROM_YAML:
-        from .io.mapfile import map_files
-
-        rows_path = map_files(occ).get("rows_geojson")
-        if rows_path is None:
-            raise MapFormatError(f"{map_yaml}: the YAML names no row file (files: rows_geojson); build the map "
-                                 f"with --rows or pass --rows ROWS.geojson")
-    if route_path == _FROM_YAML:
-        from .io.mapfile import map_files
-
-        route_path = map_files(occ).get("route_geojson")
-        if route_path is None:
-            raise MapFormatError(f"{map_yaml}: the YAML names no route graph (files: route_geojson); build the map "
-                                 f"with --rows or pass --route ROUTE.geojson")
-    if rows_path is not None:
-        corridors = _read_corridors(rows_path, meta)
+    rows_path, route_path = _yaml_files(occ, map_yaml, rows_path, route_path)
+    corridors = _read_corridors(rows_path, meta) if rows_path is not None else None
     stops = _read_waypoints(waypoints) if waypoints is not None else None
-    route_doc, route_corridors, sources = None, None, {"map": str(map_yaml)}
+    route_doc = route_corridors = None
     if route_path is not None:
         route_path, route_doc, route_corridors = _read_route(occ, route_path, corridors)
-        sources["route"] = str(route_path)
-    if stops is not None:
-        sources["waypoints"] = str(waypoints)
-    if corridors is not None:
-        sources["rows"] = str(rows_path)
+    sources = {k: str(v) for k, v in (("map", map_yaml), ("waypoints", waypoints), ("rows", rows_path),
+                                      ("route", route_path)) if v is not None}  # the files the report names
     from ._cli_common import progress_bar
 
     import logging
@@ -549,6 +542,34 @@ def check(map_yaml, pairs, planners, length_factor, rows_path, route_path, min_p
         more = len(failures) - 1
         raise NavigabilityError(f"{map_yaml}: not navigable: {failures[0]}"
                                 + (f" (and {more} more problem(s))" if more else ""))
+
+
+def _refuse_corridor_options_without_rows() -> None:
+    """--min-passable and --corridor-factor given without --rows are a usage error."""
+    from click.core import ParameterSource
+
+    ctx = click.get_current_context()
+    given = [f"--{n.replace('_', '-')}" for n in ("min_passable", "corridor_factor")
+             if ctx.get_parameter_source(n) == ParameterSource.COMMANDLINE]
+    if given:
+        raise click.BadParameter(f"{' and '.join(given)} need(s) --rows.", param_hint=given[0])
+
+
+def _yaml_files(occ, map_yaml: Path, rows_path, route_path):
+    """--rows and --route without a file: the row file and route graph the map's YAML names."""
+    from .io.mapfile import map_files
+
+    if rows_path == _FROM_YAML:
+        rows_path = map_files(occ).get("rows_geojson")
+        if rows_path is None:
+            raise MapFormatError(f"{map_yaml}: the YAML names no row file (files: rows_geojson); build the map "
+                                 f"with --rows or pass --rows ROWS.geojson")
+    if route_path == _FROM_YAML:
+        route_path = map_files(occ).get("route_geojson")
+        if route_path is None:
+            raise MapFormatError(f"{map_yaml}: the YAML names no route graph (files: route_geojson); build the map "
+                                 f"with --rows or pass --route ROUTE.geojson")
+    return rows_path, route_path
 
 
 #: bound of a route graph file's size

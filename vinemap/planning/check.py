@@ -5,6 +5,23 @@ each further requirement asked for: the share of the largest free component, way
 row map and its route graph.  The map is inflated by the robot radius once, and every check plans on that
 copy.  The report (:class:`CheckReport`) prints as text (``summary``) or JSON values (``to_dict``), as
 ``vinemap check`` shows it.
+
+Why ``length_factor = 1.5`` and retries: the optimal 8-connected path is
+at most ~8% longer than the Euclidean shortest path, and a simplified
+RRTConnect path is usually within a few percent of it *when it goes the
+same way round the obstacles*.  The simplifier cannot change sides,
+though: between vine rows a single RRTConnect run often goes round the
+far end of a row (measured on a synthetic 1000 x 1000 vineyard: ratios
+up to 1.45, and 3.8 in 1 run of 20).  The factor tolerates such detours
+while flagging a planner that wanders; the retries make a spurious
+failure unlikely while a map whose corridors only the grid search gets
+through still fails every run.
+
+Deterministic for a given seed: cells are drawn with
+``numpy.random.default_rng(seed)`` and every OMPL run gets a seed drawn
+from the same generator (a fixed number per query, whatever the
+outcomes).  Time-budgeted optimising planners (``rrtstar``, ``bitstar``,
+``prmstar``) are only as repeatable as the machine's speed.
 """
 
 from __future__ import annotations
@@ -250,10 +267,11 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
                        route_corridors: list[dict] | None = None, min_largest_share: float = 0.0,
                        min_passable: float = 0.9, corridor_factor: float = 1.15,
                        sources: dict | None = None) -> CheckReport:
-    """Check that a robot can plan on a map, with A* and OMPL agreeing.
+    """Check that a robot can plan on a map, with A* and OMPL agreeing, and that the map meets its
+    further requirements; every check plans on the map inflated once.
 
     1. Shares of free / occupied / unknown cells and the connected components
-       of inflated free space (:func:`free_components`).
+       of inflated free space (:func:`~vinemap.planning.search.free_components`).
     2. *pairs* random start/goal cells (distinct, uniform) in the largest
        component.  A* must find a validated path.  Each OMPL planner must
        find a validated, simplified path no longer than ``length_factor``
@@ -265,33 +283,21 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
        every planner must report no path.  A* searches from the other
        component's side (a genuine search, not a label lookup, which
        exhausts that component once; later queries into it reuse the
-       result); OMPL gets
-       one run of *cross_time_limit* seconds and must find no exact
-       solution.
-4. The map's further requirements, each when asked for, all on the same
-   inflated map: the largest component holds at least *min_largest_share*
-   of the free space; every one of *waypoints* is free and reachable from
-   the first (:func:`waypoint_check`); at least *min_passable* of the
-   *corridors* are passable and as many entered
-   (:func:`~vinemap.planning.corridors.corridor_check`); the *route* graph
-   is sound (:func:`vinemap.routes.check_route`).
+       result); OMPL gets one run of *cross_time_limit* seconds and must
+       find no exact solution.
+    4. Each further requirement asked for: the largest component holds at
+       least *min_largest_share* (in [0, 1]) of the free space; all
+       *waypoints* ((K, 2) map-frame points) are free and reachable from the
+       first (:func:`waypoint_check`); at least *min_passable* of the
+       *corridors* (mid-lines as :func:`vinemap.io.vector.read_corridors`
+       gives them, in the map frame) are passable within *corridor_factor*
+       of their length, and as many entered
+       (:func:`~vinemap.planning.corridors.corridor_check`); the *route*
+       graph document is sound, its corridor edges on *route_corridors*
+       (default *corridors*; :func:`vinemap.routes.check_route`).
 
-    Why ``length_factor = 1.5`` and retries: the optimal 8-connected path is
-    at most ~8% longer than the Euclidean shortest path, and a simplified
-    RRTConnect path is usually within a few percent of it *when it goes the
-    same way round the obstacles*.  The simplifier cannot change sides,
-    though: between vine rows a single RRTConnect run often goes round the
-    far end of a row (measured on a synthetic 1000 x 1000 vineyard: ratios
-    up to 1.45, and 3.8 in 1 run of 20).  The factor tolerates such detours
-    while flagging a planner that wanders; the retries make a spurious
-    failure unlikely while a map whose corridors only the grid search gets
-    through still fails every run.
-
-    Deterministic for a given *seed*: cells are drawn with
-    ``numpy.random.default_rng(seed)`` and every OMPL run gets a seed drawn
-    from the same generator (a fixed number per query, whatever the
-    outcomes).  Time-budgeted optimising planners (``rrtstar``, ``bitstar``,
-    ``prmstar``) are only as repeatable as the machine's speed.
+    The module docstring says why ``length_factor = 1.5`` and the retries,
+    and how the check is deterministic for a given *seed*.
 
     Parameters
     ----------
@@ -301,8 +307,8 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
     origin : (x, y) or (x, y, 0)
     robot_radius : float
         Metres.
-    pairs : int
-        Connected queries, ``>= 0``.
+    pairs, cross_pairs : int
+        Connected queries (``>= 0``), disconnected ones (default *pairs*).
     seed : int
     unknown : {'obstacle', 'free'}
     length_factor : float
@@ -310,41 +316,19 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
     planners : sequence of str
         Must include ``'astar'`` (the reference length); the others are OMPL
         planner names.
-    time_limit : float
-        OMPL budget per run of a connected query, seconds.
+    time_limit, cross_time_limit : float
+        OMPL budget per run of a connected query, and per disconnected query (s).
     attempts : int
         Most OMPL runs per connected query and planner, ``>= 1``.
-    cross_pairs : int, optional
-        Disconnected queries (default: *pairs*).
-    cross_time_limit : float
-        OMPL budget per disconnected query, seconds.
     progress : callable, optional
         ``progress(done, total)`` after every query (pairs, then cross pairs).
-    waypoints : (K, 2) array_like, optional
-        Map-frame points that must all be free for the robot and reachable
-        from the first.
-    corridors : list of dict, optional
-        Corridor mid-lines (map frame; ``xy``, ``parcel``, ``index``), as
-        :func:`vinemap.io.vector.read_corridors` gives them.
-    route : dict, optional
-        A route graph GeoJSON document (:func:`vinemap.routes.route_feature_collection`).
-    route_corridors : list of dict, optional
-        The corridors the route's corridor edges must follow (default: *corridors*).
-    min_largest_share : float
-        In [0, 1]; 0 asks nothing.
-    min_passable : float
-        In [0, 1]: smallest share of corridors passable, and of corridors entered.
-    corridor_factor : float
-        ``>= 1``: a corridor is passable when A* joins its ends within this
-        factor of its mid-line's length.
     sources : dict, optional
         File names for the report (``map``, ``waypoints``, ``rows``, ``route``).
 
     Returns
     -------
     CheckReport
-        ``report.ok``, ``report.failures``, ``report.summary()`` and
-        ``report.to_dict()``.
+        ``ok``, ``failures``, ``summary()`` and ``to_dict()``.
 
     Raises
     ------
@@ -359,18 +343,39 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
     (True, [200, 180])
     """
     grid = check_grid(grid, trinary=False)
-    opts = _pair_options(planners, pairs, cross_pairs, attempts, length_factor, time_limit, cross_time_limit)
     res = check_positive("resolution", resolution)
     radius = check_positive("robot_radius", robot_radius, allow_zero=True)
     check_unknown(unknown)
     check_origin(origin)
+    opts = _pair_options(planners, pairs, cross_pairs, attempts, length_factor, time_limit, cross_time_limit)
     more = _map_options(waypoints, corridors, route, route_corridors, min_largest_share, min_passable,
                         corridor_factor, sources)
 
     free = free_space(grid, robot_radius=radius, resolution=res, unknown=unknown)  # the one inflation
     labels, sizes = free_components(free)
+    report = _new_report(grid, free, sizes, res, radius, unknown, opts, more)
+    _pair_check(report, free, labels, origin=origin, seed=seed, opts=opts, progress=progress)
+    _map_requirements(report, grid, free, labels, origin=origin, **more)
+    return report
+
+
+def _pair_check(report: CheckReport, free, labels, *, origin, seed, opts: dict, progress) -> None:
+    """The random queries, unless the robot has no room to move."""
+    sizes = report.component_sizes
+    if len(sizes) == 0:
+        report.failures.append("no free cell after inflation: the robot cannot be placed anywhere "
+                               f"(robot radius {report.robot_radius:g} m, unknown cells as {report.unknown}).")
+    elif sizes[0] < 2:  # whatever --pairs: a robot that cannot move has no map to plan on
+        report.failures.append("the largest free-space component has a single cell: nowhere to go.")
+    else:
+        _Queries(report, free, labels, origin=origin, seed=seed, **opts).run(progress)
+    report.n_pair_failures = len(report.failures)
+
+
+def _new_report(grid, free, sizes, res: float, radius: float, unknown: str, opts: dict, more: dict) -> CheckReport:
+    """The report of a check before any query: the map's shares and components, and the rules."""
     n = grid.size
-    report = CheckReport(
+    return CheckReport(
         shape=grid.shape, resolution=res, robot_radius=radius, unknown=unknown,
         free_share=float(np.count_nonzero(grid == 0)) / n,
         occupied_share=float(np.count_nonzero(grid > 0)) / n,
@@ -379,17 +384,6 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
         component_sizes=sizes, pairs=[], length_factor=opts["factor"], planners=opts["planners"],
         attempts=int(opts["attempts"]), min_largest_share=more["min_largest_share"],
         min_passable=more["min_passable"], corridor_factor=more["corridor_factor"], sources=more["sources"])
-    if len(sizes) == 0:
-        report.failures.append("no free cell after inflation: the robot cannot be placed anywhere "
-                               f"(robot radius {radius:g} m, unknown cells as {unknown}).")
-    elif sizes[0] < 2:  # whatever --pairs: a robot that cannot move has no map to plan on
-        report.failures.append("the largest free-space component has a single cell: nowhere to go.")
-    else:
-        queries = _Queries(report, free, labels, origin=origin, seed=seed, **opts)
-        queries.run(progress)
-    report.n_pair_failures = len(report.failures)
-    _map_requirements(report, grid, free, labels, origin=origin, **more)
-    return report
 
 
 def _pair_options(planners, pairs, cross_pairs, attempts, length_factor, time_limit, cross_time_limit) -> dict:

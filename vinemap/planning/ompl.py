@@ -128,6 +128,52 @@ def _simple_setup(free: np.ndarray, cost_threshold: float | None):
     return ss, si, space, motion
 
 
+def _solve(free: np.ndarray, start, goal, planner: str, time_limit: float, seed, simplify: bool,
+           cost_threshold, res: float):
+    """One OMPL run, OMPL's logging silenced: ``(path, seconds, n_states, status)``; NoPathError without an
+    exact solution."""
+    h, w = free.shape
+    from ompl import base as ob
+    from ompl import util as ou
+
+    previous_level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)
+    try:
+        if seed is not None:
+            ou.RNG.setSeed(_ompl_seed(seed))
+        ss, si, space, motion = _simple_setup(free, cost_threshold)
+        s, g = space.allocState(), space.allocState()
+        s[0], s[1] = start
+        g[0], g[1] = goal
+        ss.setStartAndGoalStates(s, g, 1e-9)
+        ss.setPlanner(_make_planner(planner, si))
+        ss.setup()
+        t0 = time.perf_counter()
+        status = ss.solve(time_limit)
+        exact = ss.haveExactSolutionPath()
+        if exact and simplify:
+            ss.simplifySolution()
+        elapsed = time.perf_counter() - t0
+        n_states = None
+        if planner != "bitstar":
+            # BIT*'s planner data keeps its SpaceInformation alive for good (a reference cycle in OMPL's
+            # bindings that nanobind lists as leaked at exit), so its vertex count is not reported
+            pdata = ob.PlannerData(si)
+            ss.getPlanner().getPlannerData(pdata)
+            n_states = int(pdata.numVertices())
+            del pdata
+        status_text = status.asString()
+        if not exact:
+            raise NoPathError(f"{planner} found no exact path from {cell_text(start)} to {cell_text(goal)} "
+                              f"(grid {size_text(h, w)} at {res:g} m/cell) within {time_limit:g} s "
+                              f"(OMPL status: {status_text}).")
+        sol = ss.getSolutionPath()
+        path = np.array([(st[0], st[1]) for st in sol.getStates()], float)
+    finally:
+        ou.setLogLevel(previous_level)
+    return path, elapsed, n_states, status_text
+
+
 def ompl_path(free, start, goal, *, planner: str = "rrtconnect", time_limit: float = 1.0,
               seed: int | None = None, simplify: bool = True, resolution: float = 1.0,
               cost_threshold: float | None = None):
@@ -192,49 +238,12 @@ def ompl_path(free, start, goal, *, planner: str = "rrtconnect", time_limit: flo
         cost_threshold = check_positive("cost_threshold", cost_threshold)
     start = check_point("start", start, integer=False)
     goal = check_point("goal", goal, integer=False)
-    h, w = free.shape
     _check_ends(free, start, goal)
     if start == goal:
         return np.array([start], float), OmplStats(planner, 0.0, 0.0, 0, "Exact solution")
 
-    from ompl import base as ob
-    from ompl import util as ou
-
-    previous_level = ou.getLogLevel()
-    ou.setLogLevel(ou.LOG_NONE)
-    try:
-        if seed is not None:
-            ou.RNG.setSeed(_ompl_seed(seed))
-        ss, si, space, motion = _simple_setup(free, cost_threshold)
-        s, g = space.allocState(), space.allocState()
-        s[0], s[1] = start
-        g[0], g[1] = goal
-        ss.setStartAndGoalStates(s, g, 1e-9)
-        ss.setPlanner(_make_planner(planner, si))
-        ss.setup()
-        t0 = time.perf_counter()
-        status = ss.solve(time_limit)
-        exact = ss.haveExactSolutionPath()
-        if exact and simplify:
-            ss.simplifySolution()
-        elapsed = time.perf_counter() - t0
-        n_states = None
-        if planner != "bitstar":
-            # BIT*'s planner data keeps its SpaceInformation alive for good (a reference cycle in OMPL's
-            # bindings that nanobind lists as leaked at exit), so its vertex count is not reported
-            pdata = ob.PlannerData(si)
-            ss.getPlanner().getPlannerData(pdata)
-            n_states = int(pdata.numVertices())
-            del pdata
-        status_text = status.asString()
-        if not exact:
-            raise NoPathError(f"{planner} found no exact path from {cell_text(start)} to {cell_text(goal)} "
-                              f"(grid {size_text(h, w)} at {res:g} m/cell) within {time_limit:g} s "
-                              f"(OMPL status: {status_text}).")
-        sol = ss.getSolutionPath()
-        path = np.array([(st[0], st[1]) for st in sol.getStates()], float)
-    finally:
-        ou.setLogLevel(previous_level)
+    path, elapsed, n_states, status_text = _solve(free, start, goal, planner, time_limit, seed, simplify,
+                                                  cost_threshold, res)
     # The goal region has a 1e-9 tolerance: pin the end points exactly.
     path[0], path[-1] = start, goal
     validate_path(free, path)
