@@ -699,3 +699,120 @@ def test_ompl_planners_leave_nothing_for_nanobind_to_report_at_exit(planner):
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["Exact", "solution", "NoPathError"]
     assert "nanobind" not in r.stderr and "leaked" not in r.stderr, r.stderr[:300]
+
+
+# --------------------------------------------------------------------------- the check's further requirements
+def _rooms():
+    """Two free rooms split by a wall: 0.5 m cells, room A x < 5 m, room B x > 5.5 m."""
+    grid = np.zeros((20, 22), np.int8)
+    grid[:, 10] = 100
+    return grid
+
+
+def test_check_runs_waypoints_corridors_and_route_on_one_inflated_map(monkeypatch):
+    import vinemap.planning.check as check_module
+
+    calls = []
+    real = check_module.free_space
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(check_module, "free_space", counting)
+    import vinemap.planning.corridors as corridors_module
+    import vinemap.routes as routes_module
+
+    monkeypatch.setattr(corridors_module, "free_space", counting)
+    monkeypatch.setattr(routes_module, "free_space", counting)
+    corridors = [{"xy": np.array([[6.25, 1.25], [6.25, 8.75]]), "parcel": 1, "index": 0},  # in the larger room
+                 {"xy": np.array([[6.25, 1.25], [1.25, 1.25]]), "parcel": 1, "index": 1}]  # through the wall
+    route = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"id": 1}, "geometry": {"type": "Point", "coordinates": [6.25, 1.25]}},
+        {"type": "Feature", "properties": {"id": 2}, "geometry": {"type": "Point", "coordinates": [6.25, 8.75]}},
+        {"type": "Feature", "properties": {"id": 3, "startid": 1, "endid": 2, "cost": 7.5},
+         "geometry": {"type": "LineString", "coordinates": [[6.25, 1.25], [6.25, 8.75]]}}]}
+    report = check_navigability(_rooms(), resolution=0.5, origin=(0, 0), pairs=0, waypoints=[(6.25, 1.25),
+                                (1.25, 1.25)], corridors=corridors, route=route, min_passable=0.5,
+                                sources={"map": "rooms.yaml", "waypoints": "w.csv"})
+    assert calls == [1]  # one inflation for every check
+    assert [w["ok"] for w in report.waypoints] == [True, False]
+    assert [c["passable"] for c in report.corridors] == [True, False]
+    assert report.route["failures"] == [] and report.route["path"] is None
+    assert report.failures == ["1 of 2 waypoints are blocked or not reachable from waypoint 1"]
+    text = report.summary().splitlines()
+    assert text[0] == "map: rooms.yaml" and text[-1] == "result: FAILED (1 problem(s))"
+    assert "waypoints (w.csv): 1/2 free and reachable from waypoint 1" in text
+    assert any(t.startswith("corridors: 1/2 passable (50.0%)") for t in text)
+    assert any(t.startswith("route graph: 2 nodes, 1 edges, 1 piece(s)") for t in text)
+    assert not any(t.startswith("FAIL:") for t in text)  # the pair check's failures only
+    doc = report.to_dict()
+    assert list(doc)[:3] == ["map", "ok", "failures"] and doc["ok"] is False
+    assert doc["corridors"]["passable"] == 1 and doc["corridors"]["count"] == 2
+    assert doc["waypoints"][1]["reason"].startswith("not reachable")
+
+
+def test_check_without_further_requirements_reports_as_before():
+    report = check_navigability(_rooms(), resolution=0.5, origin=(0, 0), pairs=1)
+    assert report.waypoints is None and report.corridors is None and report.route is None
+    assert report.summary().splitlines()[0].startswith("map: 22 x 20 cells")
+    doc = report.to_dict()
+    assert "map" not in doc and doc["waypoints"] is None and doc["corridors"] is None
+    assert doc["components"]["largest_share"] == pytest.approx(report.largest_share)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"waypoints": [(1.0, 2.0, 3.0)]}, "waypoints"),
+    ({"waypoints": [(np.nan, 2.0)]}, "waypoints"),
+    ({"min_largest_share": 1.5}, "min_largest_share"),
+    ({"min_passable": -0.1}, "min_passable"),
+    ({"corridor_factor": 0.5}, "corridor_factor"),
+    ({"route": [1, 2]}, "route"),
+])
+def test_check_rejects_bad_further_requirements(kwargs, match):
+    with pytest.raises(UsageError, match=match):
+        check_navigability(_rooms(), resolution=0.5, origin=(0, 0), pairs=0, **kwargs)
+
+
+def test_waypoint_check_alone():
+    from vinemap.plan import waypoint_check
+
+    out = waypoint_check(_rooms(), [(1.25, 1.25), (4.25, 8.75), (5.25, 3.0), (99, 99)], resolution=0.5,
+                         origin=(0, 0))
+    assert [w["ok"] for w in out] == [True, True, False, False]
+    assert out[2]["reason"].startswith("blocked") and out[3]["reason"] == "outside the map"
+
+
+def test_assert_navigable_runs_the_waypoint_check(tmp_path):
+    from vinemap.errors import NavigabilityError
+    from vinemap.io.mapfile import MapMetadata, write_map
+    from vinemap.testing import assert_navigable
+
+    write_map(_rooms(), MapMetadata("rooms.pgm", 0.5, (0.0, 0.0, 0.0)), tmp_path / "rooms")
+    assert_navigable(tmp_path / "rooms.yaml", pairs=0, waypoints=[(1.25, 1.25), (4.25, 8.75)])
+    with pytest.raises(NavigabilityError, match="waypoint 2 .* not reachable from waypoint 1"):
+        assert_navigable(tmp_path / "rooms.yaml", pairs=0, waypoints=[(1.25, 1.25), (8.25, 1.25)])
+
+
+# --------------------------------------------------------------------------- old homes of moved names
+OLD_HOMES = {
+    "vinemap.plan": ["astar_path", "astar_searcher", "cell_to_xy", "check_navigability", "CheckReport",
+                     "free_components", "free_space", "ompl_path", "OmplStats", "PairCheck", "plan", "PlanResult",
+                     "segment_is_free", "validate_path", "xy_to_cell", "PLANNERS", "OMPL_PLANNERS", "MAX_TIME_S"],
+    "vinemap.rows": ["corridor_check", "passable", "FREE", "OCCUPIED", "UNKNOWN"],
+    "vinemap.occupancy": ["FREE", "OCCUPIED", "UNKNOWN"],
+    "vinemap": ["astar_path", "check_navigability", "free_space", "ompl_path", "validate_path", "corridor_check"],
+}
+
+
+@pytest.mark.parametrize("module", sorted(OLD_HOMES))
+def test_moved_names_still_import_from_their_old_homes(module):
+    import importlib
+
+    from vinemap import grid, planning  # noqa: F401 - the new homes
+
+    mod = importlib.import_module(module)
+    for name in OLD_HOMES[module]:
+        assert getattr(mod, name) is not None, (module, name)
+    if module != "vinemap":
+        assert set(OLD_HOMES[module]) <= set(dir(mod))

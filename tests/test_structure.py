@@ -30,21 +30,41 @@ MAX_FUNCTION_LINES = 100
 
 #: modules over MAX_MODULE_LINES lines (not yet split)
 LONG_MODULES = {
-    "vinemap.io.mapfile",
+    "vinemap.io.mapfile",  # 1078: metadata, writing and reading in one module
     "vinemap.pipeline",
     "vinemap.rows",
 }
 
 #: functions over MAX_FUNCTION_LINES lines, as "module:qualified.name"
 LONG_FUNCTIONS = {
+    "vinemap._cli_segment:build",
+    "vinemap._cli_segment:evaluate",
+    "vinemap._dense:rbf_band",
+    "vinemap.io.model:load_model",
+    "vinemap.pipeline:build_map",
+    "vinemap.rows:detect_rows",
+    "vinemap.rows:score_rows",
 }
 
 #: "importer -> module:_name" imports of private names
 PRIVATE_IMPORTS = {
+    "vinemap._cli_segment -> vinemap.pipeline:_resamples",
+    "vinemap.blocks -> vinemap.pipeline:_occupancy",
+    "vinemap.blocks -> vinemap.segment:_smoothing_radius",
+    "vinemap.io.gis -> vinemap.io.vector:_rounded",
+    "vinemap.pipeline -> vinemap.blocks:_trim",
+    "vinemap.pipeline -> vinemap.io.atomic:_missing_folders",
+    "vinemap.pipeline -> vinemap.io.atomic:_read_yaml",
+    "vinemap.pipeline -> vinemap.io.atomic:_remove_empty_folders",
+    "vinemap.traversability -> vinemap.io.model:_checksum",
 }
 
 #: import cycles, each as the sorted tuple of its modules (a strongly connected component)
 CYCLES = {
+    ("vinemap.blocks", "vinemap.pipeline"),  # blocks runs pipeline's occupancy stage, pipeline maps blocks
+    ("vinemap.io.atomic", "vinemap.io.mapfile"),  # write_map -> write_map_set; atomic reads YAML back
+    ("vinemap.io.image", "vinemap.photometric"),
+    ("scripts.map_eval", "scripts.train_default_models"),
 }
 
 

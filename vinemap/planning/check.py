@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import NoPathError, UsageError
 from ..grid import cell_to_xy, check_grid, check_origin, check_positive, metres_text, rc_text, xy_to_cell
+from ..routes import check_route
 from .corridors import corridor_check
 from .ompl import check_time, ompl_path
 from .plan import PLANNERS
@@ -614,8 +615,6 @@ def _map_requirements(report: CheckReport, grid, free, labels, *, origin, waypoi
             failures.append(f"{n_in}/{len(results)} corridors entered ({share_in:.1%}: both ends reachable from "
                             f"the largest free area), under --min-passable {min_passable:.0%}")
     if route is not None:
-        from ..routes import check_route
-
         checked = check_route(grid, route, resolution=res, origin=origin, robot_radius=radius,
                               corridors=route_corridors, unknown=unknown, free=free)
         if route_corridors is None:
