@@ -1,4 +1,4 @@
-"""Compiled grid A*: the same search as :class:`vinemap.plan._GridGraph`, exact costs, in numba.
+"""Compiled grid A*: the same search as :class:`vinemap.planning.search.GridGraph`, exact costs, in numba.
 
 A path's cost is ``a + b * sqrt(2)`` for ``a`` straight and ``b`` diagonal
 steps; it is kept as the integer pair ``(a, b)`` and two costs are compared
@@ -148,7 +148,7 @@ class Workspace:
 
 def compiled_search(masks: np.ndarray, shape: tuple[int, int], start: tuple[int, int], goal: tuple[int, int],
                     moves, work: Workspace | None = None) -> tuple[list | None, int]:
-    """A* on flat move masks (see ``vinemap.plan._move_masks``); returns (flat path list or None, n_expanded)."""
+    """A* on flat move masks (``vinemap.planning.search._move_masks``); returns (flat path list or None, n_expanded)."""
     h, w = shape
     s = start[0] * w + start[1]
     t = goal[0] * w + goal[1]
