@@ -125,7 +125,7 @@ def main() -> int:
     t, tm, fast = best(lambda: fus.ensemble.decision_columns(X.reshape(F, -1)))
     res["ensemble_s_per_mp"], res["ensemble_cells"] = t / mp, int(rows.shape[0])
     # the node-by-node kernel it replaced (still the one for trees too deep to pad), in the same run
-    from vinemap.traversability import _ensemble_kernel
+    from vinemap.ensemble import _ensemble_kernel
 
     e = fus.ensemble
     t, _, node = best(lambda: _ensemble_kernel()(rows, e.feature, e.threshold, e.left, e.right, e.value, e.roots,

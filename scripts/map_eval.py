@@ -171,6 +171,8 @@ def fold_models(cache: Path, tiles, held: str, recipe: dict | None = None, sampl
 #: holds the shipped values)
 NESTED_GRID = {"threshold": (0.35, 0.40, 0.45, 0.50, 0.55), "ground_luminance": (0.35, 0.40, 0.45),
                "track_contrast": (0.03, 0.04, 0.05)}
+#: then, with those chosen, the structure rule (vinemap.structures): off, or each edge x growth setting
+STRUCTURE_GRID = {"edge": (0.06, 0.08, 0.12, 0.16), "grow_m": (1.0, 2.0, 3.0, 4.0, 6.0)}
 
 
 def _setting_recipe(lum: float, contrast: float, threshold: float) -> dict:
@@ -214,6 +216,7 @@ def nested_choice(cache: Path, tiles, held: str, samples: dict, tolerance: float
 
     inner_names = [n for n, _, _ in tiles if n != held]
     scores: dict[tuple, list] = {}
+    inner_ctx = []
     for inner in inner_names:
         _, tile, mask = next(x for x in tiles if x[0] == inner)
         model = svm(cache, tiles, _without(held, inner), n_classes=2)
@@ -224,6 +227,7 @@ def nested_choice(cache: Path, tiles, held: str, samples: dict, tolerance: float
         Xs, ys = zip(*(samples[n] for n in inner_names if n != inner))
         X, y = np.concatenate(Xs), np.concatenate(ys)
         base = fit_fusion(X, y)  # the ensemble; the settings below change only the rules and the threshold
+        inner_ctx.append((tile, mask, seg, base))
         for lum in NESTED_GRID["ground_luminance"]:
             for con in NESTED_GRID["track_contrast"]:
                 r = _setting_recipe(lum, con, 0.5)
@@ -240,7 +244,49 @@ def nested_choice(cache: Path, tiles, held: str, samples: dict, tolerance: float
         table.append({"ground_luminance": lum, "track_contrast": con, "threshold": thr, "pooled": pool,
                       "mean": float(np.mean(vals))})
     best = max(table, key=lambda r: r["mean"])
-    return _setting_recipe(best["ground_luminance"], best["track_contrast"], best["threshold"]), table
+    recipe = _setting_recipe(best["ground_luminance"], best["track_contrast"], best["threshold"])
+    recipe["structures"], stable = _structure_choice(inner_ctx, recipe, tolerance)
+    return recipe, table + stable
+
+
+def _structure_choice(inner_ctx, recipe: dict, tolerance: float):
+    """The structure rule (a :data:`STRUCTURE_GRID` setting, or None: no rule) with the best mean of the
+    pooled measures over the inner tiles of :func:`nested_choice`, the other settings fixed to ``recipe``'s.
+    Each inner map is the stage's without the rule, its structures then occupied as
+    :func:`vinemap.traversability.obstacle_probability` does last."""
+    from dataclasses import replace
+
+    from vinemap.evaluate import score_map
+    from vinemap.structures import StructureRule, structure_mask
+    from vinemap.tracks import TrackRule
+    from vinemap.traversability import GroundRule
+
+    settings = [None] + [StructureRule(edge=e, grow_m=g) for e in STRUCTURE_GRID["edge"]
+                         for g in STRUCTURE_GRID["grow_m"]]
+    scores: dict[int, list] = {i: [] for i in range(len(settings))}
+    for tile, mask, seg, base in inner_ctx:
+        fus = replace(base, ground=GroundRule.from_dict(recipe["ground"]), tracks=TrackRule.from_dict(recipe["tracks"]),
+                      threshold=recipe["threshold"], structures=None)
+        from vinemap.traversability import obstacle_probability
+
+        pobs = obstacle_probability(tile.image, seg.vineyard, fus, resolution=0.25, valid=tile.valid)
+        pre = obstacle_probability(tile.image, seg.vineyard, replace(fus, ground=None, orchard=None),
+                                   resolution=0.25, valid=tile.valid) >= np.float32(fus.threshold)
+        for i, rule in enumerate(settings):
+            p = pobs
+            if rule is not None:
+                p = pobs.copy()
+                p[structure_mask(tile.image, rule, resolution=0.25, obstacle=pre, valid=tile.valid)] = 1.0
+            grid, _ = grid_map(tile, None, fus, p)
+            scores[i].append(score_map(grid, mask, resolution=0.25, tolerance_m=tolerance))
+    table = []
+    for i, rule in enumerate(settings):
+        pool = pooled(scores[i])
+        vals = [pool[k] for k in KEYS if pool[k] is not None]
+        table.append({"structures": None if rule is None else {"edge": rule.edge, "grow_m": rule.grow_m},
+                      "pooled": pool, "mean": float(np.mean(vals))})
+    best = max(range(len(settings)), key=lambda i: table[i]["mean"])
+    return (None if settings[best] is None else settings[best].to_dict()), table
 
 
 def pooled(scores: list[dict]) -> dict:
@@ -290,7 +336,9 @@ def main() -> int:
         if not a.no_nested:
             recipe, table = nested_choice(a.cache, tiles, held, samples, a.tolerance)
             row["chosen"] = {"threshold": recipe["threshold"], "ground_luminance": recipe["ground"]["luminance"],
-                             "track_contrast": recipe["tracks"]["contrast"]}
+                             "track_contrast": recipe["tracks"]["contrast"],
+                             "structures": recipe["structures"] and {k: recipe["structures"][k]
+                                                                     for k in ("edge", "grow_m")}}
             row["inner_table"] = table
             model, fus = fold_models(a.cache, tiles, held, recipe, samples)
             built = build_map(tile, model, MapOptions(), traversability=fus)

@@ -55,7 +55,8 @@ def train_fusion(cache: Path) -> None:
                      info={"training": {"tiles": [n for n, _, _ in tiles], "features_from": "leave-one-tile-out SVMs",
                                         "copies_under_another_light": FUSION_COPIES},
                            "chosen": {"threshold": recipe["threshold"], "ground_luminance": recipe["ground"]["luminance"],
-                                      "track_contrast": recipe["tracks"]["contrast"]}})
+                                      "track_contrast": recipe["tracks"]["contrast"],
+                                      "structures": recipe["structures"]}})
     path = save_traversability(fus, default_traversability_path(), overwrite=True)
     print(f"{path}: {len(fus.ensemble.roots)} trees, {fus.ensemble.feature.size} nodes; chosen "
           f"{fus.info['chosen']}")

@@ -42,7 +42,7 @@ def test_level_by_level_kernel_gives_the_node_by_node_scores_to_the_bit(which):
     """The trees padded to one depth and scored level by level (float32 thresholds rounded down) reach the
     same leaves as the flat arrays, values at and beside the thresholds and NaN included, and sum them in
     the same order: the same float64 bits.  A chain too deep to pad takes the node-by-node kernel."""
-    from vinemap.traversability import _ensemble_kernel
+    from vinemap.ensemble import _ensemble_kernel
 
     ens = load_traversability().ensemble if which == "shipped" else _model().ensemble
     assert ens._heap is not None
@@ -338,7 +338,7 @@ def _resave(src, dst, edit_meta=None, edit_arrays=None):
     (lambda m: m.update(edge_radius=2.5), "edge_radius == 2.5"),
     (lambda m: m.update(edge_eps=0), "edge_eps == 0, must be a finite number > 0"),
     (lambda m: m.pop("edge_eps"), "edge_eps == None"),
-    (lambda m: m.update(format_version=4), "format_version 4, this vinemap reads 1 to 3"),
+    (lambda m: m.update(format_version=5), "format_version 5, this vinemap reads 1 to 4"),
     (lambda m: m.update(orchard={"spacing": [9, 4]}), "orchard spacing == \\[9, 4\\], must be two numbers"),
     (lambda m: m.update(orchard={"min_trees": 2}), "orchard min_trees == 2, must be an integer >= 5"),
     (lambda m: m.update(orchard={"colour": 1}), "unknown orchard rule key\\(s\\): colour"),

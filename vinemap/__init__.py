@@ -45,8 +45,9 @@ _API = {
 }
 
 #: submodules reachable as attributes (``vinemap.plan.plan``), imported on first use
-_SUBMODULES = ("blocks", "classifier", "descriptors", "evaluate", "grid", "io", "model", "occupancy", "photometric",
-               "pipeline", "plan", "planning", "render", "rows", "segment", "testing", "training", "traversability")
+_SUBMODULES = ("blocks", "classifier", "descriptors", "ensemble", "evaluate", "grid", "io", "model", "occupancy",
+               "orchards", "photometric", "pipeline", "plan", "planning", "render", "rows", "segment", "structures",
+               "testing", "tracks", "training", "traversability")
 
 __all__ = sorted(_API) + ["__version__"]
 

@@ -86,8 +86,9 @@ def block_halo(model, traversability=None) -> int:
         need = svm + _smoothing_radius(model)
     else:
         need = max(svm + 8 * traversability.cell, int(math.ceil(FUSION_REACH_M / model.gsd)))
-        if getattr(traversability, "tracks", None) is not None:  # the track rule reads farther (about 58 m)
-            need = max(need, int(math.ceil(traversability.tracks.reach_m / model.gsd)))
+        for rule in (getattr(traversability, "tracks", None), getattr(traversability, "structures", None)):
+            if rule is not None:  # the track rule reads farther (about 58 m), the structure rule a whole blob
+                need = max(need, int(math.ceil(rule.reach_m / model.gsd)))
     align = block_align(model, traversability)
     return -(-need // align) * align
 

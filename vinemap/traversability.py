@@ -52,10 +52,12 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from .ensemble import ARRAYS, TreeEnsemble
 from .errors import ModelError, ModelNotFoundError, finite, rule_from_mapping
 
 if TYPE_CHECKING:
     from .orchards import OrchardRule
+    from .structures import StructureRule
     from .tracks import TrackRule
 
 __all__ = ["FEATURES", "TreeEnsemble", "TraversabilityModel", "GroundRule", "traversability_features",
@@ -70,10 +72,9 @@ FEATURES = (
 )
 
 FORMAT = "vinemap-traversability"
-#: 3: the track, bright-ground and orchard rules (tracks, ground, orchard); 2: the edge-aware refinement
-#: (edge_radius, edge_eps); 1: neither
-FORMAT_VERSION = 3
-ARRAYS = ("feature", "threshold", "left", "right", "value", "roots")
+#: 4: the structure rule (structures); 3: the track, bright-ground and orchard rules (tracks, ground,
+#: orchard); 2: the edge-aware refinement (edge_radius, edge_eps); 1: none of them
+FORMAT_VERSION = 4
 DEFAULT_FILE = "traversability.npz"
 
 
@@ -201,238 +202,6 @@ def traversability_features(image: np.ndarray, p_vineyard: np.ndarray, *, resolu
     return X
 
 
-# ------------------------------------------------------------------ tree ensemble
-@dataclass(frozen=True)
-class TreeEnsemble:
-    """A boosted ensemble of binary trees as arrays: the raw score is ``baseline + sum of leaf values``.
-
-    Node ``i`` of the flat arrays goes to ``left[i]`` when ``x[feature[i]] <=
-    threshold[i]``, else ``right[i]``; a leaf has ``feature == -1`` and its
-    ``value``.  ``roots`` holds each tree's root node.
-    """
-
-    feature: np.ndarray  # (N,) int32
-    threshold: np.ndarray  # (N,) float64
-    left: np.ndarray  # (N,) int32
-    right: np.ndarray  # (N,) int32
-    value: np.ndarray  # (N,) float64
-    roots: np.ndarray  # (T,) int32
-    baseline: float
-
-    @classmethod
-    def from_sklearn(cls, clf) -> "TreeEnsemble":
-        """From a fitted binary :class:`sklearn.ensemble.HistGradientBoostingClassifier` (numeric features)."""
-        feats, thr, lefts, rights, vals, roots = [], [], [], [], [], []
-        n = 0
-        for (pred,) in clf._predictors:
-            nodes = pred.nodes
-            if np.any(nodes["is_categorical"]):
-                raise ValueError("categorical splits are not supported")
-            roots.append(n)
-            leaf = nodes["is_leaf"].astype(bool)
-            feats.append(np.where(leaf, -1, nodes["feature_idx"]).astype(np.int32))
-            thr.append(nodes["num_threshold"].astype(np.float64))
-            lefts.append(np.where(leaf, -1, nodes["left"].astype(np.int64) + n).astype(np.int32))
-            rights.append(np.where(leaf, -1, nodes["right"].astype(np.int64) + n).astype(np.int32))
-            vals.append(nodes["value"].astype(np.float64))
-            n += len(nodes)
-        return cls(np.concatenate(feats), np.concatenate(thr), np.concatenate(lefts), np.concatenate(rights),
-                   np.concatenate(vals), np.asarray(roots, np.int32),
-                   float(np.ravel(clf._baseline_prediction)[0]))
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {k: getattr(self, k) for k in ARRAYS}
-
-    def validate(self, n_features: int) -> None:
-        """Raise ValueError unless every tree is well formed (children inside, no cycles, features in range)."""
-        N = self.feature.shape[0]
-        for k in ARRAYS:
-            a = getattr(self, k)
-            if a.ndim != 1:
-                raise ValueError(f"{k} should be 1-D")
-        if not (self.threshold.shape[0] == self.left.shape[0] == self.right.shape[0] == self.value.shape[0] == N):
-            raise ValueError("node arrays differ in length")
-        if not np.all(np.isfinite(self.threshold)) or not np.all(np.isfinite(self.value)):
-            raise ValueError("non-finite threshold or leaf value")
-        inner = self.feature >= 0
-        if np.any(self.feature[inner] >= n_features) or np.any(self.feature < -1):
-            raise ValueError(f"split feature outside 0..{n_features - 1}")
-        idx = np.arange(N)
-        for child in (self.left, self.right):
-            # children come after their parent: every path ends, no cycle
-            if np.any((child[inner] <= idx[inner]) | (child[inner] >= N)):
-                raise ValueError("a child node index is not after its parent or is out of range")
-        if self.roots.size == 0 or np.any((self.roots < 0) | (self.roots >= N)):
-            raise ValueError("tree roots out of range")
-        if self.roots.size > MAX_TREES or N > MAX_NODES:
-            raise ValueError(f"{self.roots.size} trees / {N} nodes, over the limits of {MAX_TREES} / {MAX_NODES}")
-        # depth of every node, in one forward pass (children come after their parents)
-        depth = np.zeros(N, np.int64)
-        for i in np.flatnonzero(inner):
-            depth[self.left[i]] = max(depth[self.left[i]], depth[i] + 1)
-            depth[self.right[i]] = max(depth[self.right[i]], depth[i] + 1)
-        if depth.max() > MAX_DEPTH:
-            raise ValueError(f"a tree is {int(depth.max())} levels deep, over the limit of {MAX_DEPTH}")
-
-    def decision(self, X: np.ndarray) -> np.ndarray:
-        """Raw scores of the rows of ``X`` (M, F) float32."""
-        X = np.asarray(X)
-        if X.ndim != 2 or X.shape[1] <= int(self.feature.max(initial=-1)):
-            raise ValueError(f"X has shape {X.shape}; the trees split on feature {int(self.feature.max())}")
-        if self._heap is not None:
-            return self.decision_columns(np.ascontiguousarray(X.T, np.float32))
-        X = np.ascontiguousarray(X, np.float32)
-        kernel = _ensemble_kernel()
-        from ._jit import note_compile
-
-        note_compile("the tree-ensemble kernel", kernel)
-        return kernel(X, self.feature, np.ascontiguousarray(self.threshold, np.float64), self.left,
-                      self.right, self.value, self.roots, float(self.baseline))
-
-    def decision_columns(self, XT: np.ndarray) -> np.ndarray:
-        """Raw scores of the columns of ``XT`` (F, M) float32: :meth:`decision` of ``XT.T``, to the bit,
-        without the (M, F) copy."""
-        XT = np.ascontiguousarray(XT, np.float32)
-        if XT.ndim != 2 or XT.shape[0] <= int(self.feature.max(initial=-1)):
-            raise ValueError(f"X has shape {XT.shape[::-1]}; the trees split on feature {int(self.feature.max())}")
-        if self._heap is None:
-            return self.decision(XT.T)
-        from ._jit import note_compile
-
-        kernel = _heap_kernel()
-        note_compile("the tree-ensemble kernel", kernel)
-        feat, thr, val, depth = self._heap
-        return kernel(XT, feat, thr, val, float(self.baseline), depth)
-
-    def probability(self, X: np.ndarray) -> np.ndarray:
-        z = self.decision(X)
-        return (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
-
-    def probability_columns(self, XT: np.ndarray) -> np.ndarray:
-        """:meth:`probability` of the columns of ``XT`` (F, M) float32."""
-        z = self.decision_columns(XT)
-        return (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
-
-    @cached_property
-    def _heap(self):
-        """The trees as complete binary trees of one depth D in heap order, for the level-by-level kernel:
-        (feature (T, 2^D - 1) int32, threshold (T, 2^D - 1) float32, leaf value (T, 2^D) float64, D), or None
-        when that would be large (deep trees: the node-by-node kernel then serves).
-
-        A leaf above depth D is copied to every leaf below it, so the split nodes put in its place (feature
-        0) lead to it whichever way they go.  Each float64 threshold t becomes the largest float32 t32 <= t:
-        for a float32 x, ``x <= t`` exactly when ``x <= t32`` (NaN: neither), so every cell reaches the same
-        leaf as with the flat arrays, and the leaf values are summed in the same order, to the same bits.
-        """
-        T = len(self.roots)
-        depth = np.zeros(len(self.feature), np.int64)
-        order = [int(r) for r in self.roots]
-        D = 0
-        while order:  # breadth first from the roots (validated trees: no cycles)
-            nxt = []
-            for n in order:
-                if self.feature[n] >= 0:
-                    for c in (int(self.left[n]), int(self.right[n])):
-                        depth[c] = depth[n] + 1
-                        nxt.append(c)
-                else:
-                    D = max(D, int(depth[n]))
-            order = nxt
-        if T == 0 or T << D > _HEAP_MAX_LEAVES:
-            return None
-        with np.errstate(over="ignore"):
-            t32 = np.asarray(self.threshold, np.float64).astype(np.float32)
-        up = t32.astype(np.float64) > self.threshold
-        t32[up] = np.nextafter(t32[up], np.float32(-np.inf))
-        ni = (1 << D) - 1
-        feat = np.zeros((T, max(ni, 1)), np.int32)
-        thr = np.zeros((T, max(ni, 1)), np.float32)
-        val = np.zeros((T, 1 << D), np.float64)
-        for t, r in enumerate(self.roots):
-            stack = [(int(r), 0, 0)]  # (node, heap index, depth)
-            while stack:
-                n, j, d = stack.pop()
-                if self.feature[n] < 0:
-                    first = (j + 1 << (D - d)) - 1  # the leftmost heap leaf below j
-                    val[t, first - ni:first - ni + (1 << (D - d))] = self.value[n]
-                else:
-                    feat[t, j], thr[t, j] = self.feature[n], t32[n]
-                    stack += [(int(self.left[n]), 2 * j + 1, d + 1), (int(self.right[n]), 2 * j + 2, d + 1)]
-        return feat, thr, val, D
-
-
-_KERNEL = None
-#: limits a model file must respect (the shipped stage: 50 trees, 3034 nodes, depth 6)
-MAX_TREES, MAX_NODES, MAX_DEPTH = 10_000, 2_000_000, 64
-
-
-#: the level-by-level kernel serves ensembles of at most this many leaves once padded to one depth
-#: (T trees x 2^D: 16 MB of leaf values); deeper ones take the node-by-node kernel
-_HEAP_MAX_LEAVES = 1 << 21
-_HEAP_KERNEL = None
-
-
-def _heap_kernel():
-    """Trees of one depth in heap order, scored level by level over blocks of 256 cells: at each level the
-    block's cells step down together (no loop exit to mispredict, one short gather each), and each cell's
-    score is the baseline plus its leaves in tree order (the sums of the node-by-node kernel, to the bit)."""
-    global _HEAP_KERNEL
-    if _HEAP_KERNEL is None:
-        import numba
-
-        @numba.njit(parallel=True, cache=True, nogil=True)
-        def heap_kernel(XT, feat, thr, val, baseline, depth):  # pragma: no cover - compiled
-            M = XT.shape[1]
-            T = feat.shape[0]
-            ni = (1 << depth) - 1
-            B = 256
-            out = np.empty(M, np.float64)
-            for b in numba.prange((M + B - 1) // B):
-                i0 = b * B
-                m = min(M, i0 + B) - i0
-                acc = np.full(m, baseline)
-                idx = np.empty(m, np.int64)
-                for t in range(T):
-                    idx[:] = 0
-                    for _ in range(depth):
-                        for k in range(m):
-                            j = idx[k]
-                            idx[k] = 2 * j + 1 + (not XT[feat[t, j], i0 + k] <= thr[t, j])
-                    for k in range(m):
-                        acc[k] += val[t, idx[k] - ni]
-                out[i0:i0 + m] = acc
-            return out
-
-        _HEAP_KERNEL = heap_kernel
-    return _HEAP_KERNEL
-
-
-def _ensemble_kernel():
-    global _KERNEL
-    if _KERNEL is None:
-        import numba
-
-        @numba.njit(parallel=True, cache=True, nogil=True)
-        def kernel(X, feature, threshold, left, right, value, roots, baseline):  # pragma: no cover - compiled
-            M = X.shape[0]
-            out = np.empty(M, np.float64)
-            for i in numba.prange(M):
-                s = baseline
-                for r in roots:
-                    n = r
-                    while feature[n] >= 0:
-                        if X[i, feature[n]] <= threshold[n]:
-                            n = left[n]
-                        else:
-                            n = right[n]
-                    s += value[n]
-                out[i] = s
-            return out
-
-        _KERNEL = kernel
-    return _KERNEL
-
-
 # ------------------------------------------------------------------ model
 @dataclass(frozen=True)
 class GroundRule:
@@ -491,6 +260,9 @@ class TraversabilityModel:
     tracks: "TrackRule | None" = None
     #: bright ground without vineyard evidence is free (:class:`GroundRule`); None: no such rule
     ground: GroundRule | None = None
+    #: structures (roofs, pools: :mod:`vinemap.structures`) are occupied whatever the other rules say; None:
+    #: no such rule
+    structures: "StructureRule | None" = None
 
 
 def guided_filter(guide: np.ndarray, p: np.ndarray, radius: int, eps: float) -> np.ndarray:
@@ -569,6 +341,9 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
         tm = track_mask(image, model.tracks, resolution=resolution, valid=valid)
         up[tm & (up < np.float32(model.tracks.keep_above))] = 0.0
         del tm
+    ensemble_obstacle = None
+    if model.structures is not None:  # what the ensemble calls an obstacle, before the bright-ground rule
+        ensemble_obstacle = up >= np.float32(model.threshold)
     if ground_cells is not None:
         bright = cv2.GaussianBlur(L, (0, 0), model.ground.smooth_m / resolution) > np.float32(model.ground.luminance)
         if c > 1:
@@ -580,6 +355,12 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
         from .orchards import orchard_mask
 
         up[orchard_mask(image, model.orchard, resolution=resolution, valid=valid)] = 1.0
+    if model.structures is not None:
+        from .structures import structure_mask
+
+        up[structure_mask(image, model.structures, resolution=resolution, obstacle=ensemble_obstacle,
+                          valid=valid)] = 1.0
+        del ensemble_obstacle
     if valid is not None:
         up[~valid] = np.nan
     return up
@@ -604,6 +385,10 @@ def traversability_bytes(model: TraversabilityModel) -> bytes:
             "orchard": None if model.orchard is None else model.orchard.to_dict(),
             "tracks": None if model.tracks is None else model.tracks.to_dict(),
             "ground": None if model.ground is None else model.ground.to_dict()}
+    if model.structures is not None:  # (files without the rule keep format 3's bytes)
+        meta["structures"] = model.structures.to_dict()
+    else:
+        meta["format_version"] = 3
     meta["sha256"] = _checksum(arrays, meta)
     from .io.model import npz_bytes
 
@@ -664,7 +449,7 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         fail(f"not a {FORMAT} file")
     version = meta.get("format_version")
-    if isinstance(version, bool) or version not in (1, 2, FORMAT_VERSION):
+    if isinstance(version, bool) or version not in (1, 2, 3, FORMAT_VERSION):
         fail(f"format_version {version!r}, this vinemap reads 1 to {FORMAT_VERSION}")
     for k, dt in _DTYPES.items():
         if arrays[k].dtype != dt:
@@ -687,7 +472,7 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
         fail(f"edge_radius == {radius!r}, must be an integer in 0..64")
     if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not finite(eps) or eps <= 0:
         fail(f"edge_eps == {eps!r}, must be a finite number > 0")
-    orchard = tracks = ground = None
+    orchard = tracks = ground = structures = None
     if version >= 3:
         from .orchards import OrchardRule
         from .tracks import TrackRule
@@ -699,6 +484,10 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
                 tracks = TrackRule.from_dict(meta["tracks"])
             if meta.get("ground") is not None:
                 ground = GroundRule.from_dict(meta["ground"])
+            if version >= 4 and meta.get("structures") is not None:
+                from .structures import StructureRule
+
+                structures = StructureRule.from_dict(meta["structures"])
         except (TypeError, ValueError, OverflowError) as exc:
             fail(str(exc))
     ens = TreeEnsemble(baseline=float(meta["baseline"]), **arrays)
@@ -707,7 +496,7 @@ def _from_loaded(meta, arrays, fail) -> TraversabilityModel:
     except ValueError as exc:
         fail(str(exc))
     return TraversabilityModel(ens, cell, float(meta["gsd"]), str(meta.get("svm_sha256", "")), thr, FEATURES,
-                               meta.get("info", {}), int(radius), float(eps), orchard, tracks, ground)
+                               meta.get("info", {}), int(radius), float(eps), orchard, tracks, ground, structures)
 
 
 # ------------------------------------------------------------------ training
@@ -760,13 +549,17 @@ def fit_fusion(X: np.ndarray, labels: np.ndarray, *, recipe: dict | None = None,
     from .orchards import OrchardRule
     from .tracks import TrackRule
 
+    from .structures import StructureRule
+
     orchard, tracks, ground = r.get("orchard"), r.get("tracks"), r.get("ground")
+    structures = r.get("structures")
+    structures = StructureRule() if structures is True else StructureRule.from_dict(structures) if structures else None
     ground = GroundRule() if ground is True else GroundRule.from_dict(ground) if ground else None
     orchard = OrchardRule() if orchard is True else OrchardRule.from_dict(orchard) if orchard else None
     tracks = TrackRule() if tracks is True else TrackRule.from_dict(tracks) if tracks else None
     return TraversabilityModel(ens, int(r["cell"]), 0.25, svm_sha256, float(r["threshold"]), FEATURES,
                                dict(info or {}, recipe=r, n_samples=int(len(y))), int(r["edge_radius"]),
-                               float(r["edge_eps"]), orchard, tracks, ground)
+                               float(r["edge_eps"]), orchard, tracks, ground, structures)
 
 
 def svm_fingerprint(model) -> str:
