@@ -97,6 +97,11 @@ class RowOptions:
     window_concentration: float = 0.15  # share of a window's energy in its row peak
     window_amplitude: float = 15.0  # grey levels
     route_radius: float = 0.35  # m: the robot the route graph (NAME.TAG_route.geojson) is drivable for
+    #: spectrum peaks (row directions and spacings) measured per vineyard component at most: the three
+    #: strongest of its spectrum, then those of its periodic 32 m windows (strongest first).  A component
+    #: that joins many parcels (through tracks the colour model calls vineyard) needs one per direction: 8
+    #: left a parcel of pnoa_0398_3-1_1 without its own (corridors passable 52/63 there, 58/63 with 16)
+    max_directions: int = 16
 
     def __post_init__(self):
         if not (isinstance(self.route_radius, (int, float)) and math.isfinite(self.route_radius)
@@ -112,6 +117,9 @@ class RowOptions:
                              f"({self.max_spacing})")
         if self.row_width is not None and not (math.isfinite(self.row_width) and self.row_width > 0):
             raise UsageError(f"--row-width == {self.row_width!r}, must be a finite number > 0")
+        if isinstance(self.max_directions, bool) or not isinstance(self.max_directions, int) \
+                or not 1 <= self.max_directions <= 64:
+            raise UsageError(f"RowOptions.max_directions == {self.max_directions!r}, must be an integer in 1..64")
         if not (0 <= self.min_measured <= 1 and 0 < self.grid_partner <= 1):
             raise UsageError("RowOptions.min_measured and grid_partner must lie in [0, 1]")
 
@@ -248,8 +256,10 @@ def _find_peaks(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, fmin: fl
     """Spectrum peaks in the annulus: the strongest local maxima, then the strongest near each seed.
 
     Seeds are the row frequencies of periodic 32 m windows inside the component, so that a block
-    merged with larger ones keeps its own direction even when its peak is weak in the whole.
+    merged with larger ones keeps its own direction even when its peak is weak in the whole; at most
+    ``opts.max_directions`` peaks in all.
     """
+    max_seeded = max(max_peaks, opts.max_directions)
     H, W = spec_power.shape
     f2 = np.float32(fr)[:, None] ** 2 + np.float32(fc)[None, :] ** 2
     ring = (f2 >= np.float32(fmin * fmin)) & (f2 <= np.float32(fmax * fmax))
@@ -294,7 +304,7 @@ def _find_peaks(spec_power: np.ndarray, fr: np.ndarray, fc: np.ndarray, fmin: fl
             continue
         a, b = np.unravel_index(int(sub.argmax()), sub.shape)
         add(int(ii[a]), int(jj[b]))
-        if len(peaks) >= 8:
+        if len(peaks) >= max_seeded:
             break
     return peaks
 
@@ -875,7 +885,7 @@ def detect_rows(image: np.ndarray, vineyard: np.ndarray, grid: np.ndarray, *, re
         mask = lab[r0:r1, c0:c1] == seg_id
         vin = vineyard[r0:r1, c0:c1] & mask
         grey = grey_full[r0:r1, c0:c1]
-        found = _measure_segment(grey, mask, res, opts, n_jobs, seeds_of.get(seg_id, ())[:8])
+        found = _measure_segment(grey, mask, res, opts, n_jobs, seeds_of.get(seg_id, ())[:opts.max_directions])
         if found is None:
             if not vin.any():
                 continue
