@@ -47,3 +47,37 @@ def test_the_command_line_loads_without_the_compiled_kernels():
             "if m in sys.modules]\nassert not heavy, heavy\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_vinemap_help_loads_no_command_module():
+    """`vinemap --help` lists the commands from vinemap.cli.COMMANDS and imports none of their modules, nor
+    numpy (issue 24: start-up within 0.3 s); a command's own help loads its module only."""
+    code = ("import sys\nfrom vinemap.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "loaded = sorted(m for m in sys.modules if m.startswith('vinemap._cli_') and m != 'vinemap._cli_common'"
+            " or m == 'numpy')\nassert not loaded, loaded\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "build     Segment a tile" in r.stdout and "train     Train a segmentation model" in r.stdout
+    code = ("import sys\nfrom vinemap.cli import main\ntry:\n    main(['info', '--help'])\nexcept SystemExit:\n"
+            "    pass\nassert 'vinemap._cli_maps' in sys.modules and 'vinemap._cli_segment' not in sys.modules\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "Describe a ROS map_server map" in r.stdout
+
+
+def test_the_command_table_matches_the_commands():
+    """Each command's first help line as vinemap.cli.COMMANDS lists it, and every command listed."""
+    import importlib
+
+    import click
+
+    from vinemap.cli import COMMANDS, load_command
+
+    defined = {}
+    for module in {m for m, _ in COMMANDS.values()}:
+        for cmd in importlib.import_module(f"vinemap.{module}").COMMANDS:
+            defined[cmd.name] = module
+    assert defined == {name: module for name, (module, _) in COMMANDS.items()}
+    for name, (_, line) in COMMANDS.items():
+        assert load_command(name).get_short_help_str(500) == click.utils.make_default_short_help(line, 500), name
+    assert load_command("nope") is None

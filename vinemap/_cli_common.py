@@ -23,7 +23,42 @@ log = logging.getLogger("vinemap")
 
 
 class VinemapGroup(click.Group):
-    """click group that turns vinemap errors into one-line messages."""
+    """click group that turns vinemap errors into one-line messages and loads its commands lazily.
+
+    ``lazy_commands`` returns name -> (module, first help line) of every subcommand and ``load_command``
+    imports one; the group's help lists the commands from those lines without importing any.
+    """
+
+    def __init__(self, *args, lazy_commands=None, load_command=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._lazy_commands = lazy_commands or dict
+        self._load_command = load_command
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(set(super().list_commands(ctx)) | set(self._lazy_commands()))
+
+    def get_command(self, ctx: click.Context, cmd_name: str):
+        cmd = super().get_command(ctx, cmd_name)
+        if cmd is None and self._load_command is not None:
+            cmd = self._load_command(cmd_name)
+        return cmd
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        lazy = self._lazy_commands()
+        names = self.list_commands(ctx)
+        if not names:
+            return
+        limit = formatter.width - 6 - max(len(n) for n in names)
+        rows = []
+        for name in names:
+            if name in lazy and name not in self.commands:
+                rows.append((name, click.utils.make_default_short_help(lazy[name][1], limit)))
+            else:
+                cmd = self.get_command(ctx, name)
+                if cmd is not None and not cmd.hidden:
+                    rows.append((name, cmd.get_short_help_str(limit)))
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
 
     def _subcommand_context(self, ctx: click.Context) -> click.Context:
         """A context of the subcommand that ran, so a usage error shows that command's usage line."""
