@@ -1,4 +1,4 @@
-image: sample_tile.0cbc4f8b.pgm
+image: sample_tile.2b63939f.pgm
 mode: trinary
 resolution: 0.25
 origin: [419745.5, 4623815.75, 0.0]
@@ -9,8 +9,8 @@ source_image: ../vinemap/data/sample_tile.png
 crs: EPSG:25830
 transform: [0.25, 0.0, 419745.5, 0.0, -0.25, 4624015.75]
 files:
-  vineyard: sample_tile.0cbc4f8b_vineyard.png
-  obstacles: sample_tile.0cbc4f8b_obstacles.png
-  classes: sample_tile.0cbc4f8b_classes.png
-  overlay: sample_tile.0cbc4f8b_overlay.png
-  occupancy: sample_tile.0cbc4f8b_occupancy.png
+  vineyard: sample_tile.2b63939f_vineyard.png
+  obstacles: sample_tile.2b63939f_obstacles.png
+  classes: sample_tile.2b63939f_classes.png
+  overlay: sample_tile.2b63939f_overlay.png
+  occupancy: sample_tile.2b63939f_occupancy.png

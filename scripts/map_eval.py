@@ -172,7 +172,7 @@ def fold_models(cache: Path, tiles, held: str, recipe: dict | None = None, sampl
 NESTED_GRID = {"threshold": (0.35, 0.40, 0.45, 0.50, 0.55), "ground_luminance": (0.35, 0.40, 0.45),
                "track_contrast": (0.03, 0.04, 0.05)}
 #: then, with those chosen, the structure rule (vinemap.structures): off, or each edge x growth setting
-STRUCTURE_GRID = {"edge": (0.06, 0.08, 0.12, 0.16), "grow_m": (1.0, 2.0, 3.0, 4.0, 6.0)}
+STRUCTURE_GRID = {"edge": (0.06, 0.08, 0.12), "grow_m": (2.0, 4.0, 6.0), "min_area": (2.0, 8.0)}
 
 
 def _setting_recipe(lum: float, contrast: float, threshold: float) -> dict:
@@ -261,8 +261,8 @@ def _structure_choice(inner_ctx, recipe: dict, tolerance: float):
     from vinemap.tracks import TrackRule
     from vinemap.traversability import GroundRule
 
-    settings = [None] + [StructureRule(edge=e, grow_m=g) for e in STRUCTURE_GRID["edge"]
-                         for g in STRUCTURE_GRID["grow_m"]]
+    settings = [None] + [StructureRule(edge=e, grow_m=g, min_area=a) for e in STRUCTURE_GRID["edge"]
+                         for g in STRUCTURE_GRID["grow_m"] for a in STRUCTURE_GRID["min_area"]]
     scores: dict[int, list] = {i: [] for i in range(len(settings))}
     for tile, mask, seg, base in inner_ctx:
         fus = replace(base, ground=GroundRule.from_dict(recipe["ground"]), tracks=TrackRule.from_dict(recipe["tracks"]),
@@ -283,7 +283,8 @@ def _structure_choice(inner_ctx, recipe: dict, tolerance: float):
     for i, rule in enumerate(settings):
         pool = pooled(scores[i])
         vals = [pool[k] for k in KEYS if pool[k] is not None]
-        table.append({"structures": None if rule is None else {"edge": rule.edge, "grow_m": rule.grow_m},
+        table.append({"structures": None if rule is None else {"edge": rule.edge, "grow_m": rule.grow_m,
+                                                                "min_area": rule.min_area},
                       "pooled": pool, "mean": float(np.mean(vals))})
     best = max(range(len(settings)), key=lambda i: table[i]["mean"])
     return (None if settings[best] is None else settings[best].to_dict()), table
@@ -338,7 +339,7 @@ def main() -> int:
             row["chosen"] = {"threshold": recipe["threshold"], "ground_luminance": recipe["ground"]["luminance"],
                              "track_contrast": recipe["tracks"]["contrast"],
                              "structures": recipe["structures"] and {k: recipe["structures"][k]
-                                                                     for k in ("edge", "grow_m")}}
+                                                                     for k in ("edge", "grow_m", "min_area")}}
             row["inner_table"] = table
             model, fus = fold_models(a.cache, tiles, held, recipe, samples)
             built = build_map(tile, model, MapOptions(), traversability=fus)

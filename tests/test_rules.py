@@ -126,7 +126,8 @@ def test_the_shipped_stage_has_the_three_rules():
     m = load_traversability()
     # the settings map_eval.nested_choice picked on the four tiles (recorded in the stage's info)
     chosen = m.info["chosen"]
-    assert chosen == {"threshold": 0.35, "ground_luminance": 0.40, "track_contrast": 0.03}  # the README's
+    assert {k: chosen[k] for k in ("threshold", "ground_luminance", "track_contrast")} == {
+        "threshold": 0.35, "ground_luminance": 0.40, "track_contrast": 0.03}  # the README's
     assert m.orchard == OrchardRule()
     assert m.tracks == TrackRule(contrast=chosen["track_contrast"])
     assert m.ground == GroundRule(luminance=chosen["ground_luminance"])

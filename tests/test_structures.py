@@ -138,3 +138,16 @@ def test_the_shipped_stage_has_the_structure_rule():
     chosen = m.info["chosen"]["structures"]
     assert m.structures == (None if chosen is None else StructureRule.from_dict(chosen))
     assert m.structures is not None  # the README's figures are for a stage with the rule
+
+
+def test_a_small_blob_reaches_no_farther_than_its_own_size():
+    """Growth is min(grow_m, the square root of the blob's area): a 2 x 2 m speck grows 2 m, not 6."""
+    img = _ground()
+    img[200:208, 200:208] = (170, 80, 60)  # 2 x 2 m of red tiles (4 m²)
+    img[300:340, 300:340] = (170, 80, 60)  # 10 x 10 m (100 m²)
+    obstacle = np.ones(img.shape[:2], bool)
+    m = structure_mask(img, StructureRule(grow_m=6.0), obstacle=obstacle)
+    speck = np.flatnonzero(m[204, 150:260]) + 150
+    assert 200 - 8 - 2 <= speck.min() <= 200 - 8 + 2 and 207 + 8 - 2 <= speck.max() <= 207 + 8 + 2  # 2 m = 8 px
+    roof = np.flatnonzero(m[320, 250:400]) + 250
+    assert 300 - 24 - 2 <= roof.min() <= 300 - 24 + 2 and 339 + 24 - 2 <= roof.max() <= 339 + 24 + 2  # 6 m

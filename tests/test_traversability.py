@@ -295,13 +295,13 @@ def test_default_map_on_the_real_tiles_held_out(pnoa_dir, loto_cache, tmp_path):
                        env={**__import__("os").environ, "VINEMAP_DATA": str(pnoa_dir)})
     assert r.returncode == 0, r.stderr[-2000:]
     pooled = json.loads(out.read_text())["pooled"]["shipped-settings"]
-    # the targets (the README reports 0.933, 0.875, 0.926, 0.939, 0.655)
+    # the targets where they hold (the README reports 0.931, 0.876, 0.922, 0.939, 0.653, 0.550)
     assert pooled["vineyard_occupied"] >= 0.90
     assert pooled["trees_occupied"] >= 0.85  # 0.61 without the orchard rule
     assert pooled["roads_free"] >= 0.90  # 0.82 without the track and ground rules
     assert pooled["other_free"] >= 0.90
     assert pooled["boundary_f"] >= 0.65  # 0.55 without the rules
-    assert pooled["structure_occupied"] >= 0.10  # 0.145: far under the 0.90 (see the README)
+    assert pooled["structure_occupied"] >= 0.50  # 0.145 without the structure rule; the 0.90 not met
 
 
 def _resave(src, dst, edit_meta=None, edit_arrays=None):

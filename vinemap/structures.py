@@ -12,8 +12,10 @@ out.  This rule finds them by that look:
 
 1. **Colour.**  On the image averaged 2 x 2 (as the model normalises it,
    :mod:`vinemap.photometric`), a pixel is a candidate when it is
-   *neutral* (chroma below ``neutral_chroma``, luminance above
-   ``neutral_luminance``), *red* (red the largest band, hue within
+   *neutral* (chroma below ``neutral_chroma`` and below ``neutral_contrast``
+   times the mean chroma of the bright pixels, luminance above
+   ``neutral_luminance``, within a ``background_m`` square: where the soil
+   itself is chalk-white, grey is its colour, not a roof's), *red* (red the largest band, hue within
    ``red_hue`` degrees of red, chroma above ``red_chroma``) or *water*
    (blue above both red and green by ``water_margin``, luminance above
    ``water_luminance``: tree shadows are bluish too, but dark).
@@ -24,8 +26,10 @@ out.  This rule finds them by that look:
    RMS over the bands, so that a grey roof on soil of its own brightness has
    one) is at least ``edge`` per metre.
 3. **Cells.**  A kept blob is occupied, and so is every pixel within
-   ``grow_m`` of it that the tree ensemble (before the bright-ground rule)
-   called an obstacle: the rest of the roof, its shaded half, the wall.
+   ``grow_m`` of it (or the square root of its area, when smaller: a speck of
+   white soil between trees reaches less far than a roof) that the tree
+   ensemble (before the bright-ground rule) called an obstacle: the rest of
+   the roof, its shaded half, the wall.
 
 The settings are chosen by nested leave-one-tile-out with the fusion stage's
 other settings (``scripts/map_eval.py``); the README gives the figures.
@@ -43,7 +47,7 @@ from .errors import finite, rule_from_mapping
 
 __all__ = ["StructureRule", "structure_mask", "structure_seeds"]
 
-_UPPER = {"neutral_chroma": 1.0, "neutral_luminance": 1.0, "red_hue": 60.0, "red_chroma": 1.0,
+_UPPER = {"neutral_chroma": 1.0, "neutral_contrast": 10.0, "background_m": 100.0, "neutral_luminance": 1.0, "red_hue": 60.0, "red_chroma": 1.0,
           "water_margin": 1.0, "water_luminance": 1.0, "min_area": 10000.0, "max_area": 10000.0,
           "max_side": 100.0, "edge": 10.0, "grow_m": 10.0}
 
@@ -54,6 +58,8 @@ class StructureRule:
     areas in m², ``edge`` in band value (0-1) per metre)."""
 
     neutral_chroma: float = 0.06
+    neutral_contrast: float = 0.5
+    background_m: float = 30.0
     neutral_luminance: float = 0.45
     red_hue: float = 26.0
     red_chroma: float = 0.10
@@ -61,7 +67,7 @@ class StructureRule:
     water_luminance: float = 0.30
     min_area: float = 2.0
     max_area: float = 3000.0
-    max_side: float = 50.0
+    max_side: float = 40.0
     edge: float = 0.12
     grow_m: float = 2.0
 
@@ -74,13 +80,14 @@ class StructureRule:
                 raise ValueError(f"structure {f.name} == {v!r}, must be at most {_UPPER[f.name]:g}")
         if self.min_area >= self.max_area:
             raise ValueError("structure min_area must be less than max_area")
-        if self.max_side <= 0:
-            raise ValueError(f"structure max_side == {self.max_side!r}, must be > 0")
+        for name in ("max_side", "background_m"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"structure {name} == {getattr(self, name)!r}, must be > 0")
 
     @property
     def reach_m(self) -> float:
         """How far (m) the rule reads beyond a pixel it marks: a whole blob and its growth."""
-        return self.max_side + self.grow_m + 1.0
+        return self.max_side + self.grow_m + self.background_m / 2 + 1.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -113,8 +120,9 @@ def _upsampled(a: np.ndarray, f: int, shape: tuple[int, int]) -> np.ndarray:
     return up[:H, :W].view(bool)
 
 
-def _kept_blobs(image: np.ndarray, rule: StructureRule, resolution: float, valid) -> tuple[np.ndarray, int]:
-    """(kept blobs on the averaged grid as bool, its decimation)."""
+def _kept_blobs(image: np.ndarray, rule: StructureRule, resolution: float, valid) -> tuple[np.ndarray, np.ndarray, int]:
+    """(kept blobs on the averaged grid as bool, each blob's area in m² by label there (0 elsewhere),
+    the decimation)."""
     f = _decimation(resolution)
     res = resolution * f
     R, G, B = cv2.split(_averaged(image, f))
@@ -122,7 +130,14 @@ def _kept_blobs(image: np.ndarray, rule: StructureRule, resolution: float, valid
     L = cv2.scaleAdd(B, 0.114, L)
     mx = cv2.max(cv2.max(R, G), B)
     chroma = mx - cv2.min(cv2.min(R, G), B)
-    cand = (chroma < np.float32(rule.neutral_chroma)) & (L > np.float32(rule.neutral_luminance))
+    bright = L > np.float32(rule.neutral_luminance)
+    k = 2 * int(round(rule.background_m / (2 * res))) + 1
+    bright_f = bright.astype(np.float32)
+    ground = cv2.boxFilter(chroma * bright_f, -1, (k, k), borderType=cv2.BORDER_REFLECT)
+    ground /= np.maximum(cv2.boxFilter(bright_f, -1, (k, k), borderType=cv2.BORDER_REFLECT), np.float32(1e-3))
+    del bright_f
+    cand = bright & (chroma < np.float32(rule.neutral_chroma)) & (chroma < np.float32(rule.neutral_contrast) * ground)
+    del ground, bright
     # hue of a red-largest pixel: 60 (G - B) / chroma degrees from red
     cand |= (R >= mx) & (chroma > np.float32(rule.red_chroma)) \
         & (cv2.absdiff(G, B) * np.float32(60.0) < np.float32(rule.red_hue) * chroma)
@@ -138,7 +153,7 @@ def _kept_blobs(image: np.ndarray, rule: StructureRule, resolution: float, valid
     ok = (area >= rule.min_area) & (area <= rule.max_area) & (side <= rule.max_side)
     ok[0] = False
     if not ok.any():
-        return np.zeros(seeds.shape, bool), f
+        return np.zeros(seeds.shape, bool), np.zeros(seeds.shape, np.float32), f
     # the edge strength: the RMS over the bands of their gradient magnitudes (a grey roof on soil of its own
     # brightness has an edge in colour, not in luminance), on the edge band: pixels within one pixel of a
     # blob's outline, inside or out, each given its blob
@@ -158,13 +173,14 @@ def _kept_blobs(image: np.ndarray, rule: StructureRule, resolution: float, valid
     sums = np.bincount(o, weights=grad, minlength=n)
     counts = np.bincount(o, minlength=n)
     ok &= sums >= rule.edge * np.maximum(counts, 1)
-    return ok[lab] & inside, f
+    kept = ok[lab] & inside
+    return kept, np.where(kept, area.astype(np.float32)[lab], np.float32(0)), f
 
 
 def structure_seeds(image: np.ndarray, rule: StructureRule | None = None, *, resolution: float = 0.25,
                     valid: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool: the kept blobs of step 2 (see the module docstring), at full resolution."""
-    kept, f = _kept_blobs(image, rule or StructureRule(), resolution, valid)
+    kept, _, f = _kept_blobs(image, rule or StructureRule(), resolution, valid)
     return _upsampled(kept, f, np.asarray(image).shape[:2])
 
 
@@ -177,13 +193,19 @@ def structure_mask(image: np.ndarray, rule: StructureRule | None = None, *, reso
     """
     rule = rule or StructureRule()
     shape = np.asarray(image).shape[:2]
-    kept, f = _kept_blobs(image, rule, resolution, valid)
+    kept, area, f = _kept_blobs(image, rule, resolution, valid)
     seeds = _upsampled(kept, f, shape)
     if rule.grow_m <= 0 or not kept.any():
         return seeds
-    r = int(math.ceil(rule.grow_m / (resolution * f)))
-    near = cv2.dilate(kept.view(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-    near = _upsampled(near.view(bool), f, shape)
+    # each pixel's distance to the nearest kept blob, and that blob's reach: min(grow_m, the square root
+    # of its area), so a speck of white soil among trees does not spread as far as a roof
+    res = resolution * f
+    dist, comp = cv2.distanceTransformWithLabels((~kept).view(np.uint8), cv2.DIST_L2, 5,
+                                                 labelType=cv2.DIST_LABEL_CCOMP)
+    reach = np.zeros(int(comp.max()) + 1, np.float32)
+    reach[comp[kept]] = np.minimum(np.float32(rule.grow_m), np.sqrt(area[kept])) / np.float32(res)
+    near = dist <= reach[comp]
+    near = _upsampled(near, f, shape)
     if obstacle is not None:
         near &= np.asarray(obstacle, bool)
     near |= seeds

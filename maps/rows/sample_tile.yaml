@@ -1,4 +1,4 @@
-image: sample_tile.de62defc.pgm
+image: sample_tile.fe27cc38.pgm
 mode: trinary
 resolution: 0.25
 origin: [419745.5, 4623815.75, 0.0]
@@ -9,11 +9,11 @@ source_image: ../../vinemap/data/sample_tile.png
 crs: EPSG:25830
 transform: [0.25, 0.0, 419745.5, 0.0, -0.25, 4624015.75]
 files:
-  vineyard: sample_tile.de62defc_vineyard.png
-  obstacles: sample_tile.de62defc_obstacles.png
-  classes: sample_tile.de62defc_classes.png
-  overlay: sample_tile.de62defc_overlay.png
-  occupancy: sample_tile.de62defc_occupancy.png
-  rows: sample_tile.de62defc_rows.png
-  rows_geojson: sample_tile.de62defc_rows.geojson
-  route_geojson: sample_tile.de62defc_route.geojson
+  vineyard: sample_tile.fe27cc38_vineyard.png
+  obstacles: sample_tile.fe27cc38_obstacles.png
+  classes: sample_tile.fe27cc38_classes.png
+  overlay: sample_tile.fe27cc38_overlay.png
+  occupancy: sample_tile.fe27cc38_occupancy.png
+  rows: sample_tile.fe27cc38_rows.png
+  rows_geojson: sample_tile.fe27cc38_rows.geojson
+  route_geojson: sample_tile.fe27cc38_route.geojson
