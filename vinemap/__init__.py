@@ -42,12 +42,13 @@ _API = {
     "Segmentation": "segment", "segment_image": "segment",
     "RowOptions": "rows", "RowResult": "rows", "detect_rows": "rows", "score_rows": "rows",
     "corridor_check": "rows", "read_rows_truth": "rows", "rows_feature_collection": "io.vector",
+    "CoveragePlan": "cover", "coverage_plan": "cover",
 }
 
 #: submodules reachable as attributes (``vinemap.plan.plan``), imported on first use
-_SUBMODULES = ("blocks", "classifier", "descriptors", "ensemble", "evaluate", "grid", "io", "model", "occupancy",
-               "orchards", "photometric", "pipeline", "plan", "planning", "render", "rows", "segment", "structures",
-               "testing", "tracks", "training", "traversability")
+_SUBMODULES = ("blocks", "classifier", "cover", "descriptors", "ensemble", "evaluate", "grid", "io", "model",
+               "occupancy", "orchards", "photometric", "pipeline", "plan", "planning", "render", "rows", "segment",
+               "structures", "testing", "tracks", "training", "traversability")
 
 __all__ = sorted(_API) + ["__version__"]
 

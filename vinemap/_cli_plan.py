@@ -583,7 +583,7 @@ def _read_route(occ, route_path: Path, corridors):
     from .io.vector import read_geojson
 
     files = map_files(occ)
-    route_path, doc = read_geojson(route_path, what="route graph", max_bytes=MAX_ROUTE_BYTES)
+    route_path, doc = read_geojson(route_path, what="route graph or coverage route", max_bytes=MAX_ROUTE_BYTES)
     if corridors is None and files.get("rows_geojson") is not None and files["rows_geojson"].is_file():
         corridors = _read_corridors(files["rows_geojson"], occ.metadata)
     return route_path, doc, corridors

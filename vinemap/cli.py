@@ -70,9 +70,9 @@ def _verbosity(ctx: click.Context, param: click.Parameter, value: int) -> int:
 
 
 def _register() -> None:
-    from . import _cli_maps, _cli_plan, _cli_segment
+    from . import _cli_cover, _cli_maps, _cli_plan, _cli_segment
 
-    for mod in (_cli_segment, _cli_maps, _cli_plan):
+    for mod in (_cli_segment, _cli_maps, _cli_plan, _cli_cover):
         for cmd in mod.COMMANDS:
             cmd.params += [
                 click.Option(["-v", "--verbose"], count=True, expose_value=False, callback=_verbosity,
