@@ -592,6 +592,9 @@ def coverage_plan(grid, corridors: list, *, resolution: float, origin, robot_rad
     m = _Map(grid, resolution=resolution, origin=origin, robot_radius=robot_radius, unknown=unknown)
     R = float(turn_radius)
     curves = _Curves(turns, R, step=_STEP_CELLS * m.res)
+    # with reversing allowed, the forward curves are turns too (the shortest Reeds-Shepp curve may be blocked
+    # where a forward loop is free)
+    forward = _Curves("dubins", R, step=_STEP_CELLS * m.res) if turns == "reeds-shepp" else None
     skipped, lines, keys = [], [], []
     for c in corridors:
         xy = np.asarray(c["xy"], float)
@@ -750,11 +753,14 @@ def coverage_plan(grid, corridors: list, *, resolution: float, origin, robot_rad
             variants = list(dict.fromkeys((round(ea, 3), round(eb, 3)) for ea, eb in variants
                                           if 0 <= ea <= la + 1e-9 and 0 <= eb <= lb + 1e-9))
             length0 = None
-            for ea, eb in variants:
+            tries = [(curves, ea, eb) for ea, eb in variants]
+            if forward is not None:
+                tries.insert(1, (forward, 0.0, 0.0))
+            for space, ea, eb in tries:
                 out, p = _straight(X[ka], ea)
                 back, q = _straight(E[kb] + (0, 0, np.pi), eb)
                 q = q - (0, 0, np.pi)
-                poses, length = curves.curve(p, q)
+                poses, length = space.curve(p, q)
                 length0 = length if length0 is None else length0
                 poses = np.concatenate([out[:1], poses, back[::-1][1:] - (0, 0, np.pi)]) if (ea or eb) else poses
                 if eb:
@@ -762,7 +768,7 @@ def coverage_plan(grid, corridors: list, *, resolution: float, origin, robot_rad
                 total = length + ea + eb
                 if (best is None or total < best[0]) and m.free_along(poses[:, :2]):
                     best = (total, poses)
-                    if ea == 0 and eb == 0:
+                    if ea == 0 and eb == 0 and space is curves:
                         break  # the curve alone: the shortest there is
             if best is None:
                 turn_cache[key] = (length0, None)
@@ -770,8 +776,8 @@ def coverage_plan(grid, corridors: list, *, resolution: float, origin, robot_rad
                 poses = best[1]
                 keep = np.concatenate([[True], np.hypot(*np.diff(poses[:, :2], axis=0).T) > 1e-9])
                 poses = poses[keep]
-                turn_cache[key] = (best[0], CoverageLeg("turn", poses[:, :2], _wrap(poses[:, 2]),
-                                                        _reverse_flags(poses)))
+                leg = CoverageLeg("turn", poses[:, :2], _wrap(poses[:, 2]), _reverse_flags(poses))
+                turn_cache[key] = (leg.length_m, leg)  # the polyline's length, as the route is measured
         return turn_cache[key]
 
     def true_cost(a, b, turn_only=False):
@@ -841,7 +847,7 @@ def coverage_plan(grid, corridors: list, *, resolution: float, origin, robot_rad
                 if got is None:
                     heapq.heappush(heap, (v, a, b, 1))
                 elif np.isfinite(got[0]):
-                    heapq.heappush(heap, (max(got[0], v), a, b, 2))
+                    heapq.heappush(heap, (got[0], a, b, 2))
     # the cheapest few turns out of every exit, checked before ordering (the tours mostly use those)
     by_exit_all: dict = {}
     for (a, b), v in optimistic.items():
@@ -854,18 +860,22 @@ def coverage_plan(grid, corridors: list, *, resolution: float, origin, robot_rad
     for c, key in enumerate(keys):
         groups.setdefault(key["parcel"], []).append(c)
     group_tours = {}
+    first = None  # the group of the corridor end nearest the start: its tour starts with the way from the start
+    if n:
+        near = int(np.argmin(np.hypot(*(E[:, :2] - start_xy).T)))
+        first = keys[near // 2]["parcel"]
     for g, members in groups.items():
         k = len(members)
         states = np.array([2 * c + d for c in members for d in (0, 1)])
         tour = None
+        head = np.hypot(*(E[states, :2] - start_xy).T) if g == first else np.zeros(2 * k)
         for rnd in range(ROUNDS):
             M = np.array([[np.inf if sa // 2 == sb // 2 else (legs_cache.get(canonical(sa, sb), (None,))[0]
                                                                if canonical(sa, sb) in legs_cache else est(sa, sb))
                            for sb in states] for sa in states], float)
             M = np.where(np.isfinite(M) | (np.arange(2 * k)[:, None] // 2 == np.arange(2 * k)[None] // 2), M, 1e9)
-            head = np.zeros(2 * k)
             if k == 1:
-                local = [0]
+                local = [int(np.argmin(head))]
             elif k <= EXACT_MAX:
                 local = _exact_order(k, M, head)
             else:
@@ -897,6 +907,9 @@ def coverage_plan(grid, corridors: list, *, resolution: float, origin, robot_rad
     while remaining:
         best = None
         for g, tour in remaining.items():
+            if g == first and not legs:
+                best = (0.0, g, tour)  # ordered from the start already
+                break
             for t in (tour, [s ^ 1 for s in tour[::-1]]):
                 d = 0.0 if at_start_corridor and np.allclose(E[t[0], :2], start_xy) else \
                     float(np.hypot(*(E[t[0], :2] - pos)))
