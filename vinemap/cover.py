@@ -731,8 +731,12 @@ def coverage_plan(grid, corridors: list, *, resolution: float, origin, robot_rad
         keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-9])
         leg = CoverageLeg("transfer", xy[keep], _wrap(np.concatenate(parts_h)[keep]), np.concatenate(parts_r)[keep],
                           sharp=sharp)
-        if not m.free_along(leg.xy):
-            return None
+        if not m.free_along(leg.xy):  # a curve or run-out clipped a corner: the bare A* path, heading jumps
+            bare = m.astar(p0[:2], q0[:2])
+            if bare is None or not m.free_along(bare):
+                return None
+            leg = CoverageLeg("transfer", bare, _wrap(_headings(bare)), np.zeros(len(bare), bool), sharp=True)
+            sharp = True
         cost = leg.length_m + (SHARP_PENALTY_TURNS * math.pi * R if sharp else 0.0)
         return cost, leg
 
