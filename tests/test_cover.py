@@ -74,7 +74,8 @@ def test_snake_order_when_the_turn_radius_is_half_the_spacing():
     assert p.length_m == pytest.approx(7 * LENGTH + 6 * math.pi * R, abs=0.02)
     assert p.corridor_length_m == pytest.approx(7 * LENGTH)
     d = p.to_dict()
-    assert d["corridors"] == {"total": 7, "covered": 7, "coverage": 1.0, "skipped": []}
+    assert d["corridors"] == {"total": 7, "covered": 7, "coverage": 1.0, "drivable": 7, "drivable_coverage": 1.0,
+                              "skipped": []}
     assert d["lower_bound_m"] == pytest.approx(7 * LENGTH + 6 * math.pi * R, abs=0.02)
     assert 1.0 - 1e-4 <= d["ratio"] <= 1.001
     assert p.start == pytest.approx(tuple(cors[0]["xy"][0]))

@@ -8,6 +8,12 @@ import click
 import numpy as np
 
 from ._cli_common import BoundedInt, echo_path, finite_float
+from ._cli_map import (read_north_up as _read, draw_disc as _draw_disc, draw_polyline as _draw_polyline,
+                       no_go_picture as _no_go_picture, map_to_px as _map_to_px, datum as _datum,
+                       source_to_px as _source_to_px, named_map_files as _map_files,
+                       refuse_map_folder_files as _refuse_map_folder_files,
+                       refuse_inputs_as_outputs as _refuse_inputs_as_outputs,
+                       read_corridors_map_frame as _read_corridors)
 from .errors import MapFormatError, NavigabilityError, NoPathError, OutputExistsError, VinemapError
 from .grid import cell_to_xy, metres_text as _m
 from .planning.check import check_navigability
@@ -40,42 +46,7 @@ def _common_options(fn):
     return fn
 
 
-def _read(map_yaml: Path, allow_outside: bool = False):
-    from .errors import MapFormatError
-    from .io.mapfile import read_map
-
-    occ = read_map(map_yaml, allow_outside=allow_outside)
-    yaw = occ.metadata.origin[2]
-    if yaw != 0:
-        raise MapFormatError(f"{map_yaml}: origin yaw == {yaw:g}: vinemap plans on north-up maps only (costmaps "
-                             f"and AMCL ignore yaw too); rebuild the map north-up")
-    return occ
-
-
 # --------------------------------------------------------------------------- drawing (pure arrays)
-def _draw_disc(rgb: np.ndarray, rows: np.ndarray, cols: np.ndarray, colour, radius: int) -> None:
-    """Paint discs of *radius* pixels centred on integer pixel positions (clipped)."""
-    h, w = rgb.shape[:2]
-    d = np.arange(-radius, radius + 1)
-    dr, dc = np.meshgrid(d, d, indexing="ij")
-    keep = dr**2 + dc**2 <= radius**2 + radius  # a rounder small disc
-    rr = (rows[:, None] + dr[keep][None, :]).ravel()
-    cc = (cols[:, None] + dc[keep][None, :]).ravel()
-    inside = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-    rgb[rr[inside], cc[inside]] = colour
-
-
-def _draw_polyline(rgb: np.ndarray, pts: np.ndarray, colour, width: int) -> None:
-    """Draw a polyline of (row, col) float pixel positions (pixel centres at .5)."""
-    if len(pts) == 1:
-        pts = np.vstack([pts, pts])
-    seg = np.diff(pts, axis=0)
-    n = np.maximum(1, np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / 0.25)).astype(np.int64)
-    k = np.repeat(np.arange(len(n)), n)
-    frac = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-    samples = np.vstack([pts[k] + frac[:, None] * seg[k], pts[-1:]])
-    px = np.unique(np.floor(samples).astype(np.int64), axis=0)
-    _draw_disc(rgb, px[:, 0], px[:, 1], colour, max(0, (width - 1) // 2))
 
 
 def _overlay_picture(base: np.ndarray, paths: dict, to_px, *, min_size: int = 512, legend=()) -> np.ndarray:
@@ -101,20 +72,6 @@ def _overlay_picture(base: np.ndarray, paths: dict, to_px, *, min_size: int = 51
     items = list(legend) + [(f"{name} path", PATH_COLOURS.get(name, (255, 0, 255))) for name in paths]
     items += [("start", START_COLOUR), ("goal", GOAL_COLOUR)]
     return np.concatenate([rgb, legend_strip(rgb.shape[1], items)], axis=0)
-
-
-def _no_go_picture(grid: np.ndarray, free: np.ndarray, unknown: str) -> tuple[np.ndarray, list]:
-    """The occupancy picture with the cells the robot's centre may not enter although the map calls them free
-    (within the robot radius of an obstacle) tinted, and its legend entries."""
-    from .render import INFLATED_COLOUR, occupancy_image
-
-    rgb = occupancy_image(grid)
-    margin = ~free & ((grid == 0) | ((grid < 0) & (unknown == "free")))
-    rgb[margin] = INFLATED_COLOUR
-    legend = [("occupied", (0, 0, 0)), ("free", (254, 254, 254)),
-              (f"unknown ({'free' if unknown == 'free' else 'obstacle'})", (205, 205, 205)),
-              ("free, within the robot radius of an obstacle", INFLATED_COLOUR)]
-    return rgb, legend
 
 
 def _cells_to_px(to_px, meta, shape):
@@ -153,48 +110,6 @@ def _tint_no_go(image: np.ndarray, free: np.ndarray, cell_px) -> np.ndarray:
     return out
 
 
-def _map_to_px(grid_shape, resolution, origin):
-    h = grid_shape[0]
-    ox, oy = origin[0], origin[1]
-
-    def to_px(xy):
-        xy = np.asarray(xy, float)
-        return np.column_stack([h - (xy[:, 1] - oy) / resolution, (xy[:, 0] - ox) / resolution])
-
-    return to_px
-
-
-def _datum(meta) -> tuple[float, float]:
-    """The CRS coordinates of the map frame's (0, 0) with build --local-frame (else (0, 0))."""
-    d = meta.extras.get("datum")
-    if isinstance(d, dict) and all(isinstance(d.get(k), (int, float)) and not isinstance(d.get(k), bool)
-                                   for k in ("x", "y")):
-        return float(d["x"]), float(d["y"])
-    return 0.0, 0.0
-
-
-def _source_to_px(meta, grid_shape, image_shape):
-    """Map-frame metres -> source-image pixels: via its `transform` extra, else by proportion."""
-    t = meta.extras.get("transform")
-    dx, dy = _datum(meta)
-    if isinstance(t, (list, tuple)) and len(t) == 6 and all(isinstance(v, (int, float)) for v in t):
-        a, b, c, d, e, f = (float(v) for v in t)
-        if b == 0 and d == 0 and a != 0 and e != 0:
-            def to_px(xy):
-                xy = np.asarray(xy, float) + [dx, dy]  # the transform is in the CRS
-                return np.column_stack([(xy[:, 1] - f) / e, (xy[:, 0] - c) / a])
-
-            return to_px
-    h, w = grid_shape
-    sy, sx = image_shape[0] / h, image_shape[1] / w
-    base = _map_to_px(grid_shape, meta.resolution, meta.origin)
-
-    def to_px(xy):
-        return base(xy) * [sy, sx]
-
-    return to_px
-
-
 def _source_image_path(occ) -> Path:
     src = occ.metadata.extras.get("source_image")
     if not isinstance(src, str) or not src:
@@ -207,50 +122,6 @@ def _source_image_path(occ) -> Path:
         raise VinemapError(f"{occ.yaml_path}: source_image {src!r} not found ({path}); "
                            "drop --overlay-image or restore the image")
     return path
-
-
-def _map_files(occ, map_yaml: Path) -> dict:
-    """The files that make up a map besides its YAML and image, by what they are: every file its YAML names
-    under ``files:`` (the rows GeoJSON, the pictures, the mosaic VRT)."""
-    files = occ.metadata.extras.get("files")
-    out = {}
-    if isinstance(files, dict):
-        for kind, name in files.items():
-            if isinstance(name, str) and name:
-                out[f"the map's {kind} file"] = map_yaml.parent / name
-    return out
-
-
-def _refuse_map_folder_files(outputs, map_yaml: Path, image: str) -> None:
-    """Outputs that would replace vinemap's own files (a folder's lock, a map's pending record) or a file of
-    the map's generation (``NAME.TAG*`` beside a tagged ``NAME.TAG.pgm``, its sidecars included) are usage
-    errors, even with --overwrite."""
-    import os
-    import re
-
-    from .io.atomic import LOCK_NAME, TAG_DIGITS
-
-    m = re.fullmatch(rf"(.+\.[0-9a-f]{{{TAG_DIGITS}}})\.pgm", Path(image).name)
-    folder = os.path.realpath(map_yaml.parent / Path(image).parent)
-    for out in outputs:
-        name = Path(out).name
-        if name == LOCK_NAME or ".vinemap-pending" in name:
-            raise click.BadParameter(f"{out} is vinemap's own bookkeeping file; write the output elsewhere.")
-        if m and os.path.realpath(Path(out).parent) == folder and name.startswith(m.group(1)):
-            raise click.BadParameter(f"{out} is a file of the map {map_yaml} (its generation "
-                                     f"{m.group(1)}); write the output elsewhere.")
-
-
-def _refuse_inputs_as_outputs(outputs, inputs: dict) -> None:
-    """An output path that is one of the command's inputs is a usage error (even with --overwrite)."""
-    import os
-
-    for out in outputs:
-        for what, path in inputs.items():
-            if path is None or not Path(out).exists() or not Path(path).exists():
-                continue
-            if os.path.samefile(out, path):
-                raise click.BadParameter(f"{out} is {what} this command reads; write the output elsewhere.")
 
 
 def _refuse_lonlat(occ, points: dict) -> None:
@@ -587,18 +458,6 @@ def _read_route(occ, route_path: Path, corridors):
     if corridors is None and files.get("rows_geojson") is not None and files["rows_geojson"].is_file():
         corridors = _read_corridors(files["rows_geojson"], occ.metadata)
     return route_path, doc, corridors
-
-
-def _read_corridors(rows_path: Path, meta) -> list[dict]:
-    """The row file's corridors, shifted into the map frame (the file is in the CRS; a --local-frame map is
-    shifted by its datum)."""
-    from .io.vector import read_corridors
-
-    corridors = read_corridors(rows_path)
-    dx, dy = _datum(meta)
-    for cor in corridors:
-        cor["xy"] = cor["xy"] - [dx, dy]
-    return corridors
 
 
 #: bounds of a waypoints file (each waypoint costs a flood of its component)

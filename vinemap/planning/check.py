@@ -100,7 +100,8 @@ class CheckReport:
     min_passable, corridor_factor : float
         The corridor rules.
     route : dict or None
-        With a route graph: :func:`vinemap.routes.check_route`'s report, its file as ``path``.
+        With a route graph: :func:`vinemap.routes.check_route`'s report, its file as ``path``; with a coverage
+        route: :func:`vinemap.cover.check.check_coverage_route`'s, with ``kind: "coverage"``.
     sources : dict
         Names of the inputs for the report (``map``, ``waypoints``, ``rows``, ``route``: file names).
     n_pair_failures : int or None
@@ -224,6 +225,10 @@ class CheckReport:
     def _route_lines(self) -> list[str]:
         r = self.route
         off = r["off_corridor"]
+        if r.get("kind") == "coverage":
+            return [f"{_named('coverage route', r.get('path'))}: {r['legs']} legs; {len(r['blocked_legs'])} leg(s) "
+                    f"not free for a {self.robot_radius:g} m robot, {len(r['broken_chain'])} not chained to the leg "
+                    f"before" + ("" if off is None else f", {len(off)} corridor leg(s) off their mid-line")]
         return [f"{_named('route graph', r.get('path'))}: {r['nodes']} nodes, {r['edges']} edges, "
                 f"{len(r['pieces'])} piece(s); {len(r['blocked_edges'])} edge(s) not free for a "
                 f"{self.robot_radius:g} m robot"
@@ -294,8 +299,8 @@ def check_navigability(grid, *, resolution: float, origin, robot_radius: float =
        gives them, in the map frame) are passable within *corridor_factor*
        of their length, and as many entered
        (:func:`~vinemap.planning.corridors.corridor_check`); the *route*
-       graph document is sound, its corridor edges on *route_corridors*
-       (default *corridors*; :func:`vinemap.routes.check_route`).
+       graph (or coverage route) is sound, its corridor edges on *route_corridors*
+       (default *corridors*; :func:`vinemap.routes.check_route`, :mod:`vinemap.cover.check`).
 
     The module docstring says why ``length_factor = 1.5`` and the retries,
     and how the check is deterministic for a given *seed*.
@@ -615,12 +620,23 @@ def _map_requirements(report: CheckReport, grid, free, labels, *, origin, waypoi
             failures.append(f"{n_in}/{len(results)} corridors entered ({share_in:.1%}: both ends reachable from "
                             f"the largest free area), under --min-passable {min_passable:.0%}")
     if route is not None:
-        checked = check_route(grid, route, resolution=res, origin=origin, robot_radius=radius,
-                              corridors=route_corridors, unknown=unknown, free=free)
-        if route_corridors is None:
-            checked["off_corridor"] = None
-        report.route = dict(checked, path=sources.get("route"))
-        failures += [f"route graph: {f}" for f in checked["failures"]]
+        _route_requirement(report, grid, free, route, route_corridors, origin, sources)
+
+
+def _route_requirement(report: CheckReport, grid, free, route: dict, route_corridors, origin, sources) -> None:
+    """A route graph (:func:`vinemap.routes.check_route`) or a coverage route
+    (:func:`vinemap.cover.check.check_coverage_route`, ``kind: "coverage"`` in the report), on the inflated map."""
+    from ..cover.check import check_coverage_route, is_coverage_route
+
+    coverage = is_coverage_route(route)
+    check = check_coverage_route if coverage else check_route
+    checked = check(grid, route, resolution=report.resolution, origin=origin, robot_radius=report.robot_radius,
+                    corridors=route_corridors, unknown=report.unknown, free=free)
+    if route_corridors is None:
+        checked["off_corridor"] = None
+    report.route = dict(checked, path=sources.get("route"), **({"kind": "coverage"} if coverage else {}))
+    what = "coverage route" if coverage else "route graph"
+    report.failures.extend(f"{what}: {f}" for f in checked["failures"])
 
 
 def waypoint_check(grid, points, *, resolution: float, origin, robot_radius: float = 0.0,
