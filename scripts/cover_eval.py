@@ -32,6 +32,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=ROOT / "results" / "cover.json")
     ap.add_argument("--robot-radius", type=float, default=0.35)
     ap.add_argument("--turn-radius", type=float, default=1.5)
+    ap.add_argument("--turns", choices=("dubins", "reeds-shepp"), default="dubins")
     args = ap.parse_args(argv)
     maps = {"sample_tile": ROOT / "maps" / "rows" / "sample_tile.yaml"}
     for t in TILES:
@@ -41,12 +42,12 @@ def main(argv=None) -> int:
             if r.returncode:
                 raise SystemExit(f"build {t}: {r.stderr.strip()}")
         maps[t] = y
-    out = {"robot_radius_m": args.robot_radius, "turn_radius_m": args.turn_radius, "tiles": {}}
+    out = {"robot_radius_m": args.robot_radius, "turn_radius_m": args.turn_radius, "turns": args.turns, "tiles": {}}
     for name, y in maps.items():
         base = args.maps / "cover" / name
         t0 = time.perf_counter()
         r = _vinemap("cover", y, "--robot-radius", args.robot_radius, "--turn-radius", args.turn_radius,
-                     "-o", base, "--overwrite", "--json")
+                     "--turns", args.turns, "-o", base, "--overwrite", "--json")
         wall = time.perf_counter() - t0
         if not r.stdout.strip():
             raise SystemExit(f"cover {name}: {r.stderr.strip()}")
@@ -58,9 +59,11 @@ def main(argv=None) -> int:
             reasons[s["reason"]] = reasons.get(s["reason"], 0) + 1
         out["tiles"][name] = {
             "corridors": rep["corridors"]["total"], "covered": rep["corridors"]["covered"],
-            "coverage": rep["corridors"]["coverage"], "not_covered_reasons": reasons,
+            "coverage": rep["corridors"]["coverage"], "drivable": rep["corridors"]["drivable"],
+            "drivable_coverage": rep["corridors"]["drivable_coverage"], "not_covered_reasons": reasons,
             "length_m": rep["length_m"], "corridor_length_m": rep["corridor_length_m"],
             "outside_share": rep["outside_share"], "lower_bound_m": rep["lower_bound_m"], "ratio": rep["ratio"],
+            "ends_bound_m": rep["ends_bound_m"], "ends_ratio": rep["ends_ratio"],
             "legs": rep["legs"], "sharp_transfers": rep["sharp_transfers"],
             "check_route": chk.stdout.strip().splitlines()[-1] if chk.stdout.strip() else chk.stderr.strip(),
             "check_route_exit": chk.returncode, "cover_exit": r.returncode, "cover_wall_s": round(wall, 2),

@@ -242,3 +242,28 @@ def test_cover_on_the_command_line(tmp_path):
     assert r.exit_code == 1 and "the YAML names no row file" in r.output
     r = CliRunner().invoke(main, ["cover", str(y), "-o", str(tmp_path / "block_rows.geojson"), "--overwrite"])
     assert r.exit_code != 0 and (tmp_path / "block_rows.geojson").read_text().startswith('{"type"')
+
+
+@pytest.mark.slow
+def test_cover_on_a_real_tile_drives_only_valid_chained_legs(pnoa_dir, tmp_path):
+    """A vineyard training tile's row map (built with the shipped models): every leg of its coverage route is
+    free for the robot, chained to the one before and on its corridor; most corridors are covered."""
+    from vinemap.cli import main
+
+    tile = "pnoa_0398_3-1_0"
+    r = CliRunner().invoke(main, ["build", str(pnoa_dir / "train" / f"{tile}.tif"), "--rows", "-o",
+                                  str(tmp_path / tile)])
+    assert r.exit_code == 0, r.output
+    y = tmp_path / tile / f"{tile}.yaml"
+    out = tmp_path / "cover"
+    r = CliRunner().invoke(main, ["cover", str(y), "-o", str(out), "--json", "--min-coverage", "0"])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(r.output)
+    assert rep["corridors"]["coverage"] >= 0.9 and rep["ratio"] is not None
+    assert rep["length_m"] >= max(rep["lower_bound_m"], rep["ends_bound_m"]) - 1e-6  # the bounds are bounds
+    r = CliRunner().invoke(main, ["check", str(y), "--route", str(out.with_suffix(".geojson")), "--robot-radius",
+                                  "0.35", "--pairs", "0", "--json"])
+    assert r.exit_code == 0, r.output
+    route = json.loads(r.output)["route"]
+    assert route["kind"] == "coverage" and route["legs"] == sum(rep["legs"].values())
+    assert route["blocked_legs"] == [] and route["broken_chain"] == [] and route["off_corridor"] == []

@@ -66,6 +66,7 @@ class CoveragePlan:
     start: tuple
     return_to_start: bool
     notes: list = field(default_factory=list)
+    ends_bound_m: float | None = None
 
     @property
     def length_m(self) -> float:
@@ -94,8 +95,12 @@ class CoveragePlan:
         lengths, plus for every corridor but one the length of the cheapest feasible turn or transfer out of it
         to another covered corridor: the largest of those is left out, as for the last corridor of any order;
         plus the straight-line distance from the start to the nearest corridor end, and back with
-        ``return_to_start``), ``ratio`` (length / bound), leg counts by kind, ``sharp_transfers`` and the
-        settings."""
+        ``return_to_start``), ``ratio`` (length / bound), ``ends_bound_m`` and ``ends_ratio`` (a second valid
+        bound, at least as tight where corridors are dead ends: every corridor but the first and the last is
+        entered at one end and left at the other, and entering at an end is leaving it the other way, so
+        the corridors' lengths plus half the sum over corridors of the cheapest ways out of both ends, less
+        the larger end of two corridors; plus the start's straight line), leg counts by kind,
+        ``sharp_transfers`` and the settings."""
         total = self.length_m
         kinds = {k: sum(leg.kind == k for leg in self.legs) for k in LEG_KINDS}
         lengths = {k: round(sum(leg.length_m for leg in self.legs if leg.kind == k), 3) for k in LEG_KINDS}
@@ -108,6 +113,8 @@ class CoveragePlan:
             "outside_share": round(1.0 - self.corridor_length_m / total, 4) if total > 0 else 0.0,
             "lower_bound_m": round(self.lower_bound_m, 3),
             "ratio": round(total / self.lower_bound_m, 4) if self.lower_bound_m > 0 else None,
+            "ends_bound_m": None if self.ends_bound_m is None else round(self.ends_bound_m, 3),
+            "ends_ratio": round(total / self.ends_bound_m, 4) if self.ends_bound_m else None,
             "legs": kinds, "leg_length_m": lengths,
             "sharp_transfers": sum(leg.sharp for leg in self.legs),
             "robot_radius_m": self.robot_radius, "turn_radius_m": self.turn_radius, "turns": self.turns,

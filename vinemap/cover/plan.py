@@ -110,10 +110,10 @@ def coverage_plan(grid, corridors: list, *, resolution: float, origin, robot_rad
     planner = _Planner(m, corridors, float(turn_radius), turns, corridor_tolerance)
     planner.choose_start(start, robot_radius, unknown)
     legs, order = planner.route(return_to_start)
-    return CoveragePlan(legs, order, planner.skipped, len(corridors), planner.bound(order, start, return_to_start),
-                        float(robot_radius), float(turn_radius), turns,
-                        (float(planner.start_xy[0]), float(planner.start_xy[1])), bool(return_to_start),
-                        planner.notes)
+    bound, ends_bound = planner.bound(order, start, return_to_start)
+    return CoveragePlan(legs, order, planner.skipped, len(corridors), bound, float(robot_radius),
+                        float(turn_radius), turns, (float(planner.start_xy[0]), float(planner.start_xy[1])),
+                        bool(return_to_start), planner.notes, ends_bound)
 
 
 class _Planner:
@@ -193,11 +193,12 @@ class _Planner:
     # ----------------------------------------------------------------- costs
     def estimates(self, states: np.ndarray) -> np.ndarray:
         """The order's costs between the states of a group: planned costs where known, else the curve's length
-        (within reach), a straight line plus a sharp transfer's price where the curve is known to be blocked,
-        or the straight line (beyond reach)."""
-        E, X, T = self.E, self.X, self.T
+        (within reach), or the grid path's length (:meth:`.Transitions.transfer_estimates`), plus a sharp
+        transfer's price where the curve is known to be blocked."""
+        T = self.T
         k2 = len(states)
-        M = np.hypot(*(X[states, None, :2] - E[None, states, :2]).transpose(2, 0, 1))
+        G = T.transfer_estimates(states, states)
+        M = G.copy()
         local = {int(s): i for i, s in enumerate(states)}
         penalty = SHARP_PENALTY_TURNS * math.pi * self.R
         for i, a in enumerate(states):
@@ -210,7 +211,7 @@ class _Planner:
                     c = T.legs[key][0]
                     M[i, j] = c if np.isfinite(c) else 1e9
                 elif T.turn_blocked(int(a), b):
-                    M[i, j] = max(v, M[i, j]) + penalty
+                    M[i, j] = G[i, j] + penalty
                 else:
                     M[i, j] = v
         same = np.arange(k2)[:, None] // 2 == np.arange(k2)[None] // 2
@@ -218,41 +219,37 @@ class _Planner:
         return M
 
     def min_out(self) -> np.ndarray:
-        """Per corridor, the length of the cheapest transition out of it (turn where one is free, else the
-        transfer) to any other corridor: a best-first search over lower bounds of the candidates' lengths
-        (the curve's, then the straight line's), planning only what it pops."""
+        """Per state (corridor end), the length of the cheapest transition out of it (the turn where one is
+        free, else the transfer) to any other corridor: a best-first search over lower bounds of the
+        candidates' lengths (the curve's, then the straight line's), planning only what it pops."""
         n = len(self.lines)
-        out = np.full(n, np.inf)
+        out = np.full(2 * n, np.inf)
         if n < 2:
             return out
-        E, X, T = self.E, self.X, self.T
-        for c in range(n):
-            heap, seen = [], set()
-            for a in (2 * c, 2 * c + 1):
-                for v, b in self.optimistic.get(a, ()):
-                    heap.append((v, a, b, 0))
-                    seen.add((a, b))
-            d = np.hypot(*(E[None, :, :2] - X[2 * c:2 * c + 2, None, :2]).transpose(2, 0, 1))
-            d[:, 2 * c:2 * c + 2] = np.inf
-            far = [divmod(int(f), 2 * n) for f in np.argsort(d, axis=None)]
-            far = [(a, b) for a, b in far if (2 * c + a, b) not in seen and np.isfinite(d[a, b])]
-            for a, b in far[:FAR_CANDIDATES]:
-                heap.append((float(d[a, b]), 2 * c + a, b, 1))
-            cap = float(d[far[FAR_CANDIDATES]]) if len(far) > FAR_CANDIDATES else np.inf
-            heapq.heapify(heap)
-            while heap:  # stage 0: the curve unchecked, 1: the transfer not planned, 2: planned
-                v, a, b, stage = heapq.heappop(heap)
-                if stage == 2 or v >= cap:
-                    out[c] = min(v, cap)
-                    break
-                got = T.true_cost(a, b, turn_only=stage == 0)
-                if got is None:
-                    heapq.heappush(heap, (float(np.hypot(*(X[a, :2] - E[b, :2]))), a, b, 1))
-                elif got[1] is not None:
-                    heapq.heappush(heap, (got[1].length_m, a, b, 2))
-            else:
-                out[c] = cap
+        for a in range(2 * n):
+            out[a] = self._min_out(a)
         return out
+
+    def _min_out(self, a: int) -> float:
+        E, X, T = self.E, self.X, self.T
+        heap = [(v, b, 0) for v, b in self.optimistic.get(a, ())]
+        seen = {b for _, b, _ in heap}
+        d = np.hypot(*(E[:, :2] - X[a, :2]).T)
+        d[2 * (a // 2):2 * (a // 2) + 2] = np.inf
+        far = [int(b) for b in np.argsort(d) if int(b) not in seen and np.isfinite(d[b])]
+        heap += [(float(d[b]), b, 1) for b in far[:FAR_CANDIDATES]]
+        cap = float(d[far[FAR_CANDIDATES]]) if len(far) > FAR_CANDIDATES else np.inf  # nothing else is nearer
+        heapq.heapify(heap)
+        while heap:  # stage 0: the curve unchecked, 1: the transfer not planned, 2: planned
+            v, b, stage = heapq.heappop(heap)
+            if stage == 2 or v >= cap:
+                return min(v, cap)
+            got = T.true_cost(a, b, turn_only=stage == 0)
+            if got is None:
+                heapq.heappush(heap, (float(d[b]), b, 1))
+            elif got[1] is not None:
+                heapq.heappush(heap, (got[1].length_m, b, 2))
+        return cap
 
     # ----------------------------------------------------------------- the order
     def order_group(self, members: list, head_xy) -> list:
@@ -353,18 +350,25 @@ class _Planner:
             got = T.true_cost(last, s)
         return None if got is None or got[1] is None else got[1]
 
-    def bound(self, order: list, start, return_to_start: bool) -> float:
-        """The lower bound (see :meth:`CoveragePlan.to_dict`) over the corridors driven."""
+    def bound(self, order: list, start, return_to_start: bool) -> tuple[float, float]:
+        """The lower bounds over the corridors driven (see :meth:`CoveragePlan.to_dict`): the issue's (every
+        corridor but one left by its cheapest way out) and the ends bound (every corridor but two left at one
+        end and entered at the other: half the cheapest ways out of both ends, each transition counted from
+        both of its corridors)."""
         driven = {(o["parcel"], o["corridor"]) for o in order}
         covered = [c for c, k in enumerate(self.keys) if (k["parcel"], k["corridor"]) in driven]
         if not covered:
-            return 0.0
-        bound = float(self.corr_len[covered].sum())
-        outs = np.sort(self.outs[covered])[:-1]
-        if len(outs) and not np.isfinite(outs).all():
-            self.notes.append("some corridors have no feasible way out; the bound leaves them out")
-        bound += float(outs[np.isfinite(outs)].sum())
+            return 0.0, 0.0
+        base = float(self.corr_len[covered].sum())
         if start is not None:
             ends = np.concatenate([self.E[[2 * c for c in covered], :2], self.X[[2 * c for c in covered], :2]])
-            bound += float(np.hypot(*(ends - self.start_xy).T).min()) * (2 if return_to_start else 1)
-        return bound
+            base += float(np.hypot(*(ends - self.start_xy).T).min()) * (2 if return_to_start else 1)
+        if len(covered) < 2:
+            return base, base
+        both = np.stack([self.outs[[2 * c for c in covered]], self.outs[[2 * c + 1 for c in covered]]], axis=1)
+        if not np.isfinite(both).all():
+            self.notes.append("some corridor ends have no feasible way out; the bounds leave them out")
+        both = np.where(np.isfinite(both), both, 0.0)
+        outs = np.sort(both.min(axis=1))[:-1]
+        ends = (both.sum() - np.sort(both.max(axis=1))[-2:].sum()) / 2
+        return base + float(outs.sum()), base + float(ends)

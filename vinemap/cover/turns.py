@@ -24,6 +24,8 @@ SHARP_PENALTY_TURNS = 4.0
 CURVE_STEP_CELLS = 0.6
 #: transfers shorter than this many turn reaches come from one distance field per run-out point (else A*)
 FIELD_REACH = 2.0
+#: the order's guess of a transfer its distance field does not reach, plus the straight line (metres)
+UNREACHED_M = 1000.0
 
 
 class Curves:
@@ -132,6 +134,30 @@ class Transitions:
             got = (leg.length_m, leg)  # the polyline's length, as the route is measured
         self.turn_cache[key] = got
         return got
+
+    def runout_point(self, a) -> np.ndarray:
+        """Where a transfer out of state a leaves its straight run-out (map frame)."""
+        return straight(self.X[a], self.run[a, 0])[1][:2]
+
+    def runin_point(self, b) -> np.ndarray:
+        """Where a transfer into state b starts its straight run-in."""
+        return straight(self.E[b] + (0, 0, np.pi), self.run[b ^ 1, 0])[1][:2]
+
+    def transfer_estimates(self, exits, entries) -> np.ndarray:
+        """Lengths of the grid paths from the run-out points of ``exits`` to the run-in points of ``entries``
+        (run-outs and run-ins included), from one distance field per exit; beyond a field's reach,
+        ``UNREACHED_M`` plus the straight line (orders avoid what they do not know until it is planned)."""
+        m = self.m
+        limit = FIELD_REACH * self.reach
+        cells = np.array([m.cell(self.runin_point(b)) for b in entries]).reshape(-1, 2)
+        ins = self.run[np.asarray(entries, int) ^ 1, 0]
+        out = np.empty((len(exits), len(entries)))
+        for i, a in enumerate(exits):
+            p = self.runout_point(a)
+            g = m.field(p, limit).distance(cells) * m.res
+            d = np.hypot(*(self.E[entries, :2] - self.X[a, :2]).T)
+            out[i] = np.where(np.isfinite(g), g + self.run[a, 0] + ins, UNREACHED_M + d)
+        return out
 
     def turn_blocked(self, a, b) -> bool:
         known = self.turn_cache.get(self.canonical(a, b))
