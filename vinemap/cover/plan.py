@@ -219,9 +219,11 @@ class _Planner:
         return M
 
     def min_out(self) -> np.ndarray:
-        """Per state (corridor end), the length of the cheapest transition out of it (the turn where one is
-        free, else the transfer) to any other corridor: a best-first search over lower bounds of the
-        candidates' lengths (the curve's, then the straight line's), planning only what it pops."""
+        """Per state (corridor end), a lower bound of the length of the cheapest transition out of it (the turn
+        where one is free, else the transfer) to any other corridor: a best-first search over lower bounds of
+        the candidates' lengths (the curve's; where the curve is blocked, the transfer's from the distance
+        fields, :meth:`.Transitions.transfer_lower_bounds`), checking the turns it pops; it ends at the first
+        planned turn or transfer bound it pops."""
         n = len(self.lines)
         out = np.full(2 * n, np.inf)
         if n < 2:
@@ -237,16 +239,19 @@ class _Planner:
         d = np.hypot(*(E[:, :2] - X[a, :2]).T)
         d[2 * (a // 2):2 * (a // 2) + 2] = np.inf
         far = [int(b) for b in np.argsort(d) if int(b) not in seen and np.isfinite(d[b])]
-        heap += [(float(d[b]), b, 1) for b in far[:FAR_CANDIDATES]]
         cap = float(d[far[FAR_CANDIDATES]]) if len(far) > FAR_CANDIDATES else np.inf  # nothing else is nearer
+        far = far[:FAR_CANDIDATES]
+        near = sorted(seen)
+        lb = dict(zip(near + far, T.transfer_lower_bounds(a, near + far))) if near or far else {}
+        heap += [(float(lb[b]), b, 1) for b in far]
         heapq.heapify(heap)
         while heap:  # stage 0: the curve unchecked, 1: the transfer not planned, 2: planned
             v, b, stage = heapq.heappop(heap)
-            if stage == 2 or v >= cap:
-                return min(v, cap)
-            got = T.true_cost(a, b, turn_only=stage == 0)
+            if stage >= 1 or v >= cap:
+                return min(v, cap)  # a planned way out, or a transfer's lower bound: none left is shorter
+            got = T.true_cost(a, b, turn_only=True)
             if got is None:
-                heapq.heappush(heap, (float(d[b]), b, 1))
+                heapq.heappush(heap, (float(lb[b]), b, 1))
             elif got[1] is not None:
                 heapq.heappush(heap, (got[1].length_m, b, 2))
         return cap
@@ -333,10 +338,15 @@ class _Planner:
                 last = s
         if return_to_start and legs:
             got = T.transfer(self.X[last], np.asarray(self.start_xy, float), T.run[last, 0])
-            if got is None:
+            leg = None if got is None else got[1]
+            if leg is not None and not self.m.exact(leg.xy):
+                bare = self.m.path(self.X[last, :2], self.start_xy, thin=False)
+                leg = None if bare is None else CoverageLeg("transfer", bare, wrap(headings(bare)),
+                                                           np.zeros(len(bare), bool), sharp=True)
+            if leg is None:
                 self.notes.append("no way back to the start found on the map")
             else:
-                legs.append(got[1])
+                legs.append(leg)
         return legs, order
 
     def _arrive(self, last, s, new_group: bool):
@@ -348,7 +358,13 @@ class _Planner:
             got = T.join(last, s)
         else:
             got = T.true_cost(last, s)
-        return None if got is None or got[1] is None else got[1]
+        leg = None if got is None else got[1]
+        if leg is not None and not self.m.exact(leg.xy):  # a sampled check passed a corner the exact one does not
+            p = self.start_xy if last is None else self.X[last, :2]
+            bare = self.m.path(p, self.E[s, :2], thin=False)
+            leg = None if bare is None else CoverageLeg("transfer", bare, wrap(headings(bare)),
+                                                       np.zeros(len(bare), bool), sharp=True)
+        return leg
 
     def bound(self, order: list, start, return_to_start: bool) -> tuple[float, float]:
         """The lower bounds over the corridors driven (see :meth:`CoveragePlan.to_dict`): the issue's (every

@@ -87,14 +87,26 @@ class MapSpace:
             self._fields[key] = DistanceField(self.free, key[0], limit_m / self.res)
         return self._fields[key]
 
-    def polyline(self, cells: np.ndarray, p, q) -> np.ndarray:
+    def exact(self, xy) -> bool:
+        """Every segment of the polyline free (the exact test ``vinemap check --route`` applies)."""
+        from ..errors import NoPathError
+        from ..planning.search import validate_path
+
+        rc = self.rc(xy)
+        try:
+            validate_path(self.free, rc if len(rc) > 1 else np.concatenate([rc, rc]))
+        except NoPathError:
+            return False
+        return True
+
+    def polyline(self, cells: np.ndarray, p, q, thin: bool = True) -> np.ndarray:
         """A grid path as a map-frame polyline from point p to point q: thinned to the corners where the thinned
-        line stays free, the exact end points added."""
+        line stays free (exactly), the exact end points added."""
         import cv2
 
-        if len(cells) > 2:
+        if len(cells) > 2 and thin:
             pts = cv2.approxPolyDP(cells[:, ::-1].astype(np.int32).reshape(-1, 1, 2), 0.5, False)[:, 0, ::-1]
-            if self.free_along(self.xy(pts)):
+            if self.segments_free(self.xy(pts)):
                 cells = pts
         line = np.concatenate([np.asarray(p, float)[None, :2], self.xy(cells), np.asarray(q, float)[None, :2]])
         keep = np.concatenate([[True], np.hypot(*np.diff(line, axis=0).T) > 1e-9])
@@ -117,13 +129,18 @@ class MapSpace:
             found = self._search(a, b)
         return None if found is None else self.polyline(found[0], p, q)
 
-    def path(self, p, q, field: DistanceField | None = None):
+    def path(self, p, q, field: DistanceField | None = None, thin: bool = True):
         """A shortest grid path from point p to point q as a polyline: from ``field`` (a distance field from
-        p's cell) where it reaches q, else by A*; None where the map has none."""
+        p's cell) where it reaches q, else by A*; None where the map has none.  Unthinned, its segments join
+        8-neighbour cell centres of free cells, which no exact test fails."""
         if field is not None and field.source == self.cell(p):
             cells = field.path(self.cell(q))
             if cells is not None:
-                return self.polyline(cells, p, q)
+                return self.polyline(cells, p, q, thin)
+        if not thin:
+            field = self.field(p, 4.0 * float(np.hypot(*(np.asarray(p[:2]) - q[:2]))) + 10.0)
+            cells = field.path(self.cell(q))
+            return None if cells is None else self.polyline(cells, p, q, thin=False)
         return self.astar(p, q)
 
 

@@ -26,6 +26,8 @@ CURVE_STEP_CELLS = 0.6
 FIELD_REACH = 2.0
 #: the order's guess of a transfer its distance field does not reach, plus the straight line (metres)
 UNREACHED_M = 1000.0
+#: the most an 8-connected grid path exceeds the shortest path between its ends: 1 / cos(22.5 degrees)
+OCTILE_EXCESS = 1.0 / math.cos(math.pi / 8)
 
 
 class Curves:
@@ -158,6 +160,22 @@ class Transitions:
             d = np.hypot(*(self.E[entries, :2] - self.X[a, :2]).T)
             out[i] = np.where(np.isfinite(g), g + self.run[a, 0] + ins, UNREACHED_M + d)
         return out
+
+    def transfer_lower_bounds(self, a: int, entries) -> np.ndarray:
+        """Lower bounds of the lengths of the transfers from the exit of state a to the entries of ``entries``:
+        the straight line, or the grid distance between the run-out and run-in points where its distance field
+        reaches (an 8-connected grid path is at most OCTILE_EXCESS longer than the shortest free path, plus a
+        cell at each end; less the run-out and the run-in, which a bare transfer does not drive), else the
+        field's reach in the same terms."""
+        m = self.m
+        entries = np.asarray(entries, int)
+        limit = FIELD_REACH * self.reach
+        cells = np.array([m.cell(self.runin_point(b)) for b in entries]).reshape(-1, 2)
+        g = m.field(self.runout_point(a), limit).distance(cells) * m.res
+        g = np.where(np.isfinite(g), g, limit)
+        d = np.hypot(*(self.E[entries, :2] - self.X[a, :2]).T)
+        slack = 2 * m.res + self.run[a, 0] + self.run[entries ^ 1, 0]
+        return np.maximum(d, g / OCTILE_EXCESS - slack)
 
     def turn_blocked(self, a, b) -> bool:
         known = self.turn_cache.get(self.canonical(a, b))
