@@ -77,6 +77,7 @@ def _verbosity(ctx: click.Context, param: click.Parameter, value: int) -> int:
 COMMANDS = {
     "build": ("_cli_segment", "Segment a tile and write a ROS map_server map (NAME.yaml + NAME.TAG.pgm) and pictures."),
     "check": ("_cli_plan", "Check that a robot can plan on a map: A* and OMPL must agree."),
+    "cover": ("_cli_cover", "Plan a route that drives every corridor of a row map once."),
     "evaluate": ("_cli_segment", "Score a model on a tile with a label mask (every non-void pixel)."),
     "info": ("_cli_maps", "Describe a ROS map_server map: size, resolution, origin, extent, cell shares, CRS."),
     "plan": ("_cli_plan", "Plan a collision-free path on a map and report its length."),
