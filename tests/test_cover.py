@@ -267,3 +267,26 @@ def test_cover_on_a_real_tile_drives_only_valid_chained_legs(pnoa_dir, tmp_path)
     route = json.loads(r.output)["route"]
     assert route["kind"] == "coverage" and route["legs"] == sum(rep["legs"].values())
     assert route["blocked_legs"] == [] and route["broken_chain"] == [] and route["off_corridor"] == []
+
+
+def test_a_run_out_stops_short_of_a_blocked_cell_corner_its_samples_pass():
+    """The straight run-out out of a corridor end ends where transfers start their grid search (its cell must be
+    free) and the route is checked segment by segment: a blocked cell whose corner the ray clips between two of
+    its samples (0.1 m apart here) must end it.  The ray (heading -17.5 degrees, from cell coordinates
+    (3.59, 4.78)) clips cell (4, 8) between 0.7 and 0.8 m; 0.5 m is the longest run-out in 0.25 m steps whose
+    segment touches no blocked cell (pnoa_0398_3-1_1: the run-in of a 102-corridor parcel's first corridor ended
+    on such a cell, so no transfer reached the parcel)."""
+    from vinemap.cover.space import MapSpace, runout
+
+    grid = np.zeros((24, 60), np.int8)
+    grid[4, 8] = 100
+    m = MapSpace(grid, resolution=RES, origin=(0, 0), robot_radius=0.0, unknown="obstacle")
+    r0, c0 = 3.59, 4.78
+    pose = np.array([(c0 + 0.5) * RES, (24 - r0 - 0.5) * RES, 5.97740827])
+    d = np.array([math.cos(pose[2]), math.sin(pose[2])])
+    samples = pose[:2] + np.arange(0.0, 10.0, 0.1)[:, None] * d
+    assert m.free_at(samples).all()  # every sample of the ray is free: only the exact test sees the corner
+    assert m.cell(pose[:2] + 0.75 * d) == (4, 8)
+    clear, longest = runout(m, pose, R)
+    assert longest == 0.5 and clear <= longest
+    assert m.segments_free(np.stack([pose[:2], pose[:2] + longest * d]))

@@ -327,8 +327,8 @@ class _Planner:
                 else:
                     got = self._arrive(last, s, i == 0)
                     if got is None:
-                        why = "no transfer to its parcel found on the map" if i == 0 else \
-                            "no turn or transfer to it from the corridor before"
+                        # even the bare grid path failed (A* over the whole map): another free area
+                        why = "not reachable from the start (no grid path to it on the map)"
                         self.skipped += [dict(self.keys[x // 2], reason=why, drivable=True) for x in tour[i:]]
                         break
                     legs.append(got)
@@ -359,7 +359,9 @@ class _Planner:
         else:
             got = T.true_cost(last, s)
         leg = None if got is None else got[1]
-        if leg is not None and not self.m.exact(leg.xy):  # a sampled check passed a corner the exact one does not
+        # no turn or transfer with curves and run-outs (one may end on a blocked cell), or a sampled check passed
+        # a corner the exact one does not: the unthinned grid path between the two points, heading jumps and all
+        if leg is None or not self.m.exact(leg.xy):
             p = self.start_xy if last is None else self.X[last, :2]
             bare = self.m.path(p, self.E[s, :2], thin=False)
             leg = None if bare is None else CoverageLeg("transfer", bare, wrap(headings(bare)),

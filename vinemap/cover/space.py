@@ -112,7 +112,7 @@ class MapSpace:
         keep = np.concatenate([[True], np.hypot(*np.diff(line, axis=0).T) > 1e-9])
         return line[keep]
 
-    def astar(self, p, q):
+    def astar(self, p, q, thin: bool = True):
         """A* polyline (map frame, see :meth:`polyline`) from point p to point q, or None."""
         a, b = np.array(self.cell(p)), np.array(self.cell(q))
         margin = int(max(10.0, 0.5 * float(np.hypot(*(np.asarray(p[:2]) - q[:2])))) / self.res)
@@ -127,7 +127,7 @@ class MapSpace:
             if self._search is None:
                 self._search = astar_searcher(self.free)
             found = self._search(a, b)
-        return None if found is None else self.polyline(found[0], p, q)
+        return None if found is None else self.polyline(found[0], p, q, thin)
 
     def path(self, p, q, field: DistanceField | None = None, thin: bool = True):
         """A shortest grid path from point p to point q as a polyline: from ``field`` (a distance field from
@@ -140,8 +140,9 @@ class MapSpace:
         if not thin:
             field = self.field(p, 4.0 * float(np.hypot(*(np.asarray(p[:2]) - q[:2]))) + 10.0)
             cells = field.path(self.cell(q))
-            return None if cells is None else self.polyline(cells, p, q, thin=False)
-        return self.astar(p, q)
+            if cells is not None:
+                return self.polyline(cells, p, q, thin=False)
+        return self.astar(p, q, thin)  # beyond the field's reach (or no field): A* over the whole map
 
 
 # --------------------------------------------------------------------------- corridors
@@ -204,6 +205,12 @@ def runout(m: MapSpace, pose, R: float, limit: float = 10.0, step: float = 0.25)
     if longest < 0:
         return 0.0, 0.0
     longest_m = math.floor(longest * fine / step) * step
+    # the samples may pass a blocked cell's corner between them: transfers start from the run-out's end (its
+    # cell must be free) and the route's check is exact, so the run-out must pass the exact segment test
+    while longest_m > 0 and not m.segments_free(np.stack([p0, p0 + longest_m * d])):
+        longest_m -= step
+    if longest_m <= 0:
+        return 0.0, 0.0
     es = np.arange(0.0, longest_m + 1e-9, step)
     ts = np.linspace(-R, R, max(3, int(math.ceil(2 * R / fine)) + 1))
     pts = p0 + es[:, None, None] * d + ts[None, :, None] * perp
