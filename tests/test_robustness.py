@@ -645,6 +645,9 @@ def test_bad_max_pixels_is_one_warning_not_a_traceback(tmp_path, value):
             assert "VINEMAP_MAX_PIXELS" not in r.stderr
             continue
         warned = [ln for ln in r.stderr.splitlines() if "VINEMAP_MAX_PIXELS" in ln]
+        if argv == ["--help"]:  # reads no raster, so loads no reader (vinemap.cli.COMMANDS): no limit to warn of
+            assert not warned, r.stderr
+            continue
         assert len(warned) == 1 and "not a finite positive number" in warned[0], r.stderr
         assert len(warned[0]) < 200
 
