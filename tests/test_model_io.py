@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vinemap.errors import ModelError, ModelNotFoundError
-from vinemap.io.model import _checksum, load_model, model_bytes, save_model
+from vinemap.io.model import checksum, load_model, model_bytes, save_model
 
 
 def _members(path):
@@ -27,7 +27,7 @@ def _edit_meta(members, resign=False, **changes):
     meta = json.loads(members["metadata"].tobytes())
     meta.update(changes)
     if resign:
-        meta["sha256"] = _checksum({k: members[k] for k in ("support_vectors", "dual_coef", "intercept", "sigmoid")},
+        meta["sha256"] = checksum({k: members[k] for k in ("support_vectors", "dual_coef", "intercept", "sigmoid")},
                                    meta)
     members["metadata"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     return members

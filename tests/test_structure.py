@@ -50,13 +50,10 @@ LONG_FUNCTIONS = {
 PRIVATE_IMPORTS = {
     "vinemap._cli_segment -> vinemap.pipeline:_resamples",
     "vinemap.blocks -> vinemap.pipeline:_occupancy",
-    "vinemap.blocks -> vinemap.segment:_smoothing_radius",
-    "vinemap.io.gis -> vinemap.io.vector:_rounded",
     "vinemap.pipeline -> vinemap.blocks:_trim",
     "vinemap.pipeline -> vinemap.io.atomic:_missing_folders",
     "vinemap.pipeline -> vinemap.io.atomic:_read_yaml",
     "vinemap.pipeline -> vinemap.io.atomic:_remove_empty_folders",
-    "vinemap.traversability -> vinemap.io.model:_checksum",
 }
 
 #: import cycles, each as the sorted tuple of its modules (a strongly connected component)

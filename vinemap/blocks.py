@@ -79,11 +79,11 @@ def block_align(model, traversability=None) -> int:
 def block_halo(model, traversability=None) -> int:
     """Pixels of context a block's window needs on each side (a multiple of :func:`block_align`)."""
     from .descriptors import LBP_HALO
-    from .segment import _smoothing_radius
+    from .segment import smoothing_radius
 
     svm = max(model.windows) // 2 + 1 + LBP_HALO  # a pixel's descriptor window and its LBP samples
     if traversability is None:
-        need = svm + _smoothing_radius(model)
+        need = svm + smoothing_radius(model)
     else:
         need = max(svm + 8 * traversability.cell, int(math.ceil(FUSION_REACH_M / model.gsd)))
         for rule in (getattr(traversability, "tracks", None), getattr(traversability, "structures", None)):

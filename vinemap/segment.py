@@ -277,7 +277,7 @@ def decision_maps(image: np.ndarray, model: SegmentationModel, *, n_jobs: int | 
     if n_rows <= 0 or W == 0:
         return out
     units = [(u0, u1, c0, c1)
-             for u0, u1 in _work_units(start, stop, int(row0), _smoothing_radius(model) % UNIT_ROWS)
+             for u0, u1 in _work_units(start, stop, int(row0), smoothing_radius(model) % UNIT_ROWS)
              for c0, c1 in _tile_bounds(W, int(col0))]
     n_jobs = min(n_jobs, len(units))
     tick = None
@@ -404,7 +404,7 @@ def segment_strips(read_rows: Callable[[int, int], tuple[np.ndarray, np.ndarray]
     if H < w or W < w:
         raise ValueError(f"image of {W}x{H} px is smaller than the model's {w}x{w} px descriptor window")
     strip_rows = max(64, int(strip_rows))
-    halo_dec = _smoothing_radius(model)
+    halo_dec = smoothing_radius(model)
     lo = max(model.windows) // 2
     hi = max(model.windows) - lo - 1
     n_blocks = -(-model.svm.support_vectors.shape[0] // SV_BLOCK)
@@ -493,7 +493,7 @@ def segment_image(image: np.ndarray, model: SegmentationModel, *, valid: np.ndar
     return Segmentation(prob, model.classes, valid)
 
 
-def _smoothing_radius(model: SegmentationModel) -> int:
+def smoothing_radius(model: SegmentationModel) -> int:
     """Rows of decisions that the Gaussian smoothing reads on each side (OpenCV's kernel radius)."""
     if model.smooth_sigma <= 0:
         return 0

@@ -367,7 +367,7 @@ def obstacle_probability(image: np.ndarray, p_vineyard: np.ndarray, model: Trave
 
 
 def _checksum(arrays: dict[str, np.ndarray], meta: dict) -> str:
-    from .io.model import _checksum as checksum
+    from .io.model import checksum
 
     return checksum(arrays, meta, ARRAYS)
 

@@ -84,7 +84,7 @@ def parcels_feature_collection(labels: np.ndarray, probability: np.ndarray, clas
     from affine import Affine
     from rasterio.features import shapes
 
-    from .vector import _rounded, crs_urn
+    from .vector import rounded, crs_urn
 
     t = Affine(*[float(v) for v in transform])
     feats = []
@@ -104,7 +104,7 @@ def parcels_feature_collection(labels: np.ndarray, probability: np.ndarray, clas
         counts = stats[:, cv2.CC_STAT_AREA]
         polys: dict[int, list] = {}
         for geom, value in shapes(comp, mask=comp > 0, connectivity=8, transform=t):
-            polys.setdefault(int(value), []).append([_rounded(ring, digits) for ring in geom["coordinates"]])
+            polys.setdefault(int(value), []).append([rounded(ring, digits) for ring in geom["coordinates"]])
         for i in sorted(polys):
             rings = polys[i]
             geom = ({"type": "Polygon", "coordinates": rings[0]} if len(rings) == 1

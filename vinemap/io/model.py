@@ -57,7 +57,7 @@ def default_model_path(n_classes: int = 2) -> Path:
 MAX_GAMMA = 1e6
 
 
-def _checksum(arrays: dict[str, np.ndarray], meta: dict | None = None, names: tuple[str, ...] = ARRAYS) -> str:
+def checksum(arrays: dict[str, np.ndarray], meta: dict | None = None, names: tuple[str, ...] = ARRAYS) -> str:
     """SHA-256 of the metadata (every key but ``sha256``, canonical JSON) and of the arrays ``names``."""
     h = hashlib.sha256()
     if meta is not None:
@@ -109,7 +109,7 @@ def model_bytes(model: SegmentationModel) -> bytes:
     }
     if model.photometric is not None:
         meta["photometric"] = [list(row) for row in model.photometric]
-    meta["sha256"] = _checksum(arrays, meta)
+    meta["sha256"] = checksum(arrays, meta)
     return npz_bytes(meta, arrays)
 
 
@@ -210,7 +210,7 @@ def load_model(path: str | os.PathLike | None = None, *, n_classes: int = 2) -> 
         if not np.all(np.isfinite(a)):
             _fail(path, f"array '{n}' holds non-finite values")
     try:
-        expected = _checksum(arrays, meta)
+        expected = checksum(arrays, meta)
     except (TypeError, ValueError):  # NaN or infinity in the metadata: not something vinemap wrote
         _fail(path, "model metadata holds values JSON cannot represent (NaN, infinity)")
     if expected != meta["sha256"]:

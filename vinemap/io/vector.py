@@ -55,7 +55,7 @@ def _pixel_to_xy(transform):
     return to_xy
 
 
-def _rounded(xy, digits: int) -> list:
+def rounded(xy, digits: int) -> list:
     return np.round(np.asarray(xy, float), digits).tolist()
 
 
@@ -75,7 +75,7 @@ def _mask_polygons(mask: np.ndarray, offset: tuple[int, int], transform, digits:
     for geom, value in shapes(m, mask=m.astype(bool), connectivity=8, transform=t):
         if value != 1:
             continue
-        polys.append([_rounded(ring, digits) for ring in geom["coordinates"]])
+        polys.append([rounded(ring, digits) for ring in geom["coordinates"]])
     return polys
 
 
@@ -114,7 +114,7 @@ def rows_feature_collection(result, *, transform, crs: str | None, resolution: f
         props = {"kind": ln.kind, "parcel": ln.parcel, "index": ln.index, "direction": ln.direction,
                  "length_m": round(ln.length_px() * resolution, 2)}
         feats.append({"type": "Feature", "properties": props,
-                      "geometry": {"type": "LineString", "coordinates": _rounded(xy, digits)}})
+                      "geometry": {"type": "LineString", "coordinates": rounded(xy, digits)}})
     fc = {"type": "FeatureCollection", "name": name}
     urn = crs_urn(crs)
     if urn:
