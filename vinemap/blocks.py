@@ -20,7 +20,7 @@ instead of at the whole raster's 256-row unit or 512-column tile, which moves
 the SVM's probabilities in the halo by up to ~2e-4 and the fusion stage's
 features of the block's own cells by up to ~4e-6 (measured on the sample).
 A cell whose score sits on a tree split or a rule's edge can flip: with
-blocks of 512 px, 8 of pnoa_0398_3-1_0's 1,051,170 cells did (its orchards
+blocks of 512 px, 1 of pnoa_0398_3-1_0's 1,051,170 cells did (its orchards
 are cut by the blocks), none on the other real tiles and the sample, where a
 few obstacle-heatmap pixels moved by one level (``scripts/check_blocks.py``).  With ``--vineyard-only``, whose 16 px smoothing reads that part
 of the halo, 59 pixels of one tile's heatmap moved by one or two of 1024

@@ -37,7 +37,6 @@ other settings (``scripts/map_eval.py``); the README gives the figures.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
 
 import cv2

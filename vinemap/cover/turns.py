@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from .model import CoverageLeg, dedup, headings, polyline_length, resample, reverse_flags, straight, wrap
-from .space import STEP_CELLS, MapSpace
+from .space import MapSpace
 
 __all__ = ["Curves", "Transitions", "SHARP_PENALTY_TURNS"]
 
